@@ -1,0 +1,46 @@
+# pinmpc developer entry points. Both targets create .venv when missing and reuse
+# what is already built (the CMake build tree lives in build/).
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip
+# Pinned build requirements: the bridge must be built against the runtime pin/casadi.
+BUILD_REQS := scikit-build-core==1.1.2 nanobind==3.1.0 cmeel cmeel-eigen==3.4.1 pin==4.1.0 casadi==3.8.2
+SOURCES := $(shell find toolkit mpc src urdf -type f -not -name '*.pyc' -not -name '_bridge*.so' 2>/dev/null) pyproject.toml CMakeLists.txt
+STAMP := $(VENV)/.pinmpc-installed
+# At most 2 compiler processes (up to 4.5 GB each).
+export CMAKE_BUILD_PARALLEL_LEVEL ?= 2
+export MPLBACKEND ?= Agg
+
+.PHONY: test demo install venv chromium clean
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --quiet --upgrade pip
+
+$(VENV)/.build-reqs: | $(PY)
+	$(PIP) install --quiet $(BUILD_REQS)
+	touch $@
+
+$(STAMP): $(SOURCES) | $(VENV)/.build-reqs
+	$(PIP) install --quiet --no-build-isolation -C build-dir=build/dev '.[test]'
+	$(PY) -m ipykernel install --sys-prefix --name pinmpc --display-name "pinmpc (.venv)" >/dev/null
+	touch $@
+
+install: $(STAMP)
+
+# Headless browser for the HTML animation test (Debian's chromium).
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	  else echo "chromium missing and not root: the browser test will be skipped"; fi; }
+
+test: $(STAMP) chromium
+	cd tests && ../$(VENV)/bin/pytest -q
+
+demo: $(STAMP)
+	$(VENV)/bin/pinmpc dynamics planar_2dof --q "-5 -4" --v "0 0"
+	$(VENV)/bin/pinmpc simulate planar_2dof --q "-5 -4" --duration 2 --html out/free_fall.html
+
+clean:
+	rm -rf build out

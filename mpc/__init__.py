@@ -1,0 +1,1 @@
+"""pinmpc mpc: optimal control and model predictive control on toolkit's dynamics."""

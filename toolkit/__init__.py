@@ -1,0 +1,1 @@
+"""pinmpc toolkit: robot models, Pinocchio dynamics (numeric and symbolic), controllers."""

@@ -1,0 +1,74 @@
+"""Explicit one-step integrators (numeric or CasADi) and a tight-tolerance ODE simulation.
+
+``f(x, u)`` is a state derivative; the steps work on NumPy arrays and on CasADi
+expressions alike, so the same code transcribes an OCP and replays its controls.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .exceptions import ParameterError, PinmpcError
+
+Dynamics = Callable[[Any, Any], Any]
+
+
+def euler_step(f: Dynamics, x: Any, u: Any, dt: float) -> Any:
+    """Explicit Euler: x⁺ = x + dt f(x, u)."""
+    return x + dt * f(x, u)
+
+
+def rk4_step(f: Dynamics, x: Any, u: Any, dt: float) -> Any:
+    """Classical 4th-order Runge-Kutta with u held constant over the step."""
+    k1 = f(x, u)
+    k2 = f(x + 0.5 * dt * k1, u)
+    k3 = f(x + 0.5 * dt * k2, u)
+    k4 = f(x + dt * k3, u)
+    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+INTEGRATORS: dict[str, Callable[[Dynamics, Any, Any, float], Any]] = {
+    "euler": euler_step,
+    "rk4": rk4_step,
+}
+
+
+def integrator_step(name: str) -> Callable[[Dynamics, Any, Any, float], Any]:
+    """The step function called ``name`` ('euler' or 'rk4')."""
+    try:
+        return INTEGRATORS[name]
+    except KeyError:
+        raise ParameterError(f"unknown integrator '{name}': choose one of {sorted(INTEGRATORS)}") from None
+
+
+@dataclass
+class Trajectory:
+    """A simulated trajectory: times t (N,), states x (N, nx)."""
+
+    t: np.ndarray
+    x: np.ndarray
+
+
+def simulate(
+    f: Callable[[float, np.ndarray], np.ndarray],
+    x0: np.ndarray,
+    t_final: float,
+    *,
+    t_eval: np.ndarray | None = None,
+    rtol: float = 1e-11,
+    atol: float = 1e-11,
+    method: str = "DOP853",
+) -> Trajectory:
+    """Integrate ẋ = f(t, x) from x0 over [0, t_final] with an adaptive high-order method."""
+    if not t_final > 0:
+        raise ParameterError(f"t_final must be positive, got {t_final}")
+    sol = solve_ivp(f, (0.0, float(t_final)), np.asarray(x0, dtype=np.float64), method=method,
+                    t_eval=t_eval, rtol=rtol, atol=atol)
+    if not sol.success:
+        raise PinmpcError(f"simulation failed: {sol.message}")
+    return Trajectory(t=sol.t, x=sol.y.T)

@@ -1,0 +1,323 @@
+"""Robot models: bundled URDFs, any URDF by path, and example-robot-data robots by name.
+
+A :class:`Robot` pairs a Pinocchio ``Model`` with where it came from. Every URDF is
+checked before Pinocchio sees it: strict XML, yourdfpy's structural validation, and
+that every moving joint carries some mass (otherwise M(q) is singular).
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import logging
+import tomllib
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import InvalidURDFError, RobotLoadError, UnknownRobotError
+
+if TYPE_CHECKING:
+    from .symbolic import SymbolicDynamics
+
+logger = logging.getLogger(__name__)
+
+
+def bundled_urdf_dir() -> Path:
+    """Folder of the bundled robot descriptions (installed copy, else the source tree's)."""
+    installed = Path(__file__).resolve().parent / "urdf"
+    if installed.is_dir():
+        return installed
+    return Path(__file__).resolve().parent.parent / "urdf"
+
+
+def example_robot_data_dir() -> Path:
+    """The ``robots`` folder shipped by the example-robot-data wheel."""
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        raise RobotLoadError("example-robot-data is not installed (pip install example-robot-data)") from None
+    return Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
+
+
+@dataclass(frozen=True)
+class _ExampleRobot:
+    urdf: str
+    free_flyer: bool = False
+    end_effector: str | None = None
+
+
+# Robots of example-robot-data by name (the wheel ships data only, no Python loader).
+EXAMPLE_ROBOTS: dict[str, _ExampleRobot] = {
+    "ur3": _ExampleRobot("ur_description/urdf/ur3_robot.urdf", end_effector="tool0"),
+    "ur5": _ExampleRobot("ur_description/urdf/ur5_robot.urdf", end_effector="tool0"),
+    "ur10": _ExampleRobot("ur_description/urdf/ur10_robot.urdf", end_effector="tool0"),
+    "panda": _ExampleRobot("panda_description/urdf/panda.urdf", end_effector="panda_hand_tcp"),
+    "double_pendulum": _ExampleRobot(
+        "double_pendulum_description/urdf/double_pendulum.urdf", end_effector="link3"
+    ),
+    "double_pendulum_simple": _ExampleRobot(
+        "double_pendulum_description/urdf/double_pendulum_simple.urdf"
+    ),
+    "xarm7": _ExampleRobot("xarm_description/urdf/xarm7.urdf"),
+    "z1": _ExampleRobot("z1_description/urdf/z1.urdf"),
+    "kinova": _ExampleRobot("kinova_description/robots/kinova.urdf"),
+    "so100": _ExampleRobot("so_arm_description/urdf/so100.urdf"),
+    "finger_edu": _ExampleRobot("finger_edu_description/robots/finger_edu.urdf"),
+    "solo12": _ExampleRobot("solo_description/robots/solo12.urdf", free_flyer=True),
+    "anymal": _ExampleRobot("anymal_b_simple_description/robots/anymal.urdf", free_flyer=True),
+    "go2": _ExampleRobot("go2_description/urdf/go2.urdf", free_flyer=True),
+    "simple_humanoid": _ExampleRobot(
+        "simple_humanoid_description/urdf/simple_humanoid.urdf", free_flyer=True
+    ),
+    "talos": _ExampleRobot("talos_data/robots/talos_reduced.urdf", free_flyer=True),
+}
+
+
+@dataclass
+class Robot:
+    """A Pinocchio model with its origin and side data.
+
+    Attributes:
+        name: robot name (bundled or example-robot-data name, else the URDF stem).
+        model: Pinocchio model (SI units; armature and gravity already applied).
+        urdf_path: the URDF it was built from.
+        package_dirs: folders that resolve ``package://`` mesh paths.
+        end_effector: name of the default end-effector frame, if any.
+        free_flyer: whether the root joint is a free flyer.
+    """
+
+    name: str
+    model: pin.Model
+    urdf_path: Path
+    package_dirs: tuple[Path, ...] = ()
+    end_effector: str | None = None
+    free_flyer: bool = False
+    description: str = ""
+    side_data: dict = field(default_factory=dict)
+
+    @property
+    def nq(self) -> int:
+        """Size of the configuration vector q."""
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        """Size of the velocity vector v (= number of DoF)."""
+        return self.model.nv
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Names of the joints, universe excluded."""
+        return list(self.model.names)[1:]
+
+    def create_data(self) -> pin.Data:
+        """A fresh Pinocchio Data for this model."""
+        return self.model.createData()
+
+    @cached_property
+    def data(self) -> pin.Data:
+        """The robot's own Data, reused by the numeric dynamics (not thread-safe)."""
+        return self.model.createData()
+
+    @property
+    def symbolic(self) -> "SymbolicDynamics":
+        """CasADi functions of this model generated through the bridge (cached per model)."""
+        from .symbolic import symbolic_dynamics
+
+        return symbolic_dynamics(self.model)
+
+    def neutral(self) -> np.ndarray:
+        """The neutral configuration (zeros, identity quaternion for a free flyer)."""
+        return np.asarray(pin.neutral(self.model), dtype=np.float64)
+
+    def random_configuration(self, rng: np.random.Generator | None = None) -> np.ndarray:
+        """A random valid configuration: finite joint limits respected, else within ±π."""
+        rng = np.random.default_rng() if rng is None else rng
+        lower = np.asarray(self.model.lowerPositionLimit, dtype=np.float64)
+        upper = np.asarray(self.model.upperPositionLimit, dtype=np.float64)
+        q = self.neutral()
+        bounded = (np.abs(lower) < 1e3) & (np.abs(upper) < 1e3)
+        for j in range(1, self.model.njoints):
+            idx, nqj = self.model.idx_qs[j], self.model.nqs[j]
+            sl = slice(idx, idx + nqj)
+            if nqj == self.model.nvs[j] and np.all(bounded[sl]):
+                q[sl] = rng.uniform(lower[sl], upper[sl])
+            else:
+                # Lie-group joints (free flyer, spherical...): integrate a random tangent.
+                dv = np.zeros(self.nv)
+                iv = self.model.idx_vs[j]
+                dv[iv : iv + self.model.nvs[j]] = rng.uniform(-np.pi, np.pi, self.model.nvs[j])
+                q = np.asarray(pin.integrate(self.model, q, dv))
+        return q
+
+    def frame_id(self, frame: str | int | None = None) -> int:
+        """Index of a frame by name (default: the end effector), with a clear error."""
+        if frame is None:
+            if self.end_effector is None:
+                raise RobotLoadError(f"robot '{self.name}' has no default end-effector frame; name one")
+            frame = self.end_effector
+        if isinstance(frame, (int, np.integer)):
+            if not 0 <= int(frame) < self.model.nframes:
+                raise RobotLoadError(f"frame index {frame} out of range [0, {self.model.nframes})")
+            return int(frame)
+        if not self.model.existFrame(frame):
+            names = [f.name for f in self.model.frames]
+            raise RobotLoadError(f"robot '{self.name}' has no frame '{frame}' (frames: {', '.join(names)})")
+        return int(self.model.getFrameId(frame))
+
+
+def available_robots() -> dict[str, list[str]]:
+    """Names of the loadable robots: ``{"bundled": [...], "example-robot-data": [...]}``."""
+    bundled = sorted(p.stem for p in bundled_urdf_dir().glob("*.urdf"))
+    erd_dir = example_robot_data_dir()
+    erd = sorted(n for n, r in EXAMPLE_ROBOTS.items() if (erd_dir / r.urdf).is_file())
+    return {"bundled": bundled, "example-robot-data": erd}
+
+
+def check_urdf(path: Path) -> None:
+    """Reject a URDF that is missing, malformed, or has a moving joint that carries no mass.
+
+    Raises RobotLoadError (missing file) or InvalidURDFError naming the file and the fault.
+    """
+    if not path.is_file():
+        raise RobotLoadError(f"URDF file not found: {path}")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise InvalidURDFError(f"{path}: malformed XML: {exc}") from None
+    if root.tag != "robot":
+        raise InvalidURDFError(f"{path}: root element is <{root.tag}>, expected <robot>")
+    import yourdfpy
+
+    try:
+        urdf = yourdfpy.URDF.load(
+            str(path), build_scene_graph=False, load_meshes=False, load_collision_meshes=False
+        )
+    except Exception as exc:  # yourdfpy raises assorted types on bad content
+        raise InvalidURDFError(f"{path}: {exc}") from None
+    if not urdf.validate():
+        raise InvalidURDFError(f"{path}: yourdfpy validation failed (see the log for the element)")
+
+    mass = {}
+    for link in urdf.robot.links:
+        m = 0.0
+        if link.inertial is not None and link.inertial.mass is not None:
+            m = float(link.inertial.mass)
+            if m < 0:
+                raise InvalidURDFError(f"{path}: link '{link.name}' has negative mass {m}")
+        mass[link.name] = m
+    children: dict[str, list[str]] = {}
+    for joint in urdf.robot.joints:
+        children.setdefault(joint.parent, []).append(joint.child)
+
+    def subtree_mass(link: str) -> float:
+        return mass.get(link, 0.0) + sum(subtree_mass(c) for c in children.get(link, []))
+
+    for joint in urdf.robot.joints:
+        if joint.type != "fixed" and subtree_mass(joint.child) <= 0.0:
+            raise InvalidURDFError(
+                f"{path}: link '{joint.child}' (child of moving joint '{joint.name}') has no "
+                "inertia and carries no massive link: the mass matrix would be singular"
+            )
+
+
+def _read_side_data(urdf_path: Path) -> dict:
+    side = urdf_path.with_suffix(".toml")
+    if not side.is_file():
+        return {}
+    try:
+        return tomllib.loads(side.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise RobotLoadError(f"{side}: {exc}") from None
+
+
+def _apply_side_data(model: pin.Model, side: dict, source: Path) -> None:
+    for joint, value in side.get("armature", {}).items():
+        if not model.existJointName(joint):
+            raise RobotLoadError(f"{source.with_suffix('.toml')}: armature for unknown joint '{joint}'")
+        jid = model.getJointId(joint)
+        iv, nvj = model.idx_vs[jid], model.nvs[jid]
+        arm = np.array(model.armature)
+        arm[iv : iv + nvj] = float(value)
+        model.armature = arm
+    if "gravity" in side:
+        g = np.asarray(side["gravity"], dtype=np.float64)
+        if g.shape != (3,):
+            raise RobotLoadError(f"{source.with_suffix('.toml')}: gravity must be 3 numbers")
+        model.gravity = pin.Motion(g, np.zeros(3))
+
+
+def load_urdf(
+    path: str | Path,
+    *,
+    free_flyer: bool = False,
+    name: str | None = None,
+    package_dirs: tuple[Path, ...] = (),
+    end_effector: str | None = None,
+) -> Robot:
+    """Load any URDF file (checked first); a ``.toml`` beside it supplies side data."""
+    path = Path(path).expanduser().resolve()
+    check_urdf(path)
+    side = _read_side_data(path)
+    try:
+        if free_flyer:
+            model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+        else:
+            model = pin.buildModelFromUrdf(str(path))
+    except Exception as exc:  # Pinocchio raises ValueError/RuntimeError from C++
+        raise InvalidURDFError(f"{path}: Pinocchio could not build a model: {exc}") from None
+    _apply_side_data(model, side, path)
+    ee = end_effector or side.get("end_effector")
+    if ee is not None and not model.existFrame(ee):
+        raise RobotLoadError(f"{path}: end-effector frame '{ee}' does not exist")
+    return Robot(
+        name=name or path.stem,
+        model=model,
+        urdf_path=path,
+        package_dirs=tuple(package_dirs) or (path.parent,),
+        end_effector=ee,
+        free_flyer=free_flyer,
+        description=side.get("description", ""),
+        side_data=side,
+    )
+
+
+def load_robot(name_or_path: str | Path, *, free_flyer: bool | None = None) -> Robot:
+    """Load a robot by bundled name (``planar_2dof``), example-robot-data name (``ur5``), or path.
+
+    Args:
+        name_or_path: a name from :func:`available_robots` or a path to a ``.urdf`` file.
+        free_flyer: add a free-flyer root joint; default: the robot's own setting (False
+            for a path).
+    """
+    text = str(name_or_path)
+    as_path = Path(text).expanduser()
+    if text.endswith(".urdf") or as_path.is_file() or "/" in text:
+        return load_urdf(as_path, free_flyer=bool(free_flyer))
+    bundled = bundled_urdf_dir() / f"{text}.urdf"
+    if bundled.is_file():
+        return load_urdf(bundled, free_flyer=bool(free_flyer), name=text)
+    if text in EXAMPLE_ROBOTS:
+        spec = EXAMPLE_ROBOTS[text]
+        erd_dir = example_robot_data_dir()
+        path = erd_dir / spec.urdf
+        if not path.is_file():
+            raise RobotLoadError(f"example-robot-data does not ship '{text}' here (looked for {path})")
+        return load_urdf(
+            path,
+            free_flyer=spec.free_flyer if free_flyer is None else free_flyer,
+            name=text,
+            package_dirs=(erd_dir, erd_dir.parent),
+            end_effector=spec.end_effector,
+        )
+    names = available_robots()
+    raise UnknownRobotError(
+        f"unknown robot '{text}': bundled robots are {', '.join(names['bundled'])}; "
+        f"example-robot-data robots are {', '.join(names['example-robot-data'])}; "
+        "or give a path to a .urdf file"
+    )
