@@ -312,7 +312,7 @@ def load_robot(name_or_path: str | Path, *, free_flyer: bool | None = None) -> R
             path,
             free_flyer=spec.free_flyer if free_flyer is None else free_flyer,
             name=text,
-            package_dirs=(erd_dir, erd_dir.parent),
+            package_dirs=(erd_dir.parent.parent,),  # resolves package://example-robot-data/...
             end_effector=spec.end_effector,
         )
     names = available_robots()
