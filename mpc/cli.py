@@ -10,7 +10,11 @@ import logging
 import sys
 
 from toolkit import cli as toolkit_cli
+from toolkit import cli_control
 from toolkit.exceptions import PinmpcError
+
+from .objectives import OBJECTIVES
+from .solvers import SOLVERS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -23,7 +27,78 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     toolkit_cli.register(sub)
+    cli_control.register(sub)
+    _register_solve(sub)
     return parser
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _register_solve(sub) -> None:
+    p = sub.add_parser("solve", help="solve an optimal-control problem")
+    p.add_argument("problem", choices=["rest-to-rest"], help="the problem family")
+    p.add_argument("--robot", default="planar_2dof", help="robot (default: seed 001's arm)")
+    p.add_argument("--objective", choices=list(OBJECTIVES), default="tracking")
+    p.add_argument("--integrator", choices=["euler", "rk4"], default=None,
+                   help="default: the seed's choice for the objective")
+    p.add_argument("--steps", type=_positive_int, default=None, help="shooting intervals N")
+    p.add_argument("--substeps", type=_positive_int, default=1, help="integrator steps per interval")
+    p.add_argument("--horizon", type=float, default=None, help="T in s (fixed-horizon objectives)")
+    p.add_argument("--solver", choices=SOLVERS, default="auto")
+    p.add_argument("--guess", choices=["interpolation", "constant", "gravity"], default="interpolation")
+    p.add_argument("--no-compile", action="store_true", help="do not compile the NLP to C")
+    p.add_argument("--json", metavar="FILE", help="write the result as JSON")
+    p.add_argument("--plot", metavar="FILE.png", help="write the q, q̇, u and q1-q2 plots")
+    p.add_argument("--html", metavar="FILE.html", help="write a standalone meshcat animation")
+    p.set_defaults(func=cmd_solve)
+
+
+def cmd_solve(args: argparse.Namespace) -> int:
+    from toolkit.robot import load_robot
+
+    from .plotting import plot_plan
+    from .problem import seed_problem
+    from .solvers import solve
+
+    overrides = {"substeps": args.substeps}
+    if args.integrator:
+        overrides["integrator"] = args.integrator
+    if args.steps:
+        overrides["steps"] = args.steps
+    if args.horizon is not None:
+        overrides["horizon"] = args.horizon
+    robot = load_robot(args.robot)
+    if robot.name == "planar_2dof":
+        problem = seed_problem(args.objective, robot=robot, **overrides)
+    else:
+        from .problem import joint_space_problem
+
+        problem = joint_space_problem(robot, args.objective, **overrides)
+    plan = solve(problem, args.solver, initial_guess=args.guess, compile=not args.no_compile)
+    print(plan.summary())
+    if args.json:
+        plan.save_json(args.json)
+        print(f"wrote {args.json}")
+    if args.plot:
+        plot_plan(plan, args.plot, xf=problem.xf, u_max=problem.u_max, v_max=problem.v_max)
+        print(f"wrote {args.plot}")
+    if args.html:
+        from toolkit.visualization import animate
+
+        animate(robot, plan.t, plan.x[:, : robot.nq], args.html)
+        print(f"wrote {args.html}")
+    if not plan.success:
+        print(f"pinmpc: error: solver failed: {plan.status}", file=sys.stderr)
+        return 1
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -30,3 +30,28 @@ def test_dynamics_prints_and_writes_json(tmp_path):
     q2 = -4.0
     np.testing.assert_allclose(data["M"], [[200 + 50 * np.cos(q2), 23.5 + 25 * np.cos(q2)], [23.5 + 25 * np.cos(q2), 122.5]], atol=1e-9)
     np.testing.assert_allclose(data["G"][1], 245.25 * np.cos(-9.0), atol=1e-9)
+
+
+def test_solve_rest_to_rest_writes_json_plot_html(tmp_path):
+    out = tmp_path / "plan.json"
+    r = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--integrator", "rk4", "--steps", "40",
+                "--substeps", "2", "--json", str(out), "--plot", str(tmp_path / "p.png"), "--html", str(tmp_path / "a.html"))
+    assert r.returncode == 0, r.stderr
+    data = json.loads(out.read_text())
+    for key in ("objective", "integrator", "steps", "solver", "success", "status", "iterations", "solve_time_s",
+                "cost", "T", "t", "x", "u", "replay_terminal_error"):
+        assert key in data
+    assert data["success"] and data["replay_terminal_error"] < 1e-3
+    assert np.allclose(data["x"][-1], [np.pi / 2, 0, 0, 0], atol=1e-6)
+    assert (tmp_path / "p.png").stat().st_size > 10_000 and (tmp_path / "a.html").stat().st_size > 10_000
+
+
+def test_solve_failure_exits_1():
+    r = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--horizon", "0.05", "--steps", "10", "--solver", "ipopt")
+    assert r.returncode == 1
+    assert "solver failed" in r.stderr
+
+
+def test_solve_bad_steps_exits_2():
+    r = run_cli("solve", "rest-to-rest", "--steps", "0")
+    assert r.returncode == 2 and "must be >= 1" in r.stderr

@@ -1,0 +1,102 @@
+"""Compile CasADi solvers' functions to C once, cache the shared object on disk.
+
+``compiled_nlpsol`` generates the C code of an NLP solver's functions (objective,
+constraints, their derivatives and the Hessian of the Lagrangian), compiles it with gcc
+and loads it back. The cache key is the SHA-256 of the generated source and the flags,
+so a changed model, problem or CasADi version compiles anew and a repeated one loads at
+once. Cache folder: ``$PINMPC_CACHE_DIR`` or ``~/.cache/pinmpc/codegen``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+
+from .exceptions import SolverError
+
+logger = logging.getLogger(__name__)
+
+CFLAGS = ("-O1", "-fPIC", "-shared")
+# Above this size gcc takes minutes (UR5's exact-Hessian RK4 NLP is ~21 MB of C):
+# such solvers stay on CasADi's virtual machine.
+MAX_SOURCE_BYTES = 4_000_000
+
+
+def cache_dir() -> Path:
+    """The folder compiled solvers are kept in."""
+    root = os.environ.get("PINMPC_CACHE_DIR")
+    path = Path(root) if root else Path.home() / ".cache" / "pinmpc" / "codegen"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def compiler_available() -> bool:
+    """Whether a C compiler is on PATH."""
+    return shutil.which(os.environ.get("CC", "gcc")) is not None
+
+
+def compile_shared_object(source: str, name: str) -> tuple[Path, bool]:
+    """Compile C ``source`` to a cached shared object; returns (path, was_cached)."""
+    cc = os.environ.get("CC", "gcc")
+    key = hashlib.sha256((source + " ".join(CFLAGS) + ca.__version__).encode()).hexdigest()[:20]
+    target = cache_dir() / f"{name}_{key}.so"
+    if target.is_file():
+        return target, True
+    with tempfile.TemporaryDirectory(prefix="pinmpc_cc_") as tmp:
+        c_file = Path(tmp) / f"{name}.c"
+        c_file.write_text(source)
+        out = Path(tmp) / f"{name}.so"
+        proc = subprocess.run([cc, *CFLAGS, str(c_file), "-o", str(out), "-lm"], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise SolverError(f"compiling {name} with {cc} failed: {proc.stderr.strip()[:500]}")
+        # Atomic move: concurrent processes never load a half-written file.
+        partial = target.with_suffix(f".{os.getpid()}.tmp")
+        shutil.copyfile(out, partial)
+        os.replace(partial, target)
+    return target, False
+
+
+def compiled_nlpsol(name: str, solver: str, nlp: dict[str, Any], options: dict[str, Any]) -> tuple[ca.Function, dict]:
+    """``casadi.nlpsol`` whose NLP functions run as compiled C (cached on disk).
+
+    Returns the solver and build info {generate_s, compile_s, cached, path}.
+    """
+    start = time.perf_counter()
+    symbolic = ca.nlpsol(name, solver, nlp, options)
+    with tempfile.TemporaryDirectory(prefix="pinmpc_gen_") as tmp:
+        c_name = f"{name}_nlp.c"
+        cwd = os.getcwd()
+        os.chdir(tmp)  # generate_dependencies writes into the working directory
+        try:
+            symbolic.generate_dependencies(c_name)
+        finally:
+            os.chdir(cwd)
+        source = (Path(tmp) / c_name).read_text()
+    generated = time.perf_counter()
+    if len(source) > MAX_SOURCE_BYTES:
+        logger.info("%s: generated C is %.1f MB, not compiled", name, len(source) / 1e6)
+        return symbolic, {"generate_s": generated - start, "compile_s": 0.0, "cached": False, "path": None,
+                          "compiled": False, "source_bytes": len(source)}
+    so_path, cached = compile_shared_object(source, f"{name}_nlp")
+    compiled = time.perf_counter()
+    fast = ca.nlpsol(name, solver, str(so_path), options)
+    info = {
+        "generate_s": generated - start,
+        "compile_s": compiled - generated,
+        "cached": cached,
+        "path": str(so_path),
+        "compiled": True,
+        "source_bytes": len(source),
+    }
+    logger.info("%s: generated in %.2f s, %s in %.2f s", name, info["generate_s"],
+                "loaded from cache" if cached else "compiled", info["compile_s"])
+    return fast, info

@@ -1,0 +1,13 @@
+"""Errors of the mpc package (all derive from toolkit's PinmpcError)."""
+
+from __future__ import annotations
+
+from toolkit.exceptions import ParameterError, PinmpcError
+
+
+class ProblemError(ParameterError):
+    """An optimal-control problem is ill-posed: bad bounds, horizon, steps, states."""
+
+
+class SolverError(PinmpcError):
+    """A solver could not be created or failed in a way that leaves no usable result."""

@@ -1,0 +1,64 @@
+"""Time plots of plans and closed loops, like seed 001's figure grids (PNG)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _figure(nrows: int, ncols: int, size=(11, 7)):
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt, *plt.subplots(nrows, ncols, figsize=size, constrained_layout=True)
+
+
+def plot_trajectory(t: np.ndarray, x: np.ndarray, u: np.ndarray, path: str | Path, *, title: str = "",
+                    xf: np.ndarray | None = None, t_u: np.ndarray | None = None, replay_x: np.ndarray | None = None,
+                    u_max: np.ndarray | None = None, v_max: np.ndarray | None = None) -> Path:
+    """2x2 grid: q(t), q̇(t), u(t) (steps), and the q1-q2 plane. Returns the PNG path."""
+    n = u.shape[1]
+    plt, fig, ax = _figure(2, 2)
+    t_u = t[:-1] if t_u is None else t_u
+    for i in range(n):
+        ax[0, 0].plot(t, x[:, i], label=f"q{i + 1}")
+        ax[0, 1].plot(t, x[:, n + i], label=f"q̇{i + 1}")
+        ax[1, 0].step(t_u, u[:, i], where="post", label=f"u{i + 1}")
+        if replay_x is not None:
+            ax[0, 0].plot(t, replay_x[:, i], "--", color="grey", lw=1, label="replay" if i == 0 else None)
+    if xf is not None:
+        for i in range(n):
+            ax[0, 0].axhline(xf[i], color="k", ls=":", lw=0.8)
+    if u_max is not None:
+        for b in (u_max.max(), -u_max.max()):
+            ax[1, 0].axhline(b, color="r", ls=":", lw=0.8)
+    if v_max is not None:
+        for b in (v_max.max(), -v_max.max()):
+            ax[0, 1].axhline(b, color="r", ls=":", lw=0.8)
+    ax[1, 1].plot(x[:, 0], x[:, 1] if n > 1 else x[:, n], "-")
+    ax[1, 1].plot(x[0, 0], x[0, 1] if n > 1 else x[0, n], "go", label="start")
+    if xf is not None:
+        ax[1, 1].plot(xf[0], xf[1] if n > 1 else xf[n], "r*", ms=12, label="target")
+    labels = [("t [s]", "q [rad]"), ("t [s]", "q̇ [rad/s]"), ("t [s]", "u [N m]"), ("q1 [rad]", "q2 [rad]")]
+    for a, (xl, yl) in zip(ax.flat, labels):
+        a.set_xlabel(xl)
+        a.set_ylabel(yl)
+        a.grid(True, alpha=0.3)
+        a.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_plan(plan, path: str | Path, *, xf: np.ndarray | None = None, **bounds) -> Path:
+    """The grid for a :class:`~mpc.plan.Plan`, with the replay on the plant dashed."""
+    title = (f"{plan.objective}, {plan.integrator} N={plan.steps}, {plan.solver}: T = {plan.T:.3f} s, "
+             f"cost {plan.cost:.4g}, replay error {plan.replay_terminal_error:.1e}")
+    return plot_trajectory(plan.t, plan.x, plan.u, path, title=title, xf=xf, replay_x=plan.replay_x, **bounds)

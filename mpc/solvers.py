@@ -1,0 +1,253 @@
+"""NLP solvers for a transcribed problem: IPOPT (default), FATROP and SQP on proxsuite.
+
+:class:`OCPSolver` builds the solver once (compiling its functions to C, cached on
+disk) and solves many times, e.g. from a new start state in MPC, with warm starts.
+
+Default ('auto'): FATROP when the problem is stage-wise (fixed horizon), IPOPT when the
+horizon is free. Both are interior-point methods with the exact Hessian and take the
+same iterations on the seed problems; FATROP factorises the KKT system with a Riccati
+recursion over the stages instead of IPOPT's general sparse MUMPS, which made it about
+1.5-2x faster here (benchmarks/rest_to_rest.py). A free horizon couples every stage
+through T, which FATROP cannot express, so IPOPT takes those. SQP on proxqp is offered
+but was the least robust from cold starts on these nonconvex problems.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from toolkit.plant import replay
+
+from .codegen import compiled_nlpsol, compiler_available
+from .exceptions import ProblemError, SolverError
+from .plan import Plan
+from .problem import RestToRestProblem
+from .transcription import GUESSES, MultipleShooting
+
+logger = logging.getLogger(__name__)
+
+SOLVERS = ("auto", "ipopt", "fatrop", "sqp")
+
+
+def solver_options(solver: str, *, tol: float, max_iter: int, warm_start: bool, n_g: int) -> tuple[str, dict]:
+    """CasADi plugin name and options for one of :data:`SOLVERS`."""
+    if solver == "ipopt":
+        opts = {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.tol": tol,
+            "ipopt.max_iter": max_iter,
+        }
+        if warm_start:
+            opts.update({
+                "ipopt.warm_start_init_point": "yes",
+                "ipopt.warm_start_bound_push": 1e-6,
+                "ipopt.warm_start_mult_bound_push": 1e-6,
+                "ipopt.mu_init": 1e-3,
+            })
+        return "ipopt", opts
+    if solver == "fatrop":
+        return "fatrop", {
+            "print_time": False,
+            "structure_detection": "auto",
+            "equality": [True] * n_g,
+            "fatrop.print_level": 0, "debug": False,
+            "fatrop.tol": tol,
+            "fatrop.max_iter": max_iter,
+        }
+    if solver == "sqp":
+        return "sqpmethod", {
+            "print_time": False,
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "qpsol": "proxqp",
+            "qpsol_options": {"error_on_fail": False, "proxqp": {"eps_abs": 1e-9, "max_iter": 10000}},
+            "hessian_approximation": "exact",
+            "convexify_strategy": "regularize",
+            "convexify_margin": 1e-6,
+            "tol_pr": tol,
+            "tol_du": tol,
+            "max_iter": max_iter,
+            "error_on_fail": False,
+        }
+    raise ProblemError(f"unknown solver '{solver}': choose one of {', '.join(SOLVERS)}")
+
+
+class OCPSolver:
+    """A :class:`RestToRestProblem` transcribed by multiple shooting with a ready NLP solver.
+
+    Args:
+        problem: what to solve.
+        solver: 'auto' (fatrop for a fixed horizon, else ipopt), 'ipopt', 'fatrop' or
+            'sqp' (sqpmethod with proxqp QPs).
+        compile: run the NLP functions as compiled C (cached on disk); falls back to the
+            CasADi virtual machine when no C compiler is found.
+        warm_start: configure the solver for warm starts (MPC).
+        tol, max_iter: convergence tolerance and iteration limit.
+        replay_substeps: RK4 steps per interval when replaying controls on the plant.
+    """
+
+    def __init__(
+        self,
+        problem: RestToRestProblem,
+        solver: str = "auto",
+        *,
+        compile: bool = True,
+        warm_start: bool = False,
+        tol: float = 1e-8,
+        max_iter: int = 1000,
+        replay_substeps: int = 50,
+    ):
+        if solver not in SOLVERS:
+            raise ProblemError(f"unknown solver '{solver}': choose one of {', '.join(SOLVERS)}")
+        self.auto = solver == "auto"
+        if solver == "auto":
+            solver = "ipopt" if problem.free_time else "fatrop"
+        self._options = dict(compile=compile, warm_start=warm_start, tol=tol, max_iter=max_iter,
+                             replay_substeps=replay_substeps)
+        self._fallback: OCPSolver | None = None
+        if solver == "fatrop" and problem.free_time:
+            raise ProblemError("fatrop needs a stage-wise problem: a free horizon couples all stages; use ipopt or sqp")
+        start = time.perf_counter()
+        self.problem = problem
+        self.solver_name = solver
+        self.replay_substeps = replay_substeps
+        self.transcription = ms = MultipleShooting(problem)
+        plugin, opts = solver_options(solver, tol=tol, max_iter=max_iter, warm_start=warm_start, n_g=ms.lbg.size)
+        self.codegen: dict[str, Any] = {}
+        try:
+            if compile and compiler_available():
+                self._solver, self.codegen = compiled_nlpsol(f"ocp_{solver}", plugin, ms.nlp, opts)
+            else:
+                if compile:
+                    logger.warning("no C compiler found: the NLP runs on CasADi's virtual machine")
+                self._solver = ca.nlpsol(f"ocp_{solver}", plugin, ms.nlp, opts)
+        except RuntimeError as exc:
+            raise SolverError(f"cannot create the {solver} solver: {exc}") from None
+        self.build_time_s = time.perf_counter() - start
+        self.default_cost_scale: float | None = None
+
+    def cost_scale(self, w0: np.ndarray, p_unscaled: np.ndarray) -> float:
+        """1 / J(initial guess): the objective IPOPT sees starts near 1."""
+        J = float(self.transcription.cost_fn(w0, p_unscaled))
+        return 1.0 / J if np.isfinite(J) and J > 1e-9 else 1.0
+
+    def solve(
+        self,
+        x_init: np.ndarray | None = None,
+        x_target: np.ndarray | None = None,
+        *,
+        initial_guess: str = "interpolation",
+        warm_start: Plan | np.ndarray | None = None,
+        cost_scale: float | None = None,
+        replay_controls: bool = True,
+    ) -> Plan:
+        """Solve from ``x_init`` (default: the problem's x0) to ``x_target`` (default xf).
+
+        ``warm_start`` is a previous Plan (primal and dual) or a decision vector.
+        """
+        pb, ms = self.problem, self.transcription
+        t_start = time.perf_counter()
+        x_init = pb.x0 if x_init is None else np.asarray(x_init, dtype=np.float64)
+        x_target = pb.xf if x_target is None else np.asarray(x_target, dtype=np.float64)
+        if not (np.all(np.isfinite(x_init)) and x_init.shape == (pb.nx,)):
+            raise ProblemError(f"x_init must be a finite vector of length {pb.nx}, got {x_init}")
+        if initial_guess not in GUESSES:
+            raise ProblemError(f"unknown initial guess '{initial_guess}': choose one of {', '.join(GUESSES)}")
+        args: dict[str, Any] = {"lbx": ms.lbw, "ubx": ms.ubw, "lbg": ms.lbg, "ubg": ms.ubg}
+        if isinstance(warm_start, Plan):
+            args["x0"] = warm_start.w
+            if warm_start.lam_w is not None:
+                args["lam_x0"] = warm_start.lam_w
+                args["lam_g0"] = warm_start.lam_g
+        elif warm_start is not None:
+            args["x0"] = np.asarray(warm_start, dtype=np.float64)
+        else:
+            args["x0"] = ms.initial_guess(initial_guess, x_init)
+        p1 = ms.parameters(x_init, x_target, 1.0)
+        scale = cost_scale if cost_scale is not None else self.cost_scale(args["x0"], p1)
+        args["p"] = ms.parameters(x_init, x_target, scale)
+
+        t0 = time.perf_counter()
+        try:
+            sol = self._solver(**args)
+        except RuntimeError as exc:
+            raise SolverError(f"{self.solver_name} raised: {exc}") from None
+        solve_time = time.perf_counter() - t0
+        stats = self._solver.stats()
+
+        w = np.array(sol["x"]).reshape(-1)
+        X, Ut, T = ms.layout.unpack(w)
+        U = Ut * pb.u_max
+        T = float(T) if T is not None else float(pb.horizon)
+        t = np.linspace(0.0, T, pb.steps + 1)
+        cost = float(ms.cost_fn(w, p1))
+        g = np.array(ms.defects_fn(w, p1)).reshape(-1)
+        viol = max(
+            float(np.max(np.abs(g))) if g.size else 0.0,
+            float(np.max(np.maximum(ms.lbw - w, 0.0))),
+            float(np.max(np.maximum(w - ms.ubw, 0.0))),
+        )
+        if replay_controls:
+            xr = replay(pb.robot, x_init, U, T / pb.steps, substeps=self.replay_substeps)
+        else:
+            xr = X.copy()
+        success = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w)))
+        status = stats.get("return_status", stats.get("unified_return_status", "unknown"))
+        if isinstance(status, (int, np.integer)):  # fatrop reports an integer code
+            status = "Solve_Succeeded" if success else f"fatrop_return_code_{status}"
+        status = str(status)
+        plan = Plan(
+            objective=pb.objective.name,
+            integrator=pb.integrator,
+            steps=pb.steps,
+            substeps=pb.substeps,
+            solver=self.solver_name,
+            success=bool(success),
+            status=status,
+            iterations=int(stats.get("iter_count", -1)),
+            solve_time_s=solve_time,
+            build_time_s=self.build_time_s,
+            wall_time_s=self.build_time_s + (time.perf_counter() - t_start),
+            cost=cost,
+            T=T,
+            t=t,
+            x=X,
+            u=U,
+            constraint_violation=viol,
+            replay_x=xr,
+            replay_terminal_error=float(np.linalg.norm(xr[-1] - x_target)),
+            terminal_error=float(np.linalg.norm(X[-1] - x_target)),
+            initial_guess="warm start" if warm_start is not None else initial_guess,
+            robot=pb.robot.name,
+            extra={"codegen": self.codegen, "cost_scale": scale},
+            w=w,
+            lam_w=np.array(sol["lam_x"]).reshape(-1),
+            lam_g=np.array(sol["lam_g"]).reshape(-1),
+        )
+        if not plan.success:
+            logger.warning("%s did not converge: %s", self.solver_name, status)
+            if self.auto and self.solver_name == "fatrop":
+                # 'auto' falls back to IPOPT (general sparse KKT) from the same start.
+                if self._fallback is None:
+                    self._fallback = OCPSolver(pb, "ipopt", **self._options)
+                retry = self._fallback.solve(x_init, x_target, initial_guess=initial_guess, warm_start=warm_start,
+                                             cost_scale=cost_scale, replay_controls=replay_controls)
+                retry.extra["fallback_from"] = {"solver": "fatrop", "status": status, "iterations": plan.iterations,
+                                                "solve_time_s": plan.solve_time_s}
+                retry.solve_time_s += plan.solve_time_s
+                return retry
+        return plan
+
+
+def solve(problem: RestToRestProblem, solver: str = "auto", *, initial_guess: str = "interpolation",
+          compile: bool = True, **options: Any) -> Plan:
+    """Transcribe, build and solve ``problem`` once (see :class:`OCPSolver`)."""
+    return OCPSolver(problem, solver, compile=compile, **options).solve(initial_guess=initial_guess)

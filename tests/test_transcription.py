@@ -1,0 +1,147 @@
+"""Multiple-shooting transcription, integrators and solvers on small hand-checkable cases."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from mpc.exceptions import ProblemError
+from toolkit.exceptions import PinmpcError
+from mpc.objectives import LQR, MinTime, Tracking
+from mpc.problem import RestToRestProblem, seed_problem
+from mpc.solvers import OCPSolver, solve
+from mpc.transcription import MultipleShooting, discrete_dynamics
+from toolkit.integrators import euler_step, rk4_step
+
+
+def test_euler_and_rk4_on_exponential():
+    f = lambda x, u: -2.0 * x + u  # noqa: E731
+    x, dt = np.array([1.0]), 0.1
+    assert euler_step(f, x, 0.0, dt)[0] == pytest.approx(0.8)
+    # RK4 on a linear ODE is the 4th-order Taylor polynomial of exp(-2 dt).
+    z = -2.0 * dt
+    assert rk4_step(f, x, 0.0, dt)[0] == pytest.approx(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24, rel=1e-14)
+    # Convergence order: halving dt divides the RK4 error by ~16.
+    def err(h, n):
+        y = np.array([1.0])
+        for _ in range(n):
+            y = rk4_step(f, y, 0.0, h)
+        return abs(y[0] - np.exp(-2.0))
+    assert 15 < err(0.1, 10) / err(0.05, 20) < 18
+
+
+def test_discrete_dynamics_substeps_match_manual_steps(planar):
+    ms = MultipleShooting(seed_problem("tracking", steps=10, substeps=3))
+    x = np.array([0.2, -0.4, 0.5, 0.1])
+    u = np.array([100.0, -50.0])
+    f = lambda xx, uu: np.array(ms.f(xx, uu)).ravel()  # noqa: E731
+    manual = x
+    for _ in range(3):
+        manual = rk4_step(f, manual, u, 0.1 / 3)
+    np.testing.assert_allclose(np.array(ms.F(x, u, 0.1)).ravel(), manual, atol=1e-12)
+
+
+def test_layout_and_constraints_on_hand_computed_case(planar):
+    pb = seed_problem("tracking", steps=2, integrator="euler", horizon=1.0)
+    ms = MultipleShooting(pb)
+    assert ms.layout.n_w == 4 * 3 + 2 * 2
+    X = np.arange(12, dtype=float).reshape(3, 4) / 10
+    U = np.array([[0.1, -0.2], [0.3, 0.0]])
+    w = ms.layout.pack(X, U, None)
+    X2, U2, _ = ms.layout.unpack(w)
+    np.testing.assert_array_equal(X, X2)
+    np.testing.assert_array_equal(U, U2)
+    p = ms.parameters(pb.x0, pb.xf, 1.0)
+    g = np.array(ms.defects_fn(w, p)).ravel()
+    f = lambda x, u: np.array(ms.f(x, u)).ravel()  # noqa: E731
+    np.testing.assert_allclose(g[:4], X[0] - pb.x0)
+    np.testing.assert_allclose(g[4:8], X[1] - (X[0] + 0.5 * f(X[0], 1000 * U[0])), atol=1e-12)
+    np.testing.assert_allclose(g[8:12], X[2] - (X[1] + 0.5 * f(X[1], 1000 * U[1])), atol=1e-12)
+    np.testing.assert_allclose(g[12:], X[2] - pb.xf)
+    # Tracking cost: sum_k dt * ||q_k - q_f||^2 over k < N.
+    J = float(ms.cost_fn(w, p))
+    assert J == pytest.approx(0.5 * sum(np.sum((X[k, :2] - pb.xf[:2]) ** 2) for k in range(2)))
+    # Bounds: |v| <= 3π/2 on the nodes, |ũ| <= 1.
+    assert ms.ubw[2] == pytest.approx(1.5 * np.pi) and ms.ubw[4] == 1.0
+
+
+@pytest.fixture(scope="module")
+def tracking_plans():
+    pb = seed_problem("tracking", steps=40, integrator="rk4", substeps=2)
+    return {s: OCPSolver(pb, s).solve() for s in ("ipopt", "fatrop")}
+
+
+def test_two_solvers_agree(tracking_plans):
+    a, b = tracking_plans["ipopt"], tracking_plans["fatrop"]
+    assert a.success and b.success
+    assert a.cost == pytest.approx(b.cost, rel=1e-6)
+    np.testing.assert_allclose(a.x, b.x, atol=1e-4)
+    np.testing.assert_allclose(a.u, b.u, atol=1e-1)
+
+
+def test_rk4_plan_replays_to_target(tracking_plans):
+    plan = tracking_plans["fatrop"]
+    assert plan.terminal_error < 1e-6
+    assert plan.replay_terminal_error < 1e-3
+    assert np.all(np.abs(plan.u) <= 1000 + 1e-6)
+    assert np.all(np.abs(plan.x[:, 2:]) <= 1.5 * np.pi + 1e-6)
+
+
+def test_euler_plan_misses_target_on_replay():
+    plan = solve(seed_problem("tracking", steps=50, integrator="euler"))
+    assert plan.success and plan.terminal_error < 1e-6
+    assert plan.replay_terminal_error > 1e-2  # Euler's discretisation error, reported honestly
+
+
+def test_min_time_uses_velocity_bound():
+    plan = solve(seed_problem("min-time", steps=40, integrator="rk4"))
+    assert plan.success
+    assert 1.5 < plan.T < 3.0
+    assert np.max(np.abs(plan.x[:, 2:])) == pytest.approx(1.5 * np.pi, abs=1e-4)
+    free = solve(seed_problem("min-time", steps=40, integrator="rk4", v_max=None))
+    assert free.success and free.T < plan.T - 0.1
+
+
+def test_warm_start_from_solution_takes_fewer_iterations():
+    s = OCPSolver(seed_problem("tracking", steps=30), "ipopt", warm_start=True)
+    cold = s.solve()
+    warm = s.solve(warm_start=cold)
+    assert warm.success and warm.iterations < cold.iterations
+
+
+def test_solver_failure_is_reported(planar):
+    # Unreachable in 0.05 s with |u| <= 1000 N m: infeasible, must not pass as a result.
+    pb = seed_problem("tracking", steps=10, horizon=0.05)
+    plan = OCPSolver(pb, "ipopt", max_iter=200).solve()
+    assert not plan.success
+    assert "Infeasible" in plan.status or "Maximum" in plan.status or "Restoration" in plan.status
+
+
+@pytest.mark.parametrize(
+    "kwargs, needle",
+    [
+        (dict(steps=0), "steps must be an integer >= 1"),
+        (dict(integrator="midpoint"), "unknown integrator 'midpoint'"),
+        (dict(x0=[np.nan, 0, 0, 0]), "x0 contains NaN"),
+        (dict(x0=[0, 0, 0]), r"x0 must have shape \(4,\)"),
+        (dict(v_max=1.0, x0=[0, 0, 2.0, 0]), "x0 violates the velocity bound"),
+        (dict(u_max=-1.0), "u_max must be positive"),
+        (dict(q_min=[1, 1], q_max=[0, 0]), "below q_min|q_min must be below"),
+        (dict(horizon=-1.0), "horizon must be a positive"),
+    ],
+)
+def test_bad_problems_raise(planar, kwargs, needle):
+    base = dict(robot=planar, x0=[-5, -4, 0, 0], xf=[np.pi / 2, 0, 0, 0], objective=Tracking(), u_max=1000.0)
+    base.update(kwargs)
+    with pytest.raises(PinmpcError, match=needle):
+        RestToRestProblem(**base)
+
+
+def test_unknown_objective_and_free_time_rules(planar):
+    with pytest.raises(ProblemError, match="unknown objective 'fastest'"):
+        seed_problem("fastest")
+    with pytest.raises(ProblemError, match="optimises the horizon"):
+        seed_problem("min-time", horizon=2.0)
+    with pytest.raises(ProblemError, match="fatrop needs a stage-wise problem"):
+        OCPSolver(seed_problem("min-time", steps=10), "fatrop")
+    with pytest.raises(ProblemError, match="LQR needs Q of shape"):
+        MultipleShooting(seed_problem(LQR(Q=np.eye(3)), steps=5, horizon=1.0))

@@ -1,0 +1,189 @@
+"""Command-line commands ``pinmpc track`` and ``pinmpc cost-study``.
+
+``register(sub)`` adds both to the ``pinmpc`` sub-command parser (``mpc.cli`` does it).
+Bad input raises :mod:`toolkit.exceptions` errors, which the top-level command turns into
+one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+import numpy as np
+
+from .cli import _floats, write_json
+from .controllers import CONTROLLERS, make_controller
+from .dynamics import JointFriction
+from .exceptions import ParameterError
+from .robot import load_robot
+from .validation import as_vector
+
+logger = logging.getLogger(__name__)
+
+
+def _torque_limit(text: str | None) -> float | str | None:
+    if text is None or text == "model":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number (N m) or 'model', got '{text}'") from None
+
+
+def _friction(values: list[float] | None) -> JointFriction | None:
+    if values is None:
+        return None
+    if not 1 <= len(values) <= 2:
+        raise ParameterError(f"--friction takes VISCOUS[,COULOMB] (N m s/rad, N m), got {len(values)} numbers")
+    return JointFriction(viscous=values[0], coulomb=values[1] if len(values) == 2 else 0.0)
+
+
+def _reference(args: argparse.Namespace, robot):
+    from .trajectories import PeriodicTrajectory, QuinticTrajectory
+
+    q0 = robot.neutral() if args.q0 is None else as_vector(args.q0, robot.nq, "--q0")
+    if args.reference == "quintic":
+        qf = q0 + 0.5 if args.qf is None else as_vector(args.qf, robot.nq, "--qf")
+        move = args.move_time if args.move_time is not None else 0.7 * args.duration
+        return QuinticTrajectory(q0, qf, move)
+    return PeriodicTrajectory(q0, args.amplitude, args.frequency, ramp=args.ramp)
+
+
+def cmd_track(args: argparse.Namespace) -> int:
+    from .simulation import Scenario, mismatched_robot, plot_results, run_scenario
+
+    plant = load_robot(args.robot)
+    if args.mismatch is None or args.mismatch == 0:
+        model = plant
+    else:
+        rng = np.random.default_rng(args.seed) if args.mismatch_random else None
+        model = mismatched_robot(plant, args.mismatch, rng=rng)
+    scenario = Scenario(
+        plant=plant,
+        duration=args.duration,
+        dt=args.dt,
+        zero_order_hold=not args.continuous,
+        substeps=args.substeps,
+        integrator=args.integrator,
+        initial_error=args.initial_error,
+        friction=_friction(args.friction),
+        noise_std_q=args.noise_q,
+        noise_std_v=args.noise_v,
+        seed=args.seed,
+    )
+    reference = _reference(args, plant)
+    names = list(CONTROLLERS) if args.controller == "all" else [args.controller]
+    controllers = [make_controller(n, model, reference, args.omega, torque_limit=args.torque_limit) for n in names]
+    results = run_scenario(scenario, controllers)
+    print(f"tracking on {plant.name} (model: {model.name}), {reference!r}")
+    print(f"omega = {args.omega} rad/s, dt = {args.dt} s, duration = {args.duration} s")
+    print(f"{'controller':<14}{'rms e (rad)':>13}{'max e (rad)':>13}{'final e (rad)':>15}{'peak |tau| (N m)':>18}{'saturated':>11}")
+    for name, r in results.items():
+        print(f"{name:<14}{r.rms_error:>13.3e}{r.max_error:>13.3e}{r.final_error:>15.3e}"
+              f"{float(np.max(r.peak_torque)):>18.4g}{100 * r.saturation_fraction:>10.1f}%")
+    if args.json:
+        write_json(args.json, {
+            "robot": plant.name,
+            "model": model.name,
+            "reference": repr(reference),
+            "omega": args.omega,
+            "results": {k: r.to_dict() for k, r in results.items()},
+        })
+        print(f"wrote {args.json}")
+    if args.plot:
+        plot_results(results, args.plot, title=f"{plant.name}: tracking error and torque")
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def cmd_cost_study(args: argparse.Namespace) -> int:
+    from .cost_study import SEED_FORMULAS, plot_cost_study, run_cost_study
+
+    result = run_cost_study(max_n=args.max_n, seed=args.seed, timing=not args.no_timing)
+    names = result.formulations
+    for kind in ("multiplications", "additions"):
+        print(f"{kind} per trajectory point (after cse) | seed's formulas")
+        header = f"{'n':>3}" + "".join(f"{nm:>16}" for nm in names) + "".join(f"{'seed ' + f:>19}" for f in SEED_FORMULAS)
+        print(header)
+        for n in sorted({r.n for r in result.rows}):
+            line = f"{n:>3}" + "".join(f"{getattr(result.row(nm, n).counts, kind):>16d}" for nm in names)
+            idx = 0 if kind == "multiplications" else 1
+            line += "".join(f"{SEED_FORMULAS[f][idx](n):>19.0f}" for f in SEED_FORMULAS)
+            print(line)
+    if result.exponents:
+        print(f"fitted exponents (log-log least squares, n = {result.fit_ns[0]}..{result.fit_ns[-1]}):")
+        for nm, e in result.exponents.items():
+            print(f"  {nm:<16} mul n^{e['multiplications']:.2f}  add n^{e['additions']:.2f}")
+        for fam, e in result.seed_exponents.items():
+            print(f"  {'seed ' + fam:<16} mul n^{e['multiplications']:.2f}  add n^{e['additions']:.2f}")
+    if result.marginal:
+        print(f"cost of joint n = {result.max_n} (count(n) - count(n - 1)):")
+        for nm, d in result.marginal.items():
+            print(f"  {nm:<16} mul {d['multiplications']:>7d}  add {d['additions']:>7d}")
+    if "newton_euler" in names:
+        ne = [r for r in result.rows if r.formulation == "newton_euler"]
+        print("Newton-Euler / seed (132 n, 111 n - 4): mul "
+              f"{min(r.ratio_multiplications for r in ne):.3f}..{max(r.ratio_multiplications for r in ne):.3f}, add "
+              f"{min(r.ratio_additions for r in ne):.3f}..{max(r.ratio_additions for r in ne):.3f}")
+    if not args.no_timing:
+        print("time per trajectory point (us): CasADi SX VM via map | numeric Pinocchio")
+        print(f"{'n':>3}" + "".join(f"{nm:>16}" for nm in names) + f"{'pin dalembert':>16}{'pin rnea':>12}")
+        for n in sorted({r.n for r in result.rows}):
+            line = f"{n:>3}" + "".join(f"{1e6 * result.row(nm, n).casadi_time_s:>16.2f}" for nm in names)
+            for nm, w in (("dalembert", 16), ("newton_euler", 12)):
+                t = result.row(nm, n).numeric_time_s if nm in names else None
+                line += f"{'-':>{w}}" if t is None else f"{1e6 * t:>{w}.2f}"
+            print(line)
+    if args.json:
+        write_json(args.json, result.to_dict())
+        print(f"wrote {args.json}")
+    if args.plot:
+        plot_cost_study(result, args.plot)
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``track`` and ``cost-study`` to the ``pinmpc`` sub-command parser."""
+    p = sub.add_parser("track", help="closed-loop tracking with the computed-torque family")
+    p.add_argument("robot", help="robot name (see `pinmpc robots`) or path to a URDF (nq == nv)")
+    p.add_argument("--controller", choices=[*CONTROLLERS, "all"], default="ctc",
+                   help="control law (default ctc; 'all' compares the four)")
+    p.add_argument("--reference", choices=["quintic", "periodic"], default="quintic",
+                   help="quintic rest-to-rest q0 -> qf, or a sinusoid about q0 (default quintic)")
+    p.add_argument("--q0", type=_floats, help="start / centre configuration (rad; default neutral)")
+    p.add_argument("--qf", type=_floats, help="quintic goal (rad; default q0 + 0.5)")
+    p.add_argument("--move-time", type=float, help="quintic duration (s; default 0.7 x duration)")
+    p.add_argument("--amplitude", type=float, default=0.3, help="periodic amplitude (rad, default 0.3)")
+    p.add_argument("--frequency", type=float, default=0.5, help="periodic frequency (Hz, default 0.5)")
+    p.add_argument("--ramp", type=float, default=0.5, help="periodic fade-in time (s, default 0.5)")
+    p.add_argument("--omega", type=float, default=10.0,
+                   help="natural frequency of the critically damped error (rad/s, default 10)")
+    p.add_argument("--mismatch", type=float, metavar="F",
+                   help="controller model's masses and inertias x (1 + F), e.g. 0.2")
+    p.add_argument("--mismatch-random", action="store_true",
+                   help="per-link random factors in [1 - |F|, 1 + |F|] (seeded by --seed)")
+    p.add_argument("--friction", type=_floats, metavar="FV[,FS]",
+                   help="plant joint friction: viscous N m s/rad [, Coulomb N m]")
+    p.add_argument("--noise-q", type=float, default=0.0, help="position noise standard deviation (rad)")
+    p.add_argument("--noise-v", type=float, default=0.0, help="velocity noise standard deviation (rad/s)")
+    p.add_argument("--torque-limit", type=_torque_limit, help="|tau| bound (N m) or 'model' (effort limits)")
+    p.add_argument("--initial-error", type=float, default=0.0, help="q(0) - q_d(0) on every joint (rad)")
+    p.add_argument("--duration", type=float, default=3.0, help="simulated time (s, default 3)")
+    p.add_argument("--dt", type=float, default=1e-3, help="control period (s, default 0.001)")
+    p.add_argument("--substeps", type=int, default=4, help="RK4 plant steps per control period (default 4)")
+    p.add_argument("--integrator", choices=["rk4", "adaptive"], default="rk4", help="plant integrator")
+    p.add_argument("--continuous", action="store_true", help="evaluate the controller inside the ODE")
+    p.add_argument("--seed", type=int, default=0, help="seed of the noise / random mismatch")
+    p.add_argument("--json", metavar="FILE", help="write the runs to FILE")
+    p.add_argument("--plot", metavar="FILE.png", help="plot error and torque to a PNG")
+    p.set_defaults(func=cmd_track)
+
+    p = sub.add_parser("cost-study", help="operation counts of Lagrange, d'Alembert and Newton-Euler vs n")
+    p.add_argument("--max-n", type=int, default=12, help="largest number of joints (default 12, at most 16)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random chains (default 0)")
+    p.add_argument("--no-timing", action="store_true", help="skip the time-per-point measurements")
+    p.add_argument("--json", metavar="FILE", help="write the study to FILE")
+    p.add_argument("--plot", metavar="FILE.png", help="plot the counts and the seed's formulas to a PNG")
+    p.set_defaults(func=cmd_cost_study)
