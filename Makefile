@@ -38,9 +38,10 @@ chromium:
 test: $(STAMP) chromium
 	cd tests && ../$(VENV)/bin/pytest -q
 
+# Seed 001's rest-to-rest problem: summary, PNG plots, HTML animation in out/.
 demo: $(STAMP)
-	$(VENV)/bin/pinmpc dynamics planar_2dof --q "-5 -4" --v "0 0"
-	$(VENV)/bin/pinmpc simulate planar_2dof --q "-5 -4" --duration 2 --html out/free_fall.html
+	$(VENV)/bin/pinmpc solve rest-to-rest --objective tracking --integrator rk4 --steps 100 \
+	  --json out/rest_to_rest.json --plot out/rest_to_rest.png --html out/rest_to_rest.html
 
 clean:
 	rm -rf build out

@@ -29,7 +29,75 @@ def build_parser() -> argparse.ArgumentParser:
     toolkit_cli.register(sub)
     cli_control.register(sub)
     _register_solve(sub)
+    _register_mpc(sub)
     return parser
+
+
+def _register_mpc(sub) -> None:
+    p = sub.add_parser("mpc", help="run a closed-loop NMPC experiment")
+    p.add_argument("problem", choices=["rest-to-rest"], help="the problem family")
+    p.add_argument("--seed-settings", action="store_true",
+                   help="seed 001's MPC exactly: Q = I, R = I (N m), beta = 1e4 terminal weight")
+    p.add_argument("--mismatch", action="store_true", help="controller model with b1 = 180, b2 = 45 (plant 200/50)")
+    p.add_argument("--noise-var", type=float, default=None, metavar="V",
+                   help="variance of Gaussian noise on the measured q (rad²), e.g. 0.12566 = pi/25")
+    p.add_argument("--seed", type=int, default=0, help="noise seed")
+    p.add_argument("--duration", type=float, default=10.0, help="closed-loop time (s)")
+    p.add_argument("--horizon", type=float, default=1.0, help="prediction horizon (s)")
+    p.add_argument("--sampling", type=float, default=0.1, help="sampling period (s)")
+    p.add_argument("--solver", choices=SOLVERS, default="auto")
+    p.add_argument("--json", metavar="FILE", help="write the closed loop as JSON")
+    p.add_argument("--plot", metavar="FILE.png", help="write the q, q̇, u and q1-q2 plots")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_mpc)
+
+
+def cmd_mpc(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from toolkit.exceptions import ParameterError
+    from toolkit.plant import Plant
+    from toolkit.robot import load_robot
+
+    from .closed_loop import run_closed_loop
+    from .controller import NMPC, seed_mpc_problem
+    from .plotting import plot_trajectory
+    from .seed import mismatched_arm
+
+    if args.noise_var is not None and not (np.isfinite(args.noise_var) and args.noise_var >= 0):
+        raise ParameterError(f"--noise-var must be a variance >= 0, got {args.noise_var}")
+    for name in ("duration", "horizon", "sampling"):
+        if not getattr(args, name) > 0:
+            raise ParameterError(f"--{name} must be positive, got {getattr(args, name)}")
+    plant_robot = load_robot("planar_2dof")
+    model = mismatched_arm() if args.mismatch else plant_robot
+    problem = seed_mpc_problem(model, seed_settings=args.seed_settings, horizon=args.horizon, sampling=args.sampling)
+    controller = NMPC(problem, args.solver)
+    std = None
+    if args.noise_var:
+        sigma = float(np.sqrt(args.noise_var))
+        std = [sigma] * plant_robot.nv + [0.0] * plant_robot.nv
+    plant = Plant(plant_robot, controller.dt, substeps=20, noise_std=std, seed=args.seed)
+    settings = {"seed_settings": args.seed_settings, "mismatch": args.mismatch, "noise_var": args.noise_var,
+                "seed": args.seed, "horizon": args.horizon, "sampling": args.sampling, "solver": controller.ocp.solver_name}
+    result = run_closed_loop(controller, plant, problem.x0, args.duration, progress=not args.no_progress,
+                             settings=settings)
+    print(("seed settings" if args.seed_settings else "Riccati terminal cost (default)")
+          + (", model mismatch b1=180 b2=45" if args.mismatch else "")
+          + (f", noise variance {args.noise_var} on q" if args.noise_var else ""))
+    print(result.summary())
+    print(f"  final state {np.round(result.final_state, 4)}, target {np.round(problem.xf, 4)}")
+    if args.json:
+        result.save_json(args.json)
+        print(f"wrote {args.json}")
+    if args.plot:
+        plot_trajectory(result.t, result.x, result.u, args.plot, xf=problem.xf, u_max=problem.u_max,
+                        v_max=problem.v_max, title=f"closed-loop NMPC: final error {result.final_error:.2e}")
+        print(f"wrote {args.plot}")
+    if not np.all(result.step_success):
+        print(f"pinmpc: error: {int(np.sum(~result.step_success))} MPC steps failed to converge", file=sys.stderr)
+        return 1
+    return 0
 
 
 def _positive_int(text: str) -> int:

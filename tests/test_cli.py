@@ -55,3 +55,19 @@ def test_solve_failure_exits_1():
 def test_solve_bad_steps_exits_2():
     r = run_cli("solve", "rest-to-rest", "--steps", "0")
     assert r.returncode == 2 and "must be >= 1" in r.stderr
+
+
+def test_mpc_cli_writes_json(tmp_path):
+    out = tmp_path / "mpc.json"
+    r = run_cli("mpc", "rest-to-rest", "--duration", "2", "--noise-var", "0.01", "--seed", "1", "--json", str(out),
+                "--plot", str(tmp_path / "m.png"), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    data = json.loads(out.read_text())
+    for key in ("t", "x", "u", "step_solve_time_s", "final_state", "final_error"):
+        assert key in data
+    assert len(data["u"]) == 20 and len(data["step_solve_time_s"]) == 20
+
+
+def test_mpc_cli_bad_noise_exits_2():
+    r = run_cli("mpc", "rest-to-rest", "--noise-var", "-1")
+    assert r.returncode == 2 and "--noise-var" in r.stderr

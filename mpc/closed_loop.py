@@ -1,0 +1,106 @@
+"""Closed-loop runs: controller and plant in the loop, as in the block diagram.
+
+    y = plant.reset(x0)
+    for k in range(n): u = controller.make_step(y); y = plant.make_step(u)
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from toolkit.plant import Plant
+
+
+@dataclass
+class ClosedLoopResult:
+    """t (K+1,), true states x (K+1, nx), measurements y (K+1, nx), controls u (K, nu),
+    per-step solver report, final state and ‖x_K − x_f‖₂."""
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    step_solve_time_s: np.ndarray
+    step_iterations: np.ndarray
+    step_success: np.ndarray
+    step_fallback: np.ndarray
+    final_state: np.ndarray
+    final_error: float
+    cost: float
+    build_time_s: float
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def median_step_time_s(self) -> float:
+        return float(np.median(self.step_solve_time_s))
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        for k, v in d.items():
+            if isinstance(v, np.ndarray):
+                d[k] = v.tolist()
+        d["median_step_time_s"] = self.median_step_time_s
+        return d
+
+    def save_json(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+        return path
+
+    def summary(self) -> str:
+        st = self.step_solve_time_s
+        return (f"closed loop {self.t[-1]:.1f} s, {len(st)} steps: final error {self.final_error:.2e}, "
+                f"cost {self.cost:.5g}\n"
+                f"  step solve time median {np.median(st) * 1e3:.2f} ms, max {np.max(st) * 1e3:.2f} ms; "
+                f"{int(np.sum(~self.step_success))} failed steps, {int(np.sum(self.step_fallback))} fallbacks")
+
+
+def run_closed_loop(controller, plant: Plant, x0: np.ndarray, duration: float, *, progress: bool = False,
+                    settings: dict[str, Any] | None = None) -> ClosedLoopResult:
+    """Run ``controller`` (make_step(y) -> u) on ``plant`` from x0 for ``duration`` s.
+
+    The closed-loop cost is the controller problem's LQR stage cost summed over the
+    sampling instants (Δt l(x_k, u_k)) on the true states.
+    """
+    steps = int(round(duration / plant.dt))
+    controller.reset()
+    y = plant.reset(x0)
+    xs, ys, us = [plant.x.copy()], [y], []
+    iterator = range(steps)
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc="closed loop", unit="step", leave=False)
+    for _ in iterator:
+        u = controller.make_step(y)
+        y = plant.make_step(u)
+        xs.append(plant.x.copy())
+        ys.append(y)
+        us.append(u)
+    x, u = np.array(xs), np.array(us)
+    pb = controller.problem
+    Q, R = pb.objective.matrices(pb.nx, pb.nu)
+    dx = x[:-1] - pb.xf
+    cost = float(plant.dt * (np.einsum("ki,ij,kj->", dx, Q, dx) + np.einsum("ki,ij,kj->", u, R, u)))
+    rec = controller.records
+    return ClosedLoopResult(
+        t=np.arange(steps + 1) * plant.dt,
+        x=x,
+        y=np.array(ys),
+        u=u,
+        step_solve_time_s=np.array([r.solve_time_s for r in rec]),
+        step_iterations=np.array([r.iterations for r in rec]),
+        step_success=np.array([r.success for r in rec]),
+        step_fallback=np.array([r.fallback for r in rec]),
+        final_state=x[-1],
+        final_error=float(np.linalg.norm(x[-1] - pb.xf)),
+        cost=cost,
+        build_time_s=controller.build_time_s,
+        settings=settings or {},
+    )

@@ -1,0 +1,93 @@
+"""Closed-loop NMPC on the planar arm (seed 001 chapter 4)."""
+
+import numpy as np
+import pytest
+
+from mpc.closed_loop import run_closed_loop
+from mpc.controller import NMPC, riccati_terminal_weight, seed_mpc_problem
+from mpc.exceptions import ProblemError
+from mpc.seed import lumped_parameters, mismatched_arm
+from mpc.solvers import OCPSolver
+from toolkit.plant import Plant, replay
+
+
+def test_mismatch_model_has_the_seed_parameters(planar):
+    lp = lumped_parameters(mismatched_arm())
+    assert lp["b1"] == pytest.approx(180.0, abs=1e-9) and lp["b2"] == pytest.approx(45.0, abs=1e-9)
+    assert lp["b3"] == pytest.approx(23.5, abs=1e-9) and lp["b5"] == pytest.approx(122.5, abs=1e-9)
+    assert lp["g1"] == pytest.approx(784.8, abs=1e-9)
+    # What moves with b2: b4 = b2 / 2, g2 = m2 l2 g.
+    assert lp["b4"] == pytest.approx(22.5, abs=1e-9) and lp["g2"] == pytest.approx(22.5 * 9.81, abs=1e-9)
+    # The plant keeps 200/50.
+    assert lumped_parameters(planar)["b1"] == pytest.approx(200.0)
+
+
+def test_riccati_terminal_weight_solves_the_dare(planar):
+    pb = seed_mpc_problem(planar)
+    P = pb.terminal_weight
+    assert P.shape == (4, 4)
+    np.testing.assert_allclose(P, P.T, atol=1e-8)
+    assert np.linalg.eigvalsh(P).min() > 0
+    assert riccati_terminal_weight(pb) == pytest.approx(P)
+
+
+@pytest.fixture(scope="module")
+def nominal_loop(planar_module):
+    pb = seed_mpc_problem(planar_module)
+    ctrl = NMPC(pb)
+    return run_closed_loop(ctrl, Plant(planar_module, ctrl.dt), pb.x0, 10.0)
+
+
+@pytest.fixture(scope="module")
+def planar_module():
+    from toolkit.robot import load_robot
+
+    return load_robot("planar_2dof")
+
+
+def test_default_mpc_reaches_target(nominal_loop):
+    assert np.all(nominal_loop.step_success)
+    assert nominal_loop.final_error < 1e-3
+    assert np.all(np.abs(nominal_loop.u) <= 1000 + 1e-6)
+
+
+def test_mpc_under_mismatch_stays_near_target_while_open_loop_misses(planar_module):
+    model = mismatched_arm()
+    pb = seed_mpc_problem(model)
+    ctrl = NMPC(pb)
+    res = run_closed_loop(ctrl, Plant(planar_module, ctrl.dt), pb.x0, 10.0)
+    assert res.final_error < 1e-2
+    # Open loop: the OCP's controls computed on the wrong model, replayed on the true arm.
+    plan = OCPSolver(pb.with_(terminal="equality", horizon=3.0, steps=30)).solve()
+    assert plan.success
+    xr = replay(planar_module, pb.x0, plan.u, plan.T / plan.steps)
+    assert np.linalg.norm(xr[-1] - pb.xf) > 10 * res.final_error
+
+
+def test_noise_is_seeded_and_on_q_only(planar_module):
+    std = [0.1, 0.1, 0.0, 0.0]
+    a = Plant(planar_module, 0.1, noise_std=std, seed=3)
+    b = Plant(planar_module, 0.1, noise_std=std, seed=3)
+    ya, yb = a.reset(np.zeros(4)), b.reset(np.zeros(4))
+    np.testing.assert_array_equal(ya, yb)
+    assert np.all(ya[2:] == 0) and np.any(ya[:2] != 0)
+
+
+def test_failed_step_falls_back_to_previous_plan(planar_module):
+    pb = seed_mpc_problem(planar_module)
+    ctrl = NMPC(pb)
+    y = pb.x0
+    u0 = ctrl.make_step(y)
+    expected_next = ctrl.plan.u[1]
+    ctrl.ocp = OCPSolver(pb, "ipopt", warm_start=True, max_iter=1)  # cannot converge in one iteration
+    u1 = ctrl.make_step(Plant(planar_module, ctrl.dt).reset(y))
+    rec = ctrl.records[-1]
+    assert not rec.success and rec.fallback
+    np.testing.assert_allclose(u1, expected_next)
+
+
+def test_nmpc_needs_fixed_horizon(planar_module):
+    from mpc.problem import seed_problem
+
+    with pytest.raises(ProblemError, match="fixed prediction horizon"):
+        NMPC(seed_problem("min-time", steps=10))
