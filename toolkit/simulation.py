@@ -34,6 +34,7 @@ from .controllers import Controller
 from .dynamics import ExternalWrench, JointFriction
 from .exceptions import DimensionError, ParameterError
 from .integrators import rk4_step, simulate
+from .plant import Plant
 from .robot import Robot
 from .validation import as_vector
 
@@ -276,26 +277,24 @@ def simulate_closed_loop(scenario: Scenario, controller: Controller) -> Simulati
     X = np.empty((N + 1, 2 * n))
     TAU = np.empty((N + 1, n))
     SAT = np.zeros((N + 1, n), dtype=bool)
-    rng = np.random.default_rng(scenario.seed)
 
     if scenario.zero_order_hold:
+        std = np.concatenate([np.full(n, scenario.noise_std_q), np.full(n, scenario.noise_std_v)])
+        sim = Plant(plant, dt, substeps=scenario.substeps, friction=scenario.friction, wrench=scenario.wrench,
+                    noise_std=std if np.any(std > 0) else None, seed=scenario.seed)
+        y = sim.reset(x)
         for k in range(N + 1):
-            X[k] = x
-            qm, vm = x[:n], x[n:]
-            if scenario.noise_std_q > 0:
-                qm = qm + rng.normal(0.0, scenario.noise_std_q, n)
-            if scenario.noise_std_v > 0:
-                vm = vm + rng.normal(0.0, scenario.noise_std_v, n)
-            tau = controller.make_step(t_grid[k], qm, vm)
+            X[k] = sim.x
+            tau = controller.make_step(t_grid[k], y[:n], y[n:])
             TAU[k], SAT[k] = tau, controller.last_saturated
             if k == N:
                 break
             if scenario.integrator == "rk4":
-                for _ in range(scenario.substeps):
-                    x = rk4_step(f, x, tau, h)
+                y = sim.make_step(tau)
             else:
-                x = simulate(lambda _t, xx, tau=tau: f(xx, tau), x, dt, rtol=scenario.rtol, atol=scenario.atol).x[-1]
-            if not np.all(np.isfinite(x)):
+                sim.x = simulate(lambda _t, xx, tau=tau: f(xx, tau), sim.x, dt, rtol=scenario.rtol, atol=scenario.atol).x[-1]
+                y = sim.measure()
+            if not np.all(np.isfinite(sim.x)):
                 raise ParameterError(f"the closed loop of '{controller.name}' diverged at t = {t_grid[k + 1]:.4g} s")
     else:
         def closed(t: float, xx: np.ndarray) -> np.ndarray:
