@@ -6,12 +6,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
 from . import dynamics
+from .results import write_json
 from .robot import available_robots, load_robot
 from .validation import as_vector
 
@@ -21,19 +21,6 @@ def _floats(text: str) -> list[float]:
         return [float(t) for t in text.replace(",", " ").split()]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected numbers separated by spaces or commas, got '{text}'") from None
-
-
-def write_json(path: str | Path, payload: dict) -> None:
-    """Write ``payload`` as indented JSON (NumPy arrays become lists)."""
-
-    def default(obj):
-        if isinstance(obj, np.ndarray):
-            return obj.tolist()
-        if isinstance(obj, np.generic):
-            return obj.item()
-        raise TypeError(f"cannot serialise {type(obj).__name__}")
-
-    Path(path).write_text(json.dumps(payload, indent=2, default=default) + "\n")
 
 
 def cmd_robots(args: argparse.Namespace) -> int:

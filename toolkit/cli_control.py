@@ -12,10 +12,11 @@ import logging
 
 import numpy as np
 
-from .cli import _floats, write_json
+from .cli import _floats
 from .controllers import CONTROLLERS, make_controller
 from .dynamics import JointFriction
 from .exceptions import ParameterError
+from .results import write_json
 from .robot import load_robot
 from .validation import as_vector
 
