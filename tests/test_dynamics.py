@@ -84,3 +84,16 @@ def test_wrench_jacobian_against_virtual_work(planar):
         p1, _ = dynamics.frame_placement(planar, q + dq, "ee")
         p0, _ = dynamics.frame_placement(planar, q - dq, "ee")
         assert tau[i] == pytest.approx(f[:3] @ (p1 - p0) / (2 * eps), abs=1e-6)
+
+
+def test_every_listed_robot_loads_with_positive_definite_mass_matrix(rng):
+    from toolkit.robot import available_robots, load_robot
+
+    names = available_robots()
+    assert "planar_2dof" in names["bundled"] and {"ur5", "panda", "double_pendulum"} <= set(names["example-robot-data"])
+    for name in names["bundled"] + names["example-robot-data"]:
+        robot = load_robot(name)
+        M = dynamics.mass_matrix(robot, robot.random_configuration(rng))
+        assert np.linalg.eigvalsh(M).min() > 0, name
+        if robot.end_effector is not None:
+            robot.frame_id()  # exists

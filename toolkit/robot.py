@@ -58,10 +58,10 @@ EXAMPLE_ROBOTS: dict[str, _ExampleRobot] = {
     "ur10": _ExampleRobot("ur_description/urdf/ur10_robot.urdf", end_effector="tool0"),
     "panda": _ExampleRobot("panda_description/urdf/panda.urdf", end_effector="panda_hand_tcp"),
     "double_pendulum": _ExampleRobot(
-        "double_pendulum_description/urdf/double_pendulum.urdf", end_effector="link3"
+        "double_pendulum_description/urdf/double_pendulum.urdf", end_effector="link2"
     ),
     "double_pendulum_simple": _ExampleRobot(
-        "double_pendulum_description/urdf/double_pendulum_simple.urdf"
+        "double_pendulum_description/urdf/double_pendulum_simple.urdf", end_effector="link3"
     ),
     "xarm7": _ExampleRobot("xarm_description/urdf/xarm7.urdf"),
     "z1": _ExampleRobot("z1_description/urdf/z1.urdf"),
