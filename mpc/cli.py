@@ -16,6 +16,9 @@ from toolkit.exceptions import PinmpcError
 from .objectives import OBJECTIVES
 from .solvers import SOLVERS
 
+# Replay terminal error (‖x(T) − x_f‖ on the fine plant) above which `solve` warns (issue 3 goal).
+REPLAY_WARN = 1e-3
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit code 2
@@ -152,6 +155,12 @@ def cmd_solve(args: argparse.Namespace) -> int:
         problem = joint_space_problem(robot, args.objective, **overrides)
     plan = solve(problem, args.solver, initial_guess=args.guess, compile=not args.no_compile)
     print(plan.summary())
+    replay = plan.replay_terminal_error
+    if plan.success and replay is not None and replay > REPLAY_WARN:
+        # The plan satisfies its own discrete dynamics but not the arm's: say so, with the fix.
+        print(f"note: the controls replayed on the plant end {replay:.2g} from x_f (> {REPLAY_WARN:g}): the "
+              f"transcription is too coarse; use --integrator rk4 and more --steps or --substeps "
+              f"(seed min-time-energy, RK4 N=50, needs --substeps 16)", file=sys.stderr)
     if args.json:
         plan.save_json(args.json)
         print(f"wrote {args.json}")

@@ -46,6 +46,15 @@ def test_solve_rest_to_rest_writes_json_plot_html(tmp_path):
     assert (tmp_path / "p.png").stat().st_size > 10_000 and (tmp_path / "a.html").stat().st_size > 10_000
 
 
+def test_solve_warns_when_plan_does_not_replay():
+    # Euler N=20 satisfies its own discrete dynamics but misses x_f on the real arm.
+    r = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--integrator", "euler", "--steps", "20")
+    assert r.returncode == 0, r.stderr
+    assert "from x_f" in r.stderr and "--substeps" in r.stderr
+    ok = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--integrator", "rk4", "--steps", "100")
+    assert ok.returncode == 0 and "from x_f" not in ok.stderr
+
+
 def test_solve_failure_exits_1():
     r = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--horizon", "0.05", "--steps", "10", "--solver", "ipopt")
     assert r.returncode == 1
