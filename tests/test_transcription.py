@@ -7,7 +7,7 @@ import pytest
 from mpc.exceptions import ProblemError
 from toolkit.exceptions import PinmpcError
 from mpc.objectives import LQR, MinTime, Tracking
-from mpc.problem import RestToRestProblem, seed_problem
+from mpc.problem import RestToRestProblem, joint_space_problem, seed_problem
 from mpc.solvers import OCPSolver, solve
 from mpc.transcription import MultipleShooting, discrete_dynamics
 from toolkit.integrators import euler_step, rk4_step
@@ -145,3 +145,15 @@ def test_unknown_objective_and_free_time_rules(planar):
         OCPSolver(seed_problem("min-time", steps=10), "fatrop")
     with pytest.raises(ProblemError, match="LQR needs Q of shape"):
         MultipleShooting(seed_problem(LQR(Q=np.eye(3)), steps=5, horizon=1.0))
+
+
+def test_same_transcription_solves_ur5(ur5):
+    # The bridge's ABA makes the arm's code work on any loaded robot: UR5 with its URDF limits.
+    pb = joint_space_problem(ur5, "tracking", steps=10)
+    plan = OCPSolver(pb, "ipopt", compile=False).solve()
+    assert plan.success, plan.status
+    assert plan.x.shape == (11, 12) and plan.u.shape == (10, 6)
+    np.testing.assert_allclose(plan.x[0], pb.x0, atol=1e-8)
+    np.testing.assert_allclose(plan.x[-1], pb.xf, atol=1e-6)
+    assert np.all(np.abs(plan.u) <= pb.u_max * (1 + 1e-6))
+    assert np.all(np.abs(plan.x[:, 6:]) <= pb.v_max * (1 + 1e-6))
