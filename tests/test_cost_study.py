@@ -189,6 +189,14 @@ def test_run_cost_study_timing_fields():
         assert r.casadi_time_s is not None and r.casadi_time_s > 0
     assert result.row("newton_euler", 2).numeric_time_s > 0
     assert result.row("lagrange", 2).numeric_time_s is None
+    assert all(r.compiled_time_s is None for r in result.rows)  # not asked for
+
+
+def test_run_cost_study_compiled_timing():
+    # The JIT-compiled map is checked against the VM inside; graphs too large are skipped.
+    result = run_cost_study(max_n=1, formulations=["newton_euler"], timing=True, timing_points=20, compiled=True)
+    row = result.row("newton_euler", 1)
+    assert row.compiled_time_s > 0 and row.compile_time_s > 0
 
 
 @pytest.mark.parametrize("kwargs", [{"max_n": 0}, {"max_n": 40}, {"max_n": 3, "formulations": ["hamilton"]},

@@ -101,7 +101,8 @@ def cmd_track(args: argparse.Namespace) -> int:
 def cmd_cost_study(args: argparse.Namespace) -> int:
     from .cost_study import SEED_FORMULAS, plot_cost_study, run_cost_study
 
-    result = run_cost_study(max_n=args.max_n, seed=args.seed, timing=not args.no_timing)
+    result = run_cost_study(max_n=args.max_n, seed=args.seed, timing=not args.no_timing,
+                            compiled=args.compiled and not args.no_timing)
     names = result.formulations
     for kind in ("multiplications", "additions"):
         print(f"{kind} per trajectory point (after cse) | seed's formulas")
@@ -136,6 +137,14 @@ def cmd_cost_study(args: argparse.Namespace) -> int:
                 t = result.row(nm, n).numeric_time_s if nm in names else None
                 line += f"{'-':>{w}}" if t is None else f"{1e6 * t:>{w}.2f}"
             print(line)
+    if args.compiled and not args.no_timing:
+        print("time per trajectory point (us), JIT-compiled map (gcc -O1) | compile time (s)")
+        print(f"{'n':>3}" + "".join(f"{nm:>16}" for nm in names) + "".join(f"{nm[:10] + ' s':>13}" for nm in names))
+        for n in sorted({r.n for r in result.rows}):
+            rows = [result.row(nm, n) for nm in names]
+            print(f"{n:>3}" + "".join(f"{'-':>16}" if r.compiled_time_s is None else f"{1e6 * r.compiled_time_s:>16.3f}"
+                                      for r in rows)
+                  + "".join(f"{'-':>13}" if r.compile_time_s is None else f"{r.compile_time_s:>13.2f}" for r in rows))
     if args.json:
         write_json(args.json, result.to_dict())
         print(f"wrote {args.json}")
@@ -185,6 +194,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-n", type=int, default=12, help="largest number of joints (default 12, at most 16)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random chains (default 0)")
     p.add_argument("--no-timing", action="store_true", help="skip the time-per-point measurements")
+    p.add_argument("--compiled", action="store_true",
+                   help="also time every formulation JIT-compiled to C (gcc; adds compile time)")
     p.add_argument("--json", metavar="FILE", help="write the study to FILE")
     p.add_argument("--plot", metavar="FILE.png", help="plot the counts and the seed's formulas to a PNG")
     p.set_defaults(func=cmd_cost_study)

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import logging
 import math
+import tempfile
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -513,6 +514,9 @@ class CostRow:
         build_time_s: time to build the graph and merge subexpressions (s).
         casadi_time_s: CasADi SX virtual machine time per trajectory point (s), from a
             ``map`` over many points, or None when not timed.
+        compiled_time_s: the same ``map`` JIT-compiled to C (gcc -O1) per point (s), or None
+            when not asked for or the graph is too large (``MAX_JIT_INSTRUCTIONS``).
+        compile_time_s: the one-off JIT compilation of that map (s).
         numeric_time_s: numeric Pinocchio time per point (s), None where Pinocchio has no
             such algorithm (the Lagrange forms) or when not timed.
         max_abs_error: largest |τ − τ_RNEA| (N m) on random states (numeric Pinocchio).
@@ -527,6 +531,8 @@ class CostRow:
     seed_additions: float
     build_time_s: float
     casadi_time_s: float | None = None
+    compiled_time_s: float | None = None
+    compile_time_s: float | None = None
     numeric_time_s: float | None = None
     max_abs_error: float = float("nan")
 
@@ -597,6 +603,7 @@ class CostStudyResult:
                 "mul/seed": r.ratio_multiplications,
                 "add/seed": r.ratio_additions,
                 "casadi_us": None if r.casadi_time_s is None else 1e6 * r.casadi_time_s,
+                "compiled_us": None if r.compiled_time_s is None else 1e6 * r.compiled_time_s,
                 "pinocchio_us": None if r.numeric_time_s is None else 1e6 * r.numeric_time_s,
                 "max_err": r.max_abs_error,
             }
@@ -638,14 +645,37 @@ def _best_time(fn: Callable[[], Any], repeat: int, number: int) -> float:
     return best
 
 
-def _time_casadi(f: ca.Function, n: int, rng: np.random.Generator, points: int | None) -> float:
-    """Seconds per point of ``f`` evaluated by the SX virtual machine through ``map``."""
+# CasADi's own JIT: the mapped function as C, compiled by gcc through the "shell" compiler.
+JIT_FLAGS = ["-O1"]
+# Larger graphs take gcc minutes (Lagrange at n = 12 is 170k instructions): not compiled.
+MAX_JIT_INSTRUCTIONS = 20_000
+
+
+def _time_casadi(f: ca.Function, n: int, rng: np.random.Generator, points: int | None,
+                 compiled: bool = False) -> tuple[float, float | None, float | None]:
+    """Seconds per point of ``f`` through ``map``: on the SX virtual machine, and JIT-compiled.
+
+    Returns (vm_time, compiled_time or None, compile_time or None).
+    """
     if points is None:
         points = int(np.clip(2e6 / max(f.n_instructions(), 1), 20, 2000))
     fm = f.map(points)
     args = [rng.uniform(-1.0, 1.0, (n, points)) for _ in range(3)]
-    fm(*args)  # warm-up
-    return _best_time(lambda: fm(*args), repeat=3, number=1) / points
+    reference = np.asarray(fm(*args))  # also the warm-up
+    vm = _best_time(lambda: fm(*args), repeat=3, number=1) / points
+    if not compiled or f.n_instructions() > MAX_JIT_INSTRUCTIONS:
+        return vm, None, None
+    start = time.perf_counter()
+    ins = fm.mx_in()
+    with tempfile.TemporaryDirectory(prefix="pinmpc_jit_") as tmp:
+        opts = {"jit": True, "compiler": "shell",
+                "jit_options": {"compiler": "gcc", "flags": JIT_FLAGS, "directory": tmp + "/"}}
+        fj = ca.Function(f"{f.name()}_jit", ins, fm.call(ins), opts)
+        out = np.asarray(fj(*args))  # compiles on first call; the library stays loaded
+    compile_s = time.perf_counter() - start
+    if not np.allclose(out, reference, rtol=1e-9, atol=1e-9):
+        raise RuntimeError(f"JIT-compiled {f.name()} disagrees with the virtual machine")
+    return vm, _best_time(lambda: fj(*args), repeat=3, number=1) / points, compile_s
 
 
 def _time_numeric(model: pin.Model, formulation: str, rng: np.random.Generator) -> float | None:
@@ -684,6 +714,7 @@ def run_cost_study(
     timing: bool = True,
     timing_points: int | None = None,
     fit_min_n: int | None = None,
+    compiled: bool = False,
 ) -> CostStudyResult:
     """Count, check and time every formulation for chains of n = min_n … max_n joints.
 
@@ -696,6 +727,8 @@ def run_cost_study(
         timing: also time the CasADi functions and numeric Pinocchio.
         timing_points: points per ``map`` evaluation (default: about 2·10⁶ instructions).
         fit_min_n: smallest n in the exponent fits (default: the upper half, ⌈max_n/2⌉).
+        compiled: also time the functions JIT-compiled to C (needs gcc; graphs above
+            ``MAX_JIT_INSTRUCTIONS`` are not compiled and get None).
     """
     if isinstance(max_n, bool) or not isinstance(max_n, (int, np.integer)) or not 1 <= max_n <= 16:
         raise ParameterError(f"max_n must be an integer in [1, 16], got {max_n!r}")
@@ -728,7 +761,8 @@ def run_cost_study(
                 max_abs_error=_max_error(f, model, rng),
             )
             if timing:
-                row.casadi_time_s = _time_casadi(f, n, rng, timing_points)
+                row.casadi_time_s, row.compiled_time_s, row.compile_time_s = _time_casadi(
+                    f, n, rng, timing_points, compiled)
                 row.numeric_time_s = _time_numeric(model, name, rng)
             logger.info("n=%d %s: %d mul, %d add (built in %.2f s)", n, name,
                         row.counts.multiplications, row.counts.additions, build)
