@@ -47,8 +47,12 @@ def _register_mpc(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="noise seed")
     p.add_argument("--duration", type=float, default=10.0, help="closed-loop time (s)")
     p.add_argument("--horizon", type=float, default=1.0, help="prediction horizon (s)")
-    p.add_argument("--sampling", type=float, default=0.1, help="sampling period (s)")
-    p.add_argument("--solver", choices=SOLVERS, default="auto")
+    p.add_argument("--sampling", type=float, default=None, help="sampling period (s); default 0.1 (arm), 0.05 (ur5)")
+    p.add_argument("--solver", choices=[*SOLVERS, "rti"], default="auto",
+                   help="NLP solver re-solved every step, or 'rti': one SQP real-time iteration on proxqp")
+    p.add_argument("--qp", choices=["condensed", "sparse"], default="condensed", help="QP form of --solver rti")
+    p.add_argument("--robot", choices=["planar_2dof", "ur5"], default="planar_2dof",
+                   help="seed 001's arm, or UR5 joint-space rest-to-rest with its URDF limits")
     p.add_argument("--json", metavar="FILE", help="write the closed loop as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="write the q, q̇, u and q1-q2 plots")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -69,20 +73,37 @@ def cmd_mpc(args: argparse.Namespace) -> int:
 
     if args.noise_var is not None and not (np.isfinite(args.noise_var) and args.noise_var >= 0):
         raise ParameterError(f"--noise-var must be a variance >= 0, got {args.noise_var}")
+    if args.sampling is None:
+        args.sampling = 0.1 if args.robot == "planar_2dof" else 0.05
     for name in ("duration", "horizon", "sampling"):
         if not getattr(args, name) > 0:
             raise ParameterError(f"--{name} must be positive, got {getattr(args, name)}")
-    plant_robot = load_robot("planar_2dof")
-    model = mismatched_arm() if args.mismatch else plant_robot
-    problem = seed_mpc_problem(model, seed_settings=args.seed_settings, horizon=args.horizon, sampling=args.sampling)
-    controller = NMPC(problem, args.solver)
+    plant_robot = load_robot(args.robot)
+    if args.robot == "planar_2dof":
+        model = mismatched_arm() if args.mismatch else plant_robot
+        problem = seed_mpc_problem(model, seed_settings=args.seed_settings, horizon=args.horizon,
+                                   sampling=args.sampling)
+    elif args.mismatch or args.seed_settings:
+        raise ParameterError("--mismatch and --seed-settings are seed 001's arm experiments: use --robot planar_2dof")
+    else:
+        from .rti import joint_space_mpc_problem
+
+        steps = max(1, int(round(args.horizon / args.sampling)))
+        problem = joint_space_mpc_problem(plant_robot, steps=steps, sampling=args.sampling)
+    if args.solver == "rti":
+        from .rti import RTIController
+
+        controller = RTIController(problem, qp=args.qp)
+    else:
+        controller = NMPC(problem, args.solver)
     std = None
     if args.noise_var:
         sigma = float(np.sqrt(args.noise_var))
         std = [sigma] * plant_robot.nv + [0.0] * plant_robot.nv
     plant = Plant(plant_robot, controller.dt, substeps=20, noise_std=std, seed=args.seed)
     settings = {"seed_settings": args.seed_settings, "mismatch": args.mismatch, "noise_var": args.noise_var,
-                "seed": args.seed, "horizon": args.horizon, "sampling": args.sampling, "solver": controller.ocp.solver_name}
+                "seed": args.seed, "horizon": args.horizon, "sampling": args.sampling, "robot": args.robot,
+                "solver": f"rti ({args.qp})" if args.solver == "rti" else controller.ocp.solver_name}
     result = run_closed_loop(controller, plant, problem.x0, args.duration, progress=not args.no_progress,
                              settings=settings)
     print(("seed settings" if args.seed_settings else "Riccati terminal cost (default)")

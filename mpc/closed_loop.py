@@ -19,7 +19,8 @@ from toolkit.results import write_json
 @dataclass
 class ClosedLoopResult:
     """t (K+1,), true states x (K+1, nx), measurements y (K+1, nx), controls u (K, nu),
-    per-step solver report, final state and ‖x_K − x_f‖₂."""
+    per-step solver report, final state and ‖x_K − x_f‖₂. Controllers with a
+    preparation/feedback split (RTI) also report both phase times per step (s)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -34,6 +35,8 @@ class ClosedLoopResult:
     cost: float
     build_time_s: float
     settings: dict[str, Any] = field(default_factory=dict)
+    preparation_time_s: np.ndarray | None = None
+    feedback_time_s: np.ndarray | None = None
 
     @property
     def median_step_time_s(self) -> float:
@@ -45,6 +48,9 @@ class ClosedLoopResult:
             if isinstance(v, np.ndarray):
                 d[k] = v.tolist()
         d["median_step_time_s"] = self.median_step_time_s
+        for k in ("preparation_time_s", "feedback_time_s"):  # only controllers with the two phases
+            if d[k] is None:
+                del d[k]
         return d
 
     def save_json(self, path: str | Path) -> Path:
@@ -52,10 +58,14 @@ class ClosedLoopResult:
 
     def summary(self) -> str:
         st = self.step_solve_time_s
-        return (f"closed loop {self.t[-1]:.1f} s, {len(st)} steps: final error {self.final_error:.2e}, "
+        text = (f"closed loop {self.t[-1]:.1f} s, {len(st)} steps: final error {self.final_error:.2e}, "
                 f"cost {self.cost:.5g}\n"
                 f"  step solve time median {np.median(st) * 1e3:.2f} ms, max {np.max(st) * 1e3:.2f} ms; "
                 f"{int(np.sum(~self.step_success))} failed steps, {int(np.sum(self.step_fallback))} fallbacks")
+        if self.feedback_time_s is not None and len(st) > 1:  # step 0 holds the initial solve
+            text += (f"\n  feedback median {np.median(self.feedback_time_s[1:]) * 1e6:.0f} us, "
+                     f"preparation median {np.median(self.preparation_time_s[1:]) * 1e6:.0f} us")
+        return text
 
 
 def run_closed_loop(controller, plant: Plant, x0: np.ndarray, duration: float, *, progress: bool = False,
@@ -86,6 +96,10 @@ def run_closed_loop(controller, plant: Plant, x0: np.ndarray, duration: float, *
     dx = x[:-1] - pb.xf
     cost = float(plant.dt * (np.einsum("ki,ij,kj->", dx, Q, dx) + np.einsum("ki,ij,kj->", u, R, u)))
     rec = controller.records
+    phases = {}
+    if rec and hasattr(rec[0], "feedback_time_s"):
+        phases = {"preparation_time_s": np.array([r.preparation_time_s for r in rec]),
+                  "feedback_time_s": np.array([r.feedback_time_s for r in rec])}
     return ClosedLoopResult(
         t=np.arange(steps + 1) * plant.dt,
         x=x,
@@ -100,4 +114,5 @@ def run_closed_loop(controller, plant: Plant, x0: np.ndarray, duration: float, *
         cost=cost,
         build_time_s=controller.build_time_s,
         settings=settings or {},
+        **phases,
     )

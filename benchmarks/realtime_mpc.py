@@ -1,0 +1,253 @@
+"""Real-time iteration NMPC vs the full-NLP NMPC, closed loop, same problem, same run (issue 4).
+
+What is measured, per case:
+
+``arm``  seed 001's 2-DoF arm, the default MPC of ``mpc.controller.seed_mpc_problem``
+         (prediction 1 s, sampling 0.1 s, N = 10, RK4, LQR stage cost with Bryson-scaled R,
+         Riccati terminal cost), 10 s closed loop from x0 = (-5, -4, 0, 0) to
+         xf = (π/2, 0, 0, 0), nominal plant (fine RK4 of Pinocchio's ABA, no noise).
+``ur5``  UR5 joint-space rest-to-rest, ``mpc.rti.joint_space_mpc_problem`` (N = 20,
+         sampling 0.05 s, horizon 1 s, URDF torque/velocity/position limits), 3 s closed loop.
+
+Controllers (all on the same problem object, so the same horizon, model and cost):
+
+``rti-condensed``  :class:`mpc.rti.RTIController` as built by default: Gauss-Newton,
+                   condensed QP on proxqp's dense solver, the QP's solution at the
+                   predicted state in the preparation (the previous active set verified,
+                   else proxqp) and the affine feedback: that solution's exact affine map
+                   of δx₀ on its active set, checked at δx₀ (proxqp solves if it fails).
+``rti-condensed-proxqp``  ``affine_feedback=False``: proxqp solves at the predicted state in
+                   the preparation and again, restarted from that solution with its
+                   factorisation, in the feedback.
+``rti-condensed-nopred``  no prediction solve (feedback = one warm-started proxqp solve).
+``rti-sparse``     the stage-wise QP on proxqp's sparse solver.
+``nmpc-fatrop``, ``nmpc-ipopt``  :class:`mpc.controller.NMPC`: the full NLP re-solved every
+                   step, warm-started from the shifted previous solution (compiled C when the
+                   generated source is small enough, else CasADi's virtual machine).
+
+Per controller: per-step wall time of ``make_step`` (median, p99, max over every step of
+every repeat except step 0, which holds the initial solve from the interpolation guess
+and is reported as ``first_step_ms``); for RTI the preparation and feedback medians
+(feedback = from the measurement's arrival to u₀; preparation = folding the QP step into
+the iterate, shift, linearisation, condensing, loading proxqp and the prediction solve);
+closed-loop cost Σ Δt l(x_k, u_k) on the true states and its ratio to ``nmpc-fatrop`` in
+the same run; final error ‖x_K − x_f‖; build time (compiled objects come from the cache
+when present). Repeats alternate the controllers; the garbage collector is paused during
+each closed loop (as a real-time loop would), and the plant's simulation is not timed.
+OpenBLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1`` unless set): on the 2 shared
+cores here its threads made a 120×120 solve 10x slower.
+
+Run::
+
+    cd /work/main && PYTHONPATH=/work/main .venv/bin/python benchmarks/realtime_mpc.py [--quick]
+
+Writes ``out/bench/realtime_mpc.json`` and ``.md``. No speed is asserted: the goals of
+issue 4 are reported as met or missed. The machine is shared (2 cores): the load average
+is recorded before and after.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before NumPy loads OpenBLAS
+
+import argparse
+import gc
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import casadi as ca
+import numpy as np
+import proxsuite
+
+from mpc.closed_loop import ClosedLoopResult, run_closed_loop
+from mpc.controller import NMPC, seed_mpc_problem
+from mpc.rti import RTIController, joint_space_mpc_problem
+from toolkit.plant import Plant
+from toolkit.results import write_json
+from toolkit.robot import load_robot
+
+OUT = Path(__file__).resolve().parent.parent / "out" / "bench"
+REFERENCE = "nmpc-fatrop"
+
+# Issue 4's goals: (case, controller, metric, bound, label).
+GOALS = [
+    ("arm", "rti", "feedback_median_us", 50.0, "arm feedback median <= 50 us"),
+    ("arm", "rti", "step_median_ms", 0.3, "arm step median <= 0.3 ms"),
+    ("arm", "rti", "step_p99_ms", 1.0, "arm step p99 <= 1 ms"),
+    ("ur5", "rti", "step_median_ms", 2.0, "UR5 step median <= 2 ms"),
+    ("arm", "rti", "cost_rel_diff_pct", 2.0, "arm closed-loop cost within 2 % of the full-NLP MPC"),
+    ("ur5", "rti", "cost_rel_diff_pct", 2.0, "UR5 closed-loop cost within 2 % of the full-NLP MPC"),
+    ("arm", "rti", "final_error", 1e-3, "arm reaches x_f within 1e-3"),
+]
+
+
+def _controllers(problem, case: str) -> dict[str, Callable[[], Any]]:
+    """Factories of the compared controllers (built once per process, reused over repeats)."""
+    makers: dict[str, Callable[[], Any]] = {
+        "rti-condensed": lambda: RTIController(problem, qp="condensed"),
+        "rti-condensed-proxqp": lambda: RTIController(problem, qp="condensed", affine_feedback=False),
+        "rti-condensed-nopred": lambda: RTIController(problem, qp="condensed", predictor=False),
+        "rti-sparse": lambda: RTIController(problem, qp="sparse"),
+        "nmpc-fatrop": lambda: NMPC(problem, "fatrop"),
+    }
+    if case == "arm":
+        makers["nmpc-ipopt"] = lambda: NMPC(problem, "ipopt")
+    return makers
+
+
+def _run(controller, robot, problem, duration: float) -> tuple[ClosedLoopResult, float]:
+    gc.collect()
+    gc.disable()
+    try:
+        start = time.perf_counter()
+        res = run_closed_loop(controller, Plant(robot, controller.dt), problem.x0, duration)
+        return res, time.perf_counter() - start
+    finally:
+        gc.enable()
+
+
+def _stats(runs: list[ClosedLoopResult]) -> dict[str, Any]:
+    steps = np.concatenate([r.step_solve_time_s[1:] for r in runs])
+    out = {
+        "steps_timed": int(steps.size),
+        "step_median_ms": float(np.median(steps) * 1e3),
+        "step_p99_ms": float(np.percentile(steps, 99) * 1e3),
+        "step_max_ms": float(np.max(steps) * 1e3),
+        "first_step_ms": float(np.median([r.step_solve_time_s[0] for r in runs]) * 1e3),
+        "cost": float(runs[0].cost),
+        "final_error": float(runs[0].final_error),
+        "failed_steps": int(sum(np.sum(~r.step_success) for r in runs)),
+        "fallbacks": int(sum(np.sum(r.step_fallback) for r in runs)),
+        "qp_or_nlp_iterations_median": float(np.median(np.concatenate([r.step_iterations[1:] for r in runs]))),
+    }
+    if runs[0].feedback_time_s is not None:
+        out["feedback_median_us"] = float(np.median(np.concatenate([r.feedback_time_s[1:] for r in runs])) * 1e6)
+        out["preparation_median_us"] = float(
+            np.median(np.concatenate([r.preparation_time_s[1:] for r in runs])) * 1e6)
+    return out
+
+
+def bench_case(case: str, repeats: int, quick: bool) -> dict[str, Any]:
+    if case == "arm":
+        robot = load_robot("planar_2dof")
+        problem = seed_mpc_problem(robot)
+        duration = 10.0
+    else:
+        robot = load_robot("ur5")
+        problem = joint_space_mpc_problem(robot)
+        duration = 1.5 if quick else 3.0
+    makers = _controllers(problem, case)
+    built, build_s = {}, {}
+    for name, make in makers.items():
+        start = time.perf_counter()
+        built[name] = make()
+        build_s[name] = time.perf_counter() - start
+    runs: dict[str, list[ClosedLoopResult]] = {name: [] for name in makers}
+    loop_s: dict[str, float] = {name: 0.0 for name in makers}
+    for rep in range(repeats):
+        for name, ctrl in built.items():
+            # The full-NLP MPC on UR5 takes ~1 s per step on CasADi's VM: once is enough.
+            if name.startswith("nmpc") and case == "ur5" and rep > 0:
+                continue
+            res, seconds = _run(ctrl, robot, problem, duration)
+            runs[name].append(res)
+            loop_s[name] += seconds
+    ref_cost = _stats(runs[REFERENCE])["cost"]
+    rows = {}
+    for name in makers:
+        s = _stats(runs[name])
+        s["cost_rel_diff_pct"] = float(abs(s["cost"] - ref_cost) / abs(ref_cost) * 100.0)
+        s["build_s"] = build_s[name]
+        s["repeats"] = len(runs[name])
+        s["closed_loop_wall_s"] = loop_s[name]
+        ctrl = built[name]
+        statuses = [getattr(r, "qp_status", "") for r in ctrl.records[1:]]  # the last run
+        s["affine_feedback_steps"] = statuses.count("AFFINE_FEEDBACK")
+        s["steps_per_run"] = len(statuses)
+        s["codegen"] = getattr(ctrl, "codegen", None) or getattr(getattr(ctrl, "ocp", None), "codegen", None)
+        rows[name] = s
+    rti_names = [n for n in rows if n.startswith("rti-") and rows[n]["failed_steps"] == 0]
+    fastest_qp = min(("rti-condensed", "rti-sparse"), key=lambda n: rows[n]["step_median_ms"])
+    return {
+        "case": case,
+        "problem": {"robot": robot.name, "N": problem.steps, "horizon_s": problem.horizon,
+                    "sampling_s": problem.horizon / problem.steps, "duration_s": duration,
+                    "x0": problem.x0, "xf": problem.xf, "integrator": problem.integrator},
+        "controllers": rows,
+        "faster_qp_form": fastest_qp.removeprefix("rti-"),
+        "speedup_rti_vs_nmpc": rows[REFERENCE]["step_median_ms"] / rows["rti-condensed"]["step_median_ms"],
+        "rti_without_failures": rti_names,
+    }
+
+
+def goals(results: dict[str, dict]) -> list[dict[str, Any]]:
+    out = []
+    for case, _, metric, bound, label in GOALS:
+        if case not in results:
+            continue
+        value = results[case]["controllers"]["rti-condensed"][metric]
+        out.append({"goal": label, "value": value, "bound": bound, "met": bool(value <= bound)})
+    return out
+
+
+def _fmt(v: float, digits: int = 3) -> str:
+    return f"{v:.{digits}g}" if isinstance(v, float) else str(v)
+
+
+def markdown(results: dict[str, dict], goal_rows: list[dict], meta: dict) -> str:
+    lines = [f"# Real-time MPC benchmark ({meta['date']})", "",
+             f"Load average before {meta['loadavg_before']}, after {meta['loadavg_after']}; "
+             f"{meta['cpu_count']} CPUs; proxsuite {meta['proxsuite']}, casadi {meta['casadi']}.", ""]
+    cols = ["step_median_ms", "step_p99_ms", "step_max_ms", "feedback_median_us", "preparation_median_us",
+            "cost", "cost_rel_diff_pct", "final_error", "failed_steps", "affine_feedback_steps", "build_s"]
+    for case, res in results.items():
+        p = res["problem"]
+        lines += [f"## {case}: {p['robot']}, N = {p['N']}, sampling {p['sampling_s']:g} s, "
+                  f"{p['duration_s']:g} s closed loop", "",
+                  "| controller | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+        for name, row in res["controllers"].items():
+            lines.append(f"| {name} | " + " | ".join(_fmt(row.get(c, float("nan"))) for c in cols) + " |")
+        lines += ["", f"Faster QP form here: **{res['faster_qp_form']}**; full-NLP MPC ({REFERENCE}) / RTI "
+                  f"step median: {res['speedup_rti_vs_nmpc']:.1f}x.", ""]
+    lines += ["``affine_feedback_steps``: steps of the last run (of ``steps_per_run``) whose feedback was the "
+              "affine map of the predicted solution (the others: a proxqp solve).", ""]
+    lines += ["## Goals of issue 4 (rti-condensed, reported, not asserted)", "", "| goal | measured | met |",
+              "|---|---|---|"]
+    lines += [f"| {g['goal']} | {_fmt(g['value'])} | {'yes' if g['met'] else 'no'} |" for g in goal_rows]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="one repeat, shorter UR5 run")
+    parser.add_argument("--repeats", type=int, default=3, help="closed-loop repeats of the arm (default 3)")
+    parser.add_argument("--cases", nargs="+", choices=["arm", "ur5"], default=["arm", "ur5"])
+    parser.add_argument("--json", type=Path, default=OUT / "realtime_mpc.json")
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error("--repeats must be >= 1")
+    repeats = 1 if args.quick else args.repeats
+    meta = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "loadavg_before": [round(x, 2) for x in os.getloadavg()],
+            "cpu_count": os.cpu_count(), "python": sys.version.split()[0], "platform": platform.platform(),
+            "proxsuite": proxsuite.__version__, "casadi": ca.__version__, "repeats": repeats,
+            "gc_paused_during_loops": True, "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS")}
+    results = {case: bench_case(case, repeats if case == "arm" else min(repeats, 2), args.quick)
+               for case in args.cases}
+    meta["loadavg_after"] = [round(x, 2) for x in os.getloadavg()]
+    goal_rows = goals(results)
+    md = markdown(results, goal_rows, meta)
+    write_json(args.json, {"meta": meta, "results": results, "goals": goal_rows})
+    md_path = args.json.with_suffix(".md")
+    md_path.write_text(md)
+    print(md)
+    print(f"wrote {args.json} and {md_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,249 @@
+"""Real-time iteration NMPC (issue 4): agreement with the full NLP, warm start, QP
+failure handling, the compiled-function cache, closed loop and CLI.
+
+The controllers share one compiled object per problem (module-scope fixtures, the user
+cache); only the cache test compiles into a temporary ``PINMPC_CACHE_DIR``.
+"""
+
+import json
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from mpc.closed_loop import run_closed_loop
+from mpc.controller import NMPC, seed_mpc_problem
+from mpc.exceptions import ProblemError
+from mpc.objectives import Objective
+from mpc.problem import RestToRestProblem, seed_problem
+from mpc.rti import CONDENSED_OUTPUTS, NumpyCondenser, RTIController, condensing_function, stage_function
+from mpc.seed import mismatched_arm
+from mpc.solvers import OCPSolver
+from mpc.transcription import MultipleShooting, continuous_dynamics
+from toolkit.plant import Plant
+from toolkit.robot import load_robot
+
+X_TEST = np.array([-4.0, -3.0, 1.0, 0.5])  # a state away from the target, inside the bounds
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return load_robot("planar_2dof")
+
+
+@pytest.fixture(scope="module")
+def problem(arm):
+    return seed_mpc_problem(arm)  # N = 10, Δt = 0.1 s, LQR + Riccati terminal cost
+
+
+@pytest.fixture(scope="module")
+def rti(problem):
+    return RTIController(problem)
+
+
+@pytest.fixture(scope="module")
+def nlp_solution(problem):
+    """The full NLP from X_TEST, solved tightly by IPOPT (on CasADi's VM: no compilation)."""
+    plan = OCPSolver(problem, "ipopt", tol=1e-10, compile=False).solve(X_TEST, replay_controls=False)
+    assert plan.success
+    return plan
+
+
+@pytest.fixture(scope="module")
+def rti_loop(rti, arm, problem):
+    return run_closed_loop(rti, Plant(arm, rti.dt), problem.x0, 10.0)
+
+
+@pytest.mark.parametrize("qp", ["condensed", "sparse"])
+def test_rti_iterated_to_convergence_is_the_full_nlp_solution(problem, rti, nlp_solution, qp):
+    ctrl = rti if qp == "condensed" else RTIController(problem, qp="sparse")  # same compiled functions
+    info = ctrl.iterate(X_TEST, max_iter=50, tol=1e-10)
+    assert info["converged"], info
+    X, U = ctrl.plan
+    np.testing.assert_allclose(X, nlp_solution.x, atol=1e-6)
+    np.testing.assert_allclose(U / problem.u_max, nlp_solution.u / problem.u_max, atol=1e-6)
+    # One real-time iteration from the interpolation guess is not yet the solution.
+    ctrl.iterate(X_TEST, max_iter=1)
+    assert np.max(np.abs(ctrl.plan[1] - nlp_solution.u)) > 1.0
+    ctrl.reset()
+
+
+def test_exact_hessian_converges_to_the_same_point_in_fewer_sqp_iterations(problem, rti, nlp_solution):
+    exact = RTIController(problem, hessian="exact", compile=False)  # the VM: no gcc run in the test
+    info = exact.iterate(X_TEST, max_iter=50, tol=1e-10)
+    gn = rti.iterate(X_TEST, max_iter=50, tol=1e-10)
+    rti.reset()
+    assert info["converged"] and gn["converged"]
+    np.testing.assert_allclose(exact.plan[0], nlp_solution.x, atol=1e-6)
+    assert info["iterations"] < gn["iterations"]  # Newton vs Gauss-Newton (residuals are not zero here)
+
+
+def test_a_problem_with_its_own_dynamics_is_differentiated_by_ad(problem, nlp_solution):
+    """ẋ = f(x, u) given as a CasADi Function (as a closed-chain robot brings): here the
+    arm's ABA itself, so the RTI must reach the same NLP solution (VM, no compilation)."""
+    if "dynamics" not in RestToRestProblem.__dataclass_fields__:
+        pytest.skip("RestToRestProblem has no 'dynamics' field in this checkout")
+    own = RTIController(problem.with_(dynamics=continuous_dynamics(problem.robot)), compile=False)
+    assert own.iterate(X_TEST, max_iter=50, tol=1e-10)["converged"]
+    np.testing.assert_allclose(own.plan[0], nlp_solution.x, atol=1e-6)
+
+
+@pytest.mark.parametrize("terminal", ["cost", "equality"])
+def test_numpy_condensing_equals_generated_condensing(problem, terminal):
+    """The NumPy condenser (large problems, e.g. UR5) against CasADi's condensing function,
+    both evaluated on CasADi's VM at a perturbed iterate."""
+    pb = problem.with_(terminal=terminal)
+    w = MultipleShooting(pb).initial_guess("interpolation", pb.x0)
+    w = w + 0.01 * np.random.default_rng(0).standard_normal(w.size)
+    stages = stage_function(pb)
+    flat = [np.array(o, dtype=float).reshape(-1, order="F") for o in stages(w)]
+    expected = condensing_function(pb)(*stages(w), w)
+    condenser = NumpyCondenser(pb, flat, w)
+    condenser()
+    for name, got, ref in zip(CONDENSED_OUTPUTS, condenser.outputs, expected):
+        ref = np.array(ref, dtype=float).reshape(-1, order="F")
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(ref).max(initial=0)),
+                                   err_msg=name)
+
+
+def test_closed_loop_reaches_target_and_matches_full_nlp_mpc(rti_loop, problem, arm):
+    assert np.all(rti_loop.step_success) and not np.any(rti_loop.step_fallback)
+    assert rti_loop.final_error < 1e-3
+    assert np.all(np.abs(rti_loop.u) <= problem.u_max + 1e-9)
+    assert rti_loop.feedback_time_s.shape == rti_loop.preparation_time_s.shape == (100,)
+    assert np.all(rti_loop.feedback_time_s > 0) and np.all(rti_loop.preparation_time_s > 0)
+    np.testing.assert_allclose(rti_loop.feedback_time_s + rti_loop.preparation_time_s,
+                               rti_loop.step_solve_time_s, rtol=1e-9)
+    nmpc = NMPC(problem, "ipopt", compile=False)
+    ref = run_closed_loop(nmpc, Plant(arm, nmpc.dt), problem.x0, 10.0)
+    assert ref.cost == pytest.approx(rti_loop.cost, rel=1e-3)  # issue 4 asks 2 %; 1e-5 was measured
+
+
+def test_sparse_and_condensed_qp_give_the_same_controls(problem, rti, arm, rti_loop):
+    sparse = RTIController(problem, qp="sparse")
+    res = run_closed_loop(sparse, Plant(arm, sparse.dt), problem.x0, 2.0)
+    np.testing.assert_allclose(res.u, rti_loop.u[: len(res.u)], atol=1e-5 * 1000)
+
+
+def test_affine_feedback_gives_the_qp_solution(problem, arm):
+    """The default feedback (the predicted solution's affine map on its active set) and
+    proxqp's solve from the prediction apply the same torques, bounds active or not."""
+    affine = RTIController(problem)
+    proxqp = RTIController(problem, affine_feedback=False)
+    assert affine.affine_feedback and not proxqp.affine_feedback
+    res_a = run_closed_loop(affine, Plant(arm, affine.dt), problem.x0, 3.0)
+    res_p = run_closed_loop(proxqp, Plant(arm, proxqp.dt), problem.x0, 3.0)
+    statuses = [r.qp_status for r in affine.records[1:]]
+    assert statuses.count("AFFINE_FEEDBACK") >= len(statuses) // 2
+    assert "AFFINE_FEEDBACK" not in [r.qp_status for r in proxqp.records]
+    assert np.any(np.abs(res_a.u[1:4]) >= problem.u_max - 1e-6)  # torque bounds active in these steps
+    np.testing.assert_allclose(res_a.u, res_p.u, atol=1e-2)  # N m, of 1000 N m bounds
+
+
+def _qp_iterations(ctrl, arm, problem, duration=3.0):
+    res = run_closed_loop(ctrl, Plant(arm, ctrl.dt), problem.x0, duration)
+    assert np.all(res.step_success)
+    return res.step_iterations[1:]  # step 0 is the initial SQP solve
+
+
+def test_warm_start_reduces_qp_iterations(problem, arm):
+    """Without the prediction solve, so that each step is one QP from its initial guess."""
+    warm = _qp_iterations(RTIController(problem, predictor=False), arm, problem)
+    cold = _qp_iterations(RTIController(problem, warm_start=False, predictor=False), arm, problem)
+    # While torque bounds are active (the first steps) the shifted multipliers save most
+    # iterations; near the target no bound is active and both take one iteration.
+    assert warm[:4].sum() < 0.7 * cold[:4].sum(), (warm, cold)
+    assert warm.sum() < cold.sum(), (warm, cold)
+
+
+def test_qp_failure_falls_back_to_shifted_previous_plan(problem, arm):
+    ctrl = RTIController(problem)
+    plant = Plant(arm, ctrl.dt)
+    y = plant.reset(problem.x0)
+    for _ in range(3):
+        y = plant.make_step(ctrl.make_step(y))
+    _, U_prepared = ctrl.plan  # the previous plan, shifted: what a fallback applies
+    infeasible = y.copy()
+    infeasible[2] = 2.0 * problem.v_max[0]  # no torque within 1000 N m brings x_1 back inside |v| <= v_max
+    u = ctrl.make_step(infeasible)
+    rec = ctrl.records[-1]
+    assert not rec.success and rec.fallback
+    assert "QP failed" in rec.status and "INFEASIBLE" in rec.status and "shifted previous plan" in rec.status
+    np.testing.assert_allclose(u, np.clip(U_prepared[0], -problem.u_max, problem.u_max), rtol=1e-12)
+    # The next (feasible) measurement is handled normally again.
+    ctrl.make_step(plant.make_step(u))
+    assert ctrl.records[-1].success and not ctrl.records[-1].fallback
+
+
+def test_qp_iteration_limit_is_a_failure(problem, arm):
+    ctrl = RTIController(problem, predictor=False)
+    y = Plant(arm, ctrl.dt).reset(problem.x0)
+    ctrl.make_step(y)
+    ctrl.set_qp_options(max_iter=1)
+    disturbed = y + np.array([0.0, 0.0, 0.5, -0.5])  # a kick: the warm start is far from the new QP's solution
+    ctrl.make_step(disturbed)
+    rec = ctrl.records[-1]
+    assert not rec.success and rec.fallback and "MAX_ITER" in rec.status
+    with pytest.raises(ProblemError, match="proxqp has no setting"):
+        ctrl.set_qp_options(no_such_setting=1)
+
+
+def test_compiled_functions_cache_is_keyed_by_model_and_problem(tmp_path, monkeypatch, arm):
+    monkeypatch.setenv("PINMPC_CACHE_DIR", str(tmp_path))
+    small = seed_mpc_problem(arm, horizon=0.3, sampling=0.1, integrator="euler")  # N = 3, Euler: quick to compile
+    first = RTIController(small).codegen
+    assert first["compiled"] and not first["cached"]
+    assert sorted(p.name for p in tmp_path.glob("rti_*.so")) == [first["path"].rsplit("/", 1)[-1]]
+    again = RTIController(small).codegen
+    assert again["cached"] and again["path"] == first["path"]
+    other_model = RTIController(seed_mpc_problem(mismatched_arm(robot=arm), horizon=0.3, sampling=0.1,
+                                                 integrator="euler")).codegen
+    other_problem = RTIController(small.with_(terminal_weight=2.0 * small.terminal_weight)).codegen
+    for info in (other_model, other_problem):
+        assert not info["cached"] and info["path"] != first["path"]
+    assert len(list(tmp_path.glob("rti_*.so"))) == 3
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"qp": "banded"}, "unknown QP form"),
+    ({"hessian": "bfgs"}, "unknown hessian"),
+    ({"qp_eps_abs": 0.0}, "qp_eps_abs"),
+])
+def test_bad_options_are_named(problem, kwargs, match):
+    with pytest.raises(ProblemError, match=match):
+        RTIController(problem, **kwargs)
+
+
+@dataclass(frozen=True)
+class _Quartic(Objective):
+    """l = ‖x − x_f‖⁴: not a sum of squares of residuals."""
+
+    name = "quartic"
+
+    def stage_cost(self, x, u, xf, nq):
+        return ca.sumsqr(x - xf) ** 2
+
+
+def test_bad_problems_and_states_are_named(arm, rti):
+    with pytest.raises(ProblemError, match="fixed prediction horizon"):
+        RTIController(seed_problem("min-time", steps=10))
+    with pytest.raises(ProblemError, match="least-squares objective"):
+        RTIController(seed_mpc_problem(arm).with_(objective=_Quartic()))  # Gauss-Newton needs ‖r‖²
+    with pytest.raises(ProblemError, match="measured state"):
+        rti.make_step(np.array([0.0, np.nan, 0.0, 0.0]))
+    with pytest.raises(ProblemError, match="measured state"):
+        rti.make_step(np.zeros(3))
+
+
+def test_cli_rti_writes_phase_times(tmp_path, rti):
+    from mpc.cli import main
+
+    out = tmp_path / "rti.json"
+    assert main(["mpc", "rest-to-rest", "--solver", "rti", "--duration", "1", "--no-progress",
+                 "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert len(data["feedback_time_s"]) == len(data["preparation_time_s"]) == len(data["step_solve_time_s"]) == 10
+    assert data["settings"]["solver"] == "rti (condensed)"
+    assert main(["mpc", "rest-to-rest", "--solver", "rti", "--robot", "ur5", "--mismatch"]) == 2
+    assert main(["mpc", "rest-to-rest", "--solver", "rti", "--sampling", "0"]) == 2
