@@ -10,7 +10,7 @@ import logging
 import sys
 
 from toolkit import cli as toolkit_cli
-from toolkit import cli_control
+from toolkit import cli_control, cli_pgk6
 from toolkit.exceptions import PinmpcError
 
 from .objectives import OBJECTIVES
@@ -31,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     toolkit_cli.register(sub)
     cli_control.register(sub)
+    cli_pgk6.register(sub)
     _register_solve(sub)
     _register_mpc(sub)
     return parser
@@ -136,7 +137,8 @@ def _positive_int(text: str) -> int:
 
 def _register_solve(sub) -> None:
     p = sub.add_parser("solve", help="solve an optimal-control problem")
-    p.add_argument("problem", choices=["rest-to-rest"], help="the problem family")
+    p.add_argument("problem", choices=["rest-to-rest", "pgk6-rest-to-rest"],
+                   help="the arm's (or --robot's) joint-space problem, or the 6-PGK platform's")
     p.add_argument("--robot", default="planar_2dof", help="robot (default: seed 001's arm)")
     p.add_argument("--objective", choices=list(OBJECTIVES), default="tracking")
     p.add_argument("--integrator", choices=["euler", "rk4"], default=None,
@@ -167,14 +169,22 @@ def cmd_solve(args: argparse.Namespace) -> int:
         overrides["steps"] = args.steps
     if args.horizon is not None:
         overrides["horizon"] = args.horizon
-    robot = load_robot(args.robot)
-    if robot.name == "planar_2dof":
-        problem = seed_problem(args.objective, robot=robot, **overrides)
-    else:
-        from .problem import joint_space_problem
+    if args.problem == "pgk6-rest-to-rest":
+        from .pgk6 import pgk6_problem
 
-        problem = joint_space_problem(robot, args.objective, **overrides)
-    plan = solve(problem, args.solver, initial_guess=args.guess, compile=not args.no_compile)
+        problem = pgk6_problem(args.objective, **overrides)
+        robot = problem.robot.parallel.tree  # the 24-DoF tree, for the animation
+    else:
+        robot = load_robot(args.robot)
+        if robot.name == "planar_2dof":
+            problem = seed_problem(args.objective, robot=robot, **overrides)
+        else:
+            from .problem import joint_space_problem
+
+            problem = joint_space_problem(robot, args.objective, **overrides)
+    # The pgk6 NLP's exact-Hessian C code is far beyond what gcc compiles quickly: VM only.
+    compile_nlp = not args.no_compile and args.problem != "pgk6-rest-to-rest"
+    plan = solve(problem, args.solver, initial_guess=args.guess, compile=compile_nlp)
     print(plan.summary())
     replay = plan.replay_terminal_error
     if plan.success and replay is not None and replay > REPLAY_WARN:
@@ -191,7 +201,10 @@ def cmd_solve(args: argparse.Namespace) -> int:
     if args.html:
         from toolkit.visualization import animate
 
-        animate(robot, plan.t, plan.x[:, : robot.nq], args.html)
+        q = plan.x[:, : problem.robot.nq]
+        if args.problem == "pgk6-rest-to-rest":
+            q = problem.robot.parallel.tree_configurations(q)
+        animate(robot, plan.t, q, args.html)
         print(f"wrote {args.html}")
     if not plan.success:
         print(f"pinmpc: error: solver failed: {plan.status}", file=sys.stderr)

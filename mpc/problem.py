@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from toolkit.integrators import INTEGRATORS
@@ -29,6 +30,40 @@ def _per_joint(value: Any, n: int, name: str) -> np.ndarray | None:
 
 
 @dataclass(frozen=True)
+class PathConstraint:
+    """Nonlinear bounds ``lower <= h(x) <= upper`` on every shooting node x_0 … x_N.
+
+    Attributes:
+        function: CasADi Function x (nx,) → h (nh,), e.g. a parallel robot's actuator
+            positions as functions of its platform state.
+        lower, upper: bounds (nh,), ±inf allowed, in h's units.
+        name: what h is (for messages).
+    """
+
+    function: ca.Function
+    lower: Any
+    upper: Any
+    name: str = "path constraint"
+
+    def __post_init__(self) -> None:
+        f = self.function
+        if not isinstance(f, ca.Function) or f.n_in() != 1 or f.n_out() != 1 or f.size2_out(0) != 1:
+            raise ProblemError(f"{self.name}: function must be a CasADi Function x -> h (one vector in, one out)")
+        nh = f.size1_out(0)
+        lo = np.broadcast_to(np.asarray(self.lower, dtype=np.float64), (nh,)).copy()
+        hi = np.broadcast_to(np.asarray(self.upper, dtype=np.float64), (nh,)).copy()
+        if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
+            raise ProblemError(f"{self.name}: need lower <= upper without NaN, got {lo} and {hi}")
+        object.__setattr__(self, "lower", lo)
+        object.__setattr__(self, "upper", hi)
+
+    def violation(self, x: np.ndarray) -> float:
+        """max(lower − h(x), h(x) − upper, 0) at a state x (NaN outside h's domain)."""
+        h = np.array(self.function(x), dtype=np.float64).reshape(-1)
+        return float(np.max(np.maximum(np.maximum(self.lower - h, h - self.upper), 0.0)))
+
+
+@dataclass(frozen=True)
 class RestToRestProblem:
     """Steer x = (q, v) from ``x0`` to ``xf``.
 
@@ -45,6 +80,10 @@ class RestToRestProblem:
         terminal: 'equality' (x_N = x_f) or 'cost' (β ‖x_N − x_f‖²).
         terminal_weight: β for terminal='cost'; a (2nv, 2nv) matrix P gives δxᵀ P δx.
         time_bounds: (T_min, T_max) for a free horizon (s).
+        dynamics: ẋ = f(x, u) as a CasADi Function (x (2 nv,), u (nv,)) to transcribe and
+            replay instead of the robot's ABA, e.g. a closed-chain robot's reduced dynamics
+            (``robot`` then only names the model and gives nv); None = ABA.
+        path_constraint: optional :class:`PathConstraint` on every node (e.g. stroke limits).
     """
 
     robot: Robot
@@ -62,6 +101,8 @@ class RestToRestProblem:
     terminal: str = "equality"
     terminal_weight: Any = 1e4
     time_bounds: tuple[float, float] = (0.1, 30.0)
+    dynamics: ca.Function | None = None
+    path_constraint: PathConstraint | None = None
 
     def __post_init__(self) -> None:
         r = self.robot
@@ -109,6 +150,19 @@ class RestToRestProblem:
                 raise ProblemError(f"{label} is above q_max = {q_max}: {x[:n]}")
         if q_min is not None and q_max is not None and np.any(q_min >= q_max):
             raise ProblemError(f"q_min must be below q_max, got {q_min} and {q_max}")
+        f = self.dynamics
+        if f is not None and not (isinstance(f, ca.Function) and f.n_in() == 2 and f.n_out() == 1
+                                  and (f.size1_in(0), f.size1_in(1), f.size1_out(0)) == (2 * n, n, 2 * n)):
+            raise ProblemError(f"dynamics must be a CasADi Function (x ({2 * n},), u ({n},)) -> xdot ({2 * n},)")
+        pc = self.path_constraint
+        if pc is not None:
+            if not isinstance(pc, PathConstraint):
+                raise ProblemError(f"path_constraint must be an mpc.problem.PathConstraint, got {type(pc).__name__}")
+            if pc.function.size1_in(0) != 2 * n:
+                raise ProblemError(f"{pc.name}: function takes {pc.function.size1_in(0)} states, the problem has {2 * n}")
+            for label, x in (("x0", self.x0), ("xf", self.xf)):
+                if not pc.violation(x) <= 1e-12:
+                    raise ProblemError(f"{label} violates the {pc.name} (by {pc.violation(x):.3g})")
 
     @property
     def nx(self) -> int:

@@ -4,7 +4,7 @@
 disk) and solves many times, e.g. from a new start state in MPC, with warm starts.
 
 Default ('auto'): FATROP when the problem is stage-wise (fixed horizon), IPOPT when the
-horizon is free. Both are interior-point methods with the exact Hessian and take the
+horizon is free or the problem has a path constraint. Both are interior-point methods with the exact Hessian and take the
 same iterations on the seed problems; FATROP factorises the KKT system with a Riccati
 recursion over the stages instead of IPOPT's general sparse MUMPS, which made it about
 1.5-2x faster here (benchmarks/rest_to_rest.py). A free horizon couples every stage
@@ -27,15 +27,17 @@ from .codegen import compiled_nlpsol, compiler_available
 from .exceptions import ProblemError, SolverError
 from .plan import Plan
 from .problem import RestToRestProblem
-from .transcription import GUESSES, MultipleShooting
+from .transcription import GUESSES, MultipleShooting, discrete_dynamics
 
 logger = logging.getLogger(__name__)
 
 SOLVERS = ("auto", "ipopt", "fatrop", "sqp")
 
 
-def solver_options(solver: str, *, tol: float, max_iter: int, warm_start: bool, n_g: int) -> tuple[str, dict]:
-    """CasADi plugin name and options for one of :data:`SOLVERS`."""
+def solver_options(solver: str, *, tol: float, max_iter: int, warm_start: bool, n_g: int,
+                   equality: list[bool] | None = None) -> tuple[str, dict]:
+    """CasADi plugin name and options for one of :data:`SOLVERS`; ``equality`` flags which of
+    the n_g constraints are equalities (default: all)."""
     if solver == "ipopt":
         opts = {
             "print_time": False,
@@ -56,7 +58,7 @@ def solver_options(solver: str, *, tol: float, max_iter: int, warm_start: bool, 
         return "fatrop", {
             "print_time": False,
             "structure_detection": "auto",
-            "equality": [True] * n_g,
+            "equality": [True] * n_g if equality is None else list(equality),
             "fatrop.print_level": 0, "debug": False,
             "fatrop.tol": tol,
             "fatrop.max_iter": max_iter,
@@ -108,19 +110,23 @@ class OCPSolver:
         if solver not in SOLVERS:
             raise ProblemError(f"unknown solver '{solver}': choose one of {', '.join(SOLVERS)}")
         self.auto = solver == "auto"
-        if solver == "auto":
-            solver = "ipopt" if problem.free_time else "fatrop"
+        if solver == "auto":  # path constraints are appended after the stages: not FATROP's layout
+            solver = "ipopt" if problem.free_time or problem.path_constraint is not None else "fatrop"
         self._options = dict(compile=compile, warm_start=warm_start, tol=tol, max_iter=max_iter,
                              replay_substeps=replay_substeps)
         self._fallback: OCPSolver | None = None
         if solver == "fatrop" and problem.free_time:
             raise ProblemError("fatrop needs a stage-wise problem: a free horizon couples all stages; use ipopt or sqp")
+        if solver == "fatrop" and problem.path_constraint is not None:
+            raise ProblemError(f"fatrop needs a stage-wise problem: the {problem.path_constraint.name} are not laid "
+                               "out stage by stage; use ipopt or sqp")
         start = time.perf_counter()
         self.problem = problem
         self.solver_name = solver
         self.replay_substeps = replay_substeps
         self.transcription = ms = MultipleShooting(problem)
-        plugin, opts = solver_options(solver, tol=tol, max_iter=max_iter, warm_start=warm_start, n_g=ms.lbg.size)
+        plugin, opts = solver_options(solver, tol=tol, max_iter=max_iter, warm_start=warm_start, n_g=ms.lbg.size,
+                                      equality=(ms.lbg == ms.ubg).tolist())
         self.codegen: dict[str, Any] = {}
         try:
             if compile and compiler_available():
@@ -133,6 +139,7 @@ class OCPSolver:
             raise SolverError(f"cannot create the {solver} solver: {exc}") from None
         self.build_time_s = time.perf_counter() - start
         self.default_cost_scale: float | None = None
+        self._replay: ca.Function | None = None
 
     def cost_scale(self, w0: np.ndarray, p_unscaled: np.ndarray) -> float:
         """1 / J(initial guess): the objective IPOPT sees starts near 1."""
@@ -191,11 +198,15 @@ class OCPSolver:
         cost = float(ms.cost_fn(w, p1))
         g = np.array(ms.defects_fn(w, p1)).reshape(-1)
         viol = max(
-            float(np.max(np.abs(g))) if g.size else 0.0,
+            float(np.max(np.maximum(np.maximum(ms.lbg - g, g - ms.ubg), 0.0))) if g.size else 0.0,
             float(np.max(np.maximum(ms.lbw - w, 0.0))),
             float(np.max(np.maximum(w - ms.ubw, 0.0))),
         )
-        if replay_controls:
+        if replay_controls and pb.dynamics is not None:
+            if self._replay is None:  # fine RK4 on the problem's own dynamics
+                self._replay = discrete_dynamics(pb.dynamics, "rk4", self.replay_substeps).mapaccum(pb.steps)
+            xr = np.vstack([x_init, np.array(self._replay(x_init, U.T, np.full((1, pb.steps), T / pb.steps))).T])
+        elif replay_controls:
             xr = replay(pb.robot, x_init, U, T / pb.steps, substeps=self.replay_substeps)
         else:
             xr = X.copy()

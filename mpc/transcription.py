@@ -12,7 +12,9 @@ it is free (time scaling t = τ T, dt = T / N). Parameters
     [x_N = x_\text{target}],\; |u| \le u_\text{max},\; |v| \le v_\text{max}
 
 F is ``substeps`` Euler or RK4 steps of ẋ = (v, ABA(q, v, u)), with ABA generated from
-Pinocchio through the bridge, so any robot toolkit loads can be transcribed.
+Pinocchio through the bridge, so any robot toolkit loads can be transcribed; a problem
+may bring its own ẋ = f(x, u) instead (``RestToRestProblem.dynamics``, e.g. the reduced
+dynamics of a closed chain) and nonlinear bounds on every node (``path_constraint``).
 """
 
 from __future__ import annotations
@@ -106,7 +108,7 @@ class MultipleShooting:
         self.problem = pb = problem
         n, nx, nu, N = pb.robot.nv, pb.nx, pb.nu, pb.steps
         self.layout = NLPLayout(nx, nu, N, pb.free_time)
-        self.f = continuous_dynamics(pb.robot)
+        self.f = pb.dynamics if pb.dynamics is not None else continuous_dynamics(pb.robot)
         self.F = discrete_dynamics(self.f, pb.integrator, pb.substeps)
 
         # Stage cost dt * l(x, u) on scaled controls.
@@ -138,6 +140,10 @@ class MultipleShooting:
                 cost = cost + ca.bilin(ca.DM(P), dxN, dxN)
             else:
                 raise ProblemError(f"terminal_weight must be a scalar or a ({nx}, {nx}) matrix, got {P.shape}")
+        n_eq = sum(gi.shape[0] for gi in g)  # equalities first, then the path constraint's bounds
+        pc = pb.path_constraint
+        if pc is not None:
+            g.append(ca.vec(pc.function.map(N + 1, "serial")(ca.horzcat(Xk, xN))))
         g = ca.vertcat(*g)
         self.nlp = {"x": w, "p": p, "f": scale * cost, "g": g}
         self.cost_fn = ca.Function("J", [w, p], [cost])
@@ -161,6 +167,9 @@ class MultipleShooting:
         self.lbw, self.ubw = np.concatenate(lo), np.concatenate(hi)
         self.lbg = np.zeros(g.shape[0])
         self.ubg = np.zeros(g.shape[0])
+        if pc is not None:
+            self.lbg[n_eq:] = np.tile(pc.lower, N + 1)
+            self.ubg[n_eq:] = np.tile(pc.upper, N + 1)
 
     # -- parameters and guesses ---------------------------------------------------
     def parameters(self, x_init: np.ndarray, x_target: np.ndarray, cost_scale: float) -> np.ndarray:
@@ -197,6 +206,18 @@ class MultipleShooting:
             X = np.hstack([q, v])
         U = np.zeros((N, n))
         if strategy == "gravity":
-            U = np.array([dynamics.gravity(pb.robot, X[k, :n]) for k in range(N)]) / pb.u_max
+            U = np.array([self._holding_control(X[k, :n]) for k in range(N)]) / pb.u_max
             U = np.clip(U, -1.0, 1.0)
         return lay.pack(X, U, T if pb.free_time else None)
+
+    def _holding_control(self, q: np.ndarray) -> np.ndarray:
+        """The control that holds the robot at rest at q: G(q), or for custom dynamics the
+        u with f((q, 0), u) = 0 (the acceleration is affine in u: one linear solve)."""
+        pb = self.problem
+        if pb.dynamics is None:
+            return dynamics.gravity(pb.robot, q)
+        n = pb.robot.nv
+        x = np.concatenate([q, np.zeros(n)])
+        a0 = np.array(self.f(x, np.zeros(n))).reshape(-1)[n:]
+        B = np.column_stack([np.array(self.f(x, e)).reshape(-1)[n:] - a0 for e in np.eye(n)])
+        return np.linalg.solve(B, -a0)

@@ -47,7 +47,7 @@ from . import dynamics
 from .exceptions import DimensionError, ParameterError
 from .robot import Robot
 from .trajectories import Reference, ReferenceSample
-from .validation import as_vector
+from .validation import as_finite, as_vector
 
 logger = logging.getLogger(__name__)
 
@@ -213,13 +213,7 @@ class Controller(ABC):
     # -- the interface
 
     def _checked(self, t: float, q: Any, v: Any) -> tuple[float, np.ndarray, np.ndarray]:
-        try:
-            t = float(t)
-        except (TypeError, ValueError):
-            raise ParameterError(f"t must be a real number (s), got {t!r}") from None
-        if not np.isfinite(t):
-            raise ParameterError(f"t must be finite, got {t}")
-        return t, as_vector(q, self.robot.nq, "q"), as_vector(v, self.robot.nv, "v")
+        return as_finite(t, "t (s)"), as_vector(q, self.robot.nq, "q"), as_vector(v, self.robot.nv, "v")
 
     def _limit(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.torque_limit is None:
@@ -315,10 +309,12 @@ CONTROLLERS: dict[str, type[Controller]] = {
 
 def make_controller(name: str, robot: Robot, reference: Reference,
                     gains: Gains | float | Sequence[float] | np.ndarray = 10.0, *,
-                    torque_limit: TorqueLimit = None) -> Controller:
-    """The controller called ``name`` ('ctc', 'low-speed', 'newton-euler', 'pd-gravity')."""
+                    torque_limit: TorqueLimit = None, table: dict[str, type[Controller]] | None = None) -> Controller:
+    """The controller called ``name`` ('ctc', 'low-speed', 'newton-euler', 'pd-gravity'), looked up
+    in ``table`` (default :data:`CONTROLLERS`)."""
+    table = CONTROLLERS if table is None else table
     try:
-        cls = CONTROLLERS[name]
+        cls = table[name]
     except KeyError:
-        raise ParameterError(f"unknown controller '{name}': choose one of {sorted(CONTROLLERS)}") from None
+        raise ParameterError(f"unknown controller '{name}': choose one of {sorted(table)}") from None
     return cls(robot, reference, gains, torque_limit=torque_limit)

@@ -382,9 +382,16 @@ def plot_results(results: dict[str, SimulationResult] | Sequence[SimulationResul
     axes[0, 0].set_ylabel("error q_d − q (rad)")
     axes[1, 0].set_ylabel("torque (N m)")
     axes[0, -1].legend(fontsize=8)
+    return save_figure(fig, path, title, dpi=110)
+
+
+def save_figure(fig: Any, path: str | Path, title: str | None = None, *, dpi: int = 100) -> Path:
+    """The end of every time plot: optional title, tight layout, PNG at ``path``, figure closed."""
+    import matplotlib.pyplot as plt
+
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
-    return path
+    return Path(path)

@@ -20,7 +20,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from .exceptions import DimensionError, ParameterError
-from .validation import as_vector
+from .validation import as_finite, as_positive, as_vector
 
 __all__ = [
     "JointTrajectory",
@@ -78,23 +78,7 @@ class Reference(Protocol):
 
 
 def _time(t: Any) -> float:
-    try:
-        value = float(t)
-    except (TypeError, ValueError):
-        raise ParameterError(f"time must be a real number, got {t!r}") from None
-    if not np.isfinite(value):
-        raise ParameterError(f"time must be finite, got {value}")
-    return value
-
-
-def _positive(value: Any, name: str) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(f"{name} must be a positive number, got {value!r}") from None
-    if not np.isfinite(x) or x <= 0:
-        raise ParameterError(f"{name} must be positive and finite, got {x}")
-    return x
+    return as_finite(t, "time")
 
 
 def _per_joint(value: Any, n: int, name: str) -> np.ndarray:
@@ -139,7 +123,7 @@ class QuinticTrajectory:
         if self.q0.size == 0:
             raise DimensionError("q0 must have at least one joint")
         self.qf = as_vector(qf, self.q0.size, "qf")
-        self.duration = _positive(duration, "duration")
+        self.duration = as_positive(duration, "duration")
         self.t0 = _time(t0)
 
     @property

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from .exceptions import DimensionError
+from .exceptions import DimensionError, ParameterError
 
 
 def as_vector(value: Any, size: int, name: str) -> np.ndarray:
@@ -40,3 +40,22 @@ def as_matrix(value: Any, shape: tuple[int, int], name: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise DimensionError(f"{name} contains NaN or infinite values")
     return arr
+
+
+def as_finite(value: Any, name: str) -> float:
+    """Return ``value`` as a finite float; ParameterError naming ``name`` otherwise."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a number, got {value!r}") from None
+    if not np.isfinite(x):
+        raise ParameterError(f"{name} must be finite, got {x}")
+    return x
+
+
+def as_positive(value: Any, name: str) -> float:
+    """Return ``value`` as a positive finite float; ParameterError naming ``name`` otherwise."""
+    x = as_finite(value, name)
+    if x <= 0:
+        raise ParameterError(f"{name} must be positive, got {x}")
+    return x
