@@ -8,6 +8,15 @@ What is measured, per case:
          xf = (π/2, 0, 0, 0), nominal plant (fine RK4 of Pinocchio's ABA, no noise).
 ``ur5``  UR5 joint-space rest-to-rest, ``mpc.rti.joint_space_mpc_problem`` (N = 20,
          sampling 0.05 s, horizon 1 s, URDF torque/velocity/position limits), 3 s closed loop.
+``pgk6`` the 6-PGK parallel robot's platform, ``mpc.pgk6.mpc_problem`` (N = 10, sampling
+         0.05 s, RK4 on the symbolic reduced dynamics, LQR cost, |τ_a| ≤ 60 N) with a
+         terminal cost (β = 100) and the slider speed bound lowered to 0.3 m/s so that the
+         path constraint (strokes, slider speeds, rod angles on every node) is active
+         during the first half of the motion; 2 s closed loop from home to home + (0.1, 0.1,
+         0.05) m rolled 10°, plant: RK4 of the reduced dynamics
+         (:class:`toolkit.pgk6.plant.ReducedPlant`). Reference: IPOPT (FATROP does not take
+         the path constraint's layout), on CasADi's VM (its generated C is too large to
+         compile in reasonable time); the RTI is compiled (minutes, once: cached).
 
 Controllers (all on the same problem object, so the same horizon, model and cost):
 
@@ -30,8 +39,9 @@ every repeat except step 0, which holds the initial solve from the interpolation
 and is reported as ``first_step_ms``); for RTI the preparation and feedback medians
 (feedback = from the measurement's arrival to u₀; preparation = folding the QP step into
 the iterate, shift, linearisation, condensing, loading proxqp and the prediction solve);
-closed-loop cost Σ Δt l(x_k, u_k) on the true states and its ratio to ``nmpc-fatrop`` in
-the same run; final error ‖x_K − x_f‖; build time (compiled objects come from the cache
+closed-loop cost Σ Δt l(x_k, u_k) on the true states and its difference to ``nmpc-fatrop``
+(pgk6: ``nmpc-ipopt``) in the same run; the largest path-constraint violation over the
+applied states (pgk6, ``path_violation_max``, in h's units: m, m/s); final error ‖x_K − x_f‖; build time (compiled objects come from the cache
 when present). Repeats alternate the controllers; the garbage collector is paused during
 each closed loop (as a real-time loop would), and the plant's simulation is not timed.
 OpenBLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1`` unless set): on the 2 shared
@@ -67,12 +77,15 @@ import proxsuite
 from mpc.closed_loop import ClosedLoopResult, run_closed_loop
 from mpc.controller import NMPC, seed_mpc_problem
 from mpc.rti import RTIController, joint_space_mpc_problem
+from toolkit.pgk6.plant import ReducedPlant
 from toolkit.plant import Plant
 from toolkit.results import write_json
 from toolkit.robot import load_robot
 
 OUT = Path(__file__).resolve().parent.parent / "out" / "bench"
 REFERENCE = "nmpc-fatrop"
+REFERENCES = {"pgk6": "nmpc-ipopt"}  # per case, when not REFERENCE
+PGK6_SPEED = 0.3  # slider speed bound of the pgk6 case (m/s)
 
 # Issue 4's goals: (case, controller, metric, bound, label).
 GOALS = [
@@ -83,11 +96,21 @@ GOALS = [
     ("arm", "rti", "cost_rel_diff_pct", 2.0, "arm closed-loop cost within 2 % of the full-NLP MPC"),
     ("ur5", "rti", "cost_rel_diff_pct", 2.0, "UR5 closed-loop cost within 2 % of the full-NLP MPC"),
     ("arm", "rti", "final_error", 1e-3, "arm reaches x_f within 1e-3"),
+    # Not in issue 4: the parallel robot's RTI against its full-NLP MPC and its limits.
+    ("pgk6", "rti", "cost_rel_diff_pct", 2.0, "pgk6 closed-loop cost within 2 % of the full-NLP MPC"),
+    ("pgk6", "rti", "path_violation_max", 1e-6, "pgk6 stroke/speed/rod limits held on every applied node"),
 ]
 
 
 def _controllers(problem, case: str) -> dict[str, Callable[[], Any]]:
     """Factories of the compared controllers (built once per process, reused over repeats)."""
+    if case == "pgk6":
+        return {
+            "rti-condensed": lambda: RTIController(problem, qp="condensed"),
+            "rti-condensed-proxqp": lambda: RTIController(problem, qp="condensed", affine_feedback=False),
+            "rti-sparse": lambda: RTIController(problem, qp="sparse"),
+            "nmpc-ipopt": lambda: NMPC(problem, "ipopt", compile=False, replay_substeps=1),
+        }
     makers: dict[str, Callable[[], Any]] = {
         "rti-condensed": lambda: RTIController(problem, qp="condensed"),
         "rti-condensed-proxqp": lambda: RTIController(problem, qp="condensed", affine_feedback=False),
@@ -100,18 +123,24 @@ def _controllers(problem, case: str) -> dict[str, Callable[[], Any]]:
     return makers
 
 
+def _plant(robot, problem, dt: float):
+    """The nominal plant: fine RK4 of ABA, or for the parallel robot of its reduced dynamics."""
+    model = getattr(problem.robot, "parallel", None)
+    return ReducedPlant(model, dt) if problem.dynamics is not None and model is not None else Plant(robot, dt)
+
+
 def _run(controller, robot, problem, duration: float) -> tuple[ClosedLoopResult, float]:
     gc.collect()
     gc.disable()
     try:
         start = time.perf_counter()
-        res = run_closed_loop(controller, Plant(robot, controller.dt), problem.x0, duration)
+        res = run_closed_loop(controller, _plant(robot, problem, controller.dt), problem.x0, duration)
         return res, time.perf_counter() - start
     finally:
         gc.enable()
 
 
-def _stats(runs: list[ClosedLoopResult]) -> dict[str, Any]:
+def _stats(runs: list[ClosedLoopResult], problem=None) -> dict[str, Any]:
     steps = np.concatenate([r.step_solve_time_s[1:] for r in runs])
     out = {
         "steps_timed": int(steps.size),
@@ -129,6 +158,9 @@ def _stats(runs: list[ClosedLoopResult]) -> dict[str, Any]:
         out["feedback_median_us"] = float(np.median(np.concatenate([r.feedback_time_s[1:] for r in runs])) * 1e6)
         out["preparation_median_us"] = float(
             np.median(np.concatenate([r.preparation_time_s[1:] for r in runs])) * 1e6)
+    pc = getattr(problem, "path_constraint", None)
+    if pc is not None:
+        out["path_violation_max"] = float(max(pc.violation(x) for r in runs for x in r.x))
     return out
 
 
@@ -137,10 +169,17 @@ def bench_case(case: str, repeats: int, quick: bool) -> dict[str, Any]:
         robot = load_robot("planar_2dof")
         problem = seed_mpc_problem(robot)
         duration = 10.0
+    elif case == "pgk6":
+        from mpc.pgk6 import mpc_problem
+
+        problem = mpc_problem(velocity_limit=PGK6_SPEED, terminal="cost", terminal_weight=100.0)
+        robot = problem.robot
+        duration = 2.0
     else:
         robot = load_robot("ur5")
         problem = joint_space_mpc_problem(robot)
         duration = 1.5 if quick else 3.0
+    reference = REFERENCES.get(case, REFERENCE)
     makers = _controllers(problem, case)
     built, build_s = {}, {}
     for name, make in makers.items():
@@ -152,15 +191,15 @@ def bench_case(case: str, repeats: int, quick: bool) -> dict[str, Any]:
     for rep in range(repeats):
         for name, ctrl in built.items():
             # The full-NLP MPC on UR5 takes ~1 s per step on CasADi's VM: once is enough.
-            if name.startswith("nmpc") and case == "ur5" and rep > 0:
+            if name.startswith("nmpc") and case in ("ur5", "pgk6") and rep > 0:
                 continue
             res, seconds = _run(ctrl, robot, problem, duration)
             runs[name].append(res)
             loop_s[name] += seconds
-    ref_cost = _stats(runs[REFERENCE])["cost"]
+    ref_cost = _stats(runs[reference])["cost"]
     rows = {}
     for name in makers:
-        s = _stats(runs[name])
+        s = _stats(runs[name], problem)
         s["cost_rel_diff_pct"] = float(abs(s["cost"] - ref_cost) / abs(ref_cost) * 100.0)
         s["build_s"] = build_s[name]
         s["repeats"] = len(runs[name])
@@ -180,7 +219,8 @@ def bench_case(case: str, repeats: int, quick: bool) -> dict[str, Any]:
                     "x0": problem.x0, "xf": problem.xf, "integrator": problem.integrator},
         "controllers": rows,
         "faster_qp_form": fastest_qp.removeprefix("rti-"),
-        "speedup_rti_vs_nmpc": rows[REFERENCE]["step_median_ms"] / rows["rti-condensed"]["step_median_ms"],
+        "reference": reference,
+        "speedup_rti_vs_nmpc": rows[reference]["step_median_ms"] / rows["rti-condensed"]["step_median_ms"],
         "rti_without_failures": rti_names,
     }
 
@@ -204,7 +244,8 @@ def markdown(results: dict[str, dict], goal_rows: list[dict], meta: dict) -> str
              f"Load average before {meta['loadavg_before']}, after {meta['loadavg_after']}; "
              f"{meta['cpu_count']} CPUs; proxsuite {meta['proxsuite']}, casadi {meta['casadi']}.", ""]
     cols = ["step_median_ms", "step_p99_ms", "step_max_ms", "feedback_median_us", "preparation_median_us",
-            "cost", "cost_rel_diff_pct", "final_error", "failed_steps", "affine_feedback_steps", "build_s"]
+            "cost", "cost_rel_diff_pct", "final_error", "failed_steps", "affine_feedback_steps", "build_s",
+            "path_violation_max"]
     for case, res in results.items():
         p = res["problem"]
         lines += [f"## {case}: {p['robot']}, N = {p['N']}, sampling {p['sampling_s']:g} s, "
@@ -212,7 +253,7 @@ def markdown(results: dict[str, dict], goal_rows: list[dict], meta: dict) -> str
                   "| controller | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
         for name, row in res["controllers"].items():
             lines.append(f"| {name} | " + " | ".join(_fmt(row.get(c, float("nan"))) for c in cols) + " |")
-        lines += ["", f"Faster QP form here: **{res['faster_qp_form']}**; full-NLP MPC ({REFERENCE}) / RTI "
+        lines += ["", f"Faster QP form here: **{res['faster_qp_form']}**; full-NLP MPC ({res['reference']}) / RTI "
                   f"step median: {res['speedup_rti_vs_nmpc']:.1f}x.", ""]
     lines += ["``affine_feedback_steps``: steps of the last run (of ``steps_per_run``) whose feedback was the "
               "affine map of the predicted solution (the others: a proxqp solve).", ""]
@@ -226,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="one repeat, shorter UR5 run")
     parser.add_argument("--repeats", type=int, default=3, help="closed-loop repeats of the arm (default 3)")
-    parser.add_argument("--cases", nargs="+", choices=["arm", "ur5"], default=["arm", "ur5"])
+    parser.add_argument("--cases", nargs="+", choices=["arm", "ur5", "pgk6"], default=["arm", "ur5", "pgk6"])
     parser.add_argument("--json", type=Path, default=OUT / "realtime_mpc.json")
     args = parser.parse_args(argv)
     if args.repeats < 1:

@@ -28,13 +28,20 @@ QP (variables Δw = w − w̄)::
     min ½ Δwᵀ H Δw + ∇J(w̄)ᵀ Δw   s.t.  Δx₀ = y − x̄₀,
         Δx_{k+1} = A_k Δx_k + B_k Δũ_k + (F(x̄_k, ū_k) − x̄_{k+1}),   w_lo ≤ w̄ + Δw ≤ w_hi
 
-with H the Gauss-Newton Hessian 2 J_rᵀ J_r of the least-squares cost (LQR, tracking and
+and, for a problem with a path constraint lower ≤ h(x) ≤ upper
+(``problem.path_constraint``, e.g. a parallel robot's actuator strokes), its
+linearisation on the nodes k = 1..N of the (shifted) iterate,
+``lower ≤ h(x̄_k) + ∂h/∂x(x̄_k) Δx_k ≤ upper`` (components with a finite bound only;
+node 0 is the measurement, which no control changes), as general inequality rows
+(:func:`path_function`). No path constraint, no rows.
+
+H is the Gauss-Newton Hessian 2 J_rᵀ J_r of the least-squares cost (LQR, tracking and
 a quadratic terminal cost are all ‖r(x, ũ)‖²), or the exact Hessian of the Lagrangian
 with eigenvalue clipping per stage (``hessian='exact'``). Two QP forms:
 
 * ``'condensed'`` (default, fastest here, see ``benchmarks/realtime_mpc.py``): the states
   are eliminated, proxqp's dense solver sees the N·n_u torque steps, the torque and the
-  state bounds as general rows (generated C for small problems, NumPy for large ones:
+  state bounds and the path rows (Δx_k affine in the torque steps: D_k Γ_k) as general rows (generated C for small problems, NumPy for large ones:
   :class:`NumpyCondenser`);
 * ``'sparse'``: the stage-wise QP in proxqp's sparse solver (all of Δw, the dynamics as
   equality rows).
@@ -526,20 +533,52 @@ class NumpyCondenser:
         np.concatenate(parts, out=self.e0)
 
 
+def path_rows(problem: RestToRestProblem) -> np.ndarray:
+    """Indices of the path constraint's components with a finite bound (the QP's rows per
+    node); empty without a path constraint."""
+    pc = problem.path_constraint
+    if pc is None:
+        return np.zeros(0, dtype=np.int64)
+    return np.flatnonzero(np.isfinite(pc.lower) | np.isfinite(pc.upper)).astype(np.int64)
+
+
+def path_function(problem: RestToRestProblem) -> ca.Function:
+    r"""The path constraint linearised on the iterate's nodes 1..N: w̄ -> h(x̄_k) (n_h, N) and
+    D = [∂h/∂x(x̄_1) … ∂h/∂x(x̄_N)] (n_h, n_x N), for the components of :func:`path_rows`.
+
+    The QP rows are h(x̄_k) + D_k Δx_k ∈ [lower, upper] (h's units). Node 0 is the measured
+    state, which the controller cannot change: it has no row (the NLP's row there is fixed).
+    """
+    pb = problem
+    sel = [int(i) for i in path_rows(pb)]
+    if not sel:
+        raise ProblemError("path_function needs a problem with a path_constraint with a finite bound")
+    ms = MultipleShooting(pb)
+    x = ca.SX.sym("x", pb.nx)
+    h = pb.path_constraint.function(x)[sel]
+    node = ca.Function("path_node", [x], [h, ca.densify(ca.jacobian(h, x))])
+    w = ca.MX.sym("w", ms.layout.n_w)
+    X, xN, _, _ = ms.layout.symbolic(w)
+    hk, Dk = node.map(pb.steps, "serial")(ca.horzcat(X[:, 1:], xN))
+    return ca.Function("rti_path", [w], [ca.densify(hk), ca.densify(Dk)], ["w"], ["h", "D"])
+
+
 def rti_functions(problem: RestToRestProblem, hessian: str = "gauss-newton") -> list[ca.Function]:
     """The functions compiled for a problem: ``rti_stages``, ``rti_condense`` and, for the
     Gauss-Newton Hessian, ``rti_prep`` = condensing ∘ stages (the whole preparation in one
-    call); only ``rti_stages`` when the condensing runs in NumPy (large problems)."""
+    call); only ``rti_stages`` when the condensing runs in NumPy (large problems); plus
+    ``rti_path`` (:func:`path_function`) for a problem with a path constraint."""
     stages = stage_function(problem, hessian)
+    extra = [path_function(problem)] if path_rows(problem).size else []
     if numpy_condensing(problem):
-        return [stages]
+        return [stages] + extra
     condense = condensing_function(problem)
     funs = [stages, condense]
     if hessian == "gauss-newton":
         w = ca.MX.sym("w", stages.size1_in(0))
         outs = condense(*stages(w), w)
         funs.append(ca.Function("rti_prep", [w], list(outs), ["w"], list(CONDENSED_OUTPUTS)))
-    return funs
+    return funs + extra
 
 
 def compiled_rti_functions(problem: RestToRestProblem, hessian: str = "gauss-newton", *,
@@ -612,7 +651,10 @@ class RTIController:
 
     Args:
         problem: fixed-horizon :class:`RestToRestProblem` (its x0 is ignored: each step
-            starts at the measurement); sampling period Δt = horizon / steps.
+            starts at the measurement); sampling period Δt = horizon / steps. Its own
+            ``dynamics`` and ``path_constraint`` (linearised rows on nodes 1..N; with the
+            Gauss-Newton Hessian only: the constraint's curvature is not modelled) are
+            supported.
         hessian: 'gauss-newton' (least-squares objectives) or 'exact' (Hessian of the
             Lagrangian, each stage block's eigenvalues clipped at ``regularization``).
         qp: 'condensed' (dense proxqp on the torque steps) or 'sparse' (sparse proxqp on
@@ -665,8 +707,9 @@ class RTIController:
             raise ProblemError(f"unknown hessian '{hessian}': choose one of {', '.join(HESSIANS)}")
         if qp not in QP_FORMS:
             raise ProblemError(f"unknown QP form '{qp}': choose one of {', '.join(QP_FORMS)}")
-        if getattr(problem, "path_constraint", None) is not None:
-            raise ProblemError("the RTI controller does not handle path_constraint yet: use NMPC")
+        if getattr(problem, "path_constraint", None) is not None and hessian == "exact":
+            raise ProblemError("hessian='exact' does not include the path_constraint's curvature: "
+                               "use hessian='gauss-newton' for a problem with a path constraint")
         if not (qp_eps_abs > 0 and qp_max_iter >= 1 and init_max_iter >= 1):
             raise ProblemError("qp_eps_abs must be > 0, qp_max_iter and init_max_iter >= 1")
         self.problem = pb = problem
@@ -701,6 +744,18 @@ class RTIController:
         self._grad = grad.reshape(N, nz) if grad.size else grad
         self._hess = hess.reshape(N, nz, nz) if hess.size else hess  # symmetric blocks
         self._gN, self._HN = gN, (HN.reshape(nx, nx) if HN.size else HN)
+        # Path constraint rows h(x̄_k) + D_k Δx_k ∈ [lo, hi] on nodes 1..N (none without one).
+        self._pc_sel = path_rows(pb)
+        self._n_h = nh = self._pc_sel.size
+        self._n_pc = N * nh
+        self._path: _Buffered | None = None
+        if nh:
+            pc = pb.path_constraint
+            self._path = _Buffered(funs["rti_path"], [self.w])
+            h_out, D_out = self._path.outputs
+            self._pc_h = h_out.reshape(N, nh)                          # h(x̄_k), k = 1..N
+            self._pc_D = D_out.reshape(N, nx, nh).transpose(0, 2, 1)   # D_k (nh, nx)
+            self._pc_lo, self._pc_hi = pc.lower[self._pc_sel], pc.upper[self._pc_sel]
         if qp == "condensed":
             if self.numpy_condensing:
                 self._condense = NumpyCondenser(pb, list(self._stages.outputs), self.w)
@@ -820,10 +875,14 @@ class RTIController:
                 idx = np.arange(self.nz)
                 self._hess[:, idx, idx] += self.regularization
                 self._HN[np.arange(self.nx), np.arange(self.nx)] += self.regularization
+        if self._path is not None:
+            self._path()
         if self.qp_form == "condensed":
             self._condense()
             if self._stages is None and self.regularization > 0:
                 self._H[self._diag, self._diag] += self.regularization
+            if self._path is not None:
+                self._condense_path()
         self._prepared = True
         self._predicted = False
         self._prep_iterations = 0
@@ -1021,20 +1080,28 @@ class RTIController:
         n_rows, n_eq = len(self._rows), (nx if self._terminal_eq else 0)
         # proxqp's native box mode cannot be warm-started here (proxsuite 0.8 drops the box
         # multipliers), so the torque bounds are general rows too: C = [Γ_rows; I].
-        n_in = n_rows + nU
+        n_pc = self._n_pc
+        n_in0 = n_rows + nU
+        n_in = n_rows + n_pc + nU  # rows [state bounds; path constraint; torque bounds]
         self._n_rows, self._n_in, self._n_eq = n_rows, n_in, n_eq
         H, g0, G, C, l0, u0, Phi, T, Aeq, b0, PhiN, E, e0 = self._condense.outputs
         # Column-major buffers seen as Fortran-ordered arrays: proxqp (Eigen) reads them in place.
         self._H = H.reshape((nU, nU), order="F")
         self._g0 = g0
-        self._C = C.reshape((n_in, nU), order="F")
+        self._C = C.reshape((n_in0, nU), order="F")
         self._l0, self._u0 = l0, u0
         self._T_flat = T.reshape(((N + 1) * nx, 1 + nx + nU), order="F")
         self._Aeq = Aeq.reshape((nx, nU), order="F")
         self._b0 = b0
         # Feedback: [g; l; u; b] = e0 + E δ0 in one product, g, l, u, b are views of it.
         self._E, self._e0 = E.reshape((e0.size, nx), order="F"), e0
-        self._emb = np.zeros(e0.size)
+        if n_pc:  # the condensing's outputs with the path rows inserted (:meth:`_condense_path`)
+            self._raw = SimpleNamespace(C=self._C, l0=l0, u0=u0, E=self._E, e0=e0, n_in=n_in0)
+            n_e = e0.size + 2 * n_pc
+            self._C = np.zeros((n_in, nU), order="F")
+            self._l0, self._u0 = np.zeros(n_in), np.zeros(n_in)
+            self._E, self._e0 = np.zeros((n_e, nx), order="F"), np.zeros(n_e)
+        self._emb = np.zeros(self._e0.size)
         cuts = np.cumsum([nU, n_in, n_in])
         self._g, self._l, self._u, self._b = np.split(self._emb, cuts)
         self._dX = np.zeros((N + 1) * nx)
@@ -1060,9 +1127,41 @@ class RTIController:
         zs[zs >= n_rows] -= per_stage
         us = np.arange(nU) + nu
         us[us >= nU] -= nu
-        self._z_shift = np.concatenate([zs, n_rows + us]).astype(np.int64)
+        self._z_shift = np.concatenate([zs, n_rows + _stage_shift(N, self._n_h),
+                                        n_rows + n_pc + us]).astype(np.int64)
         self._y_shift = np.arange(n_eq, dtype=np.int64)
         self._qp_initialised = False
+
+    def _condense_path(self) -> None:
+        r"""Insert the path constraint's rows into the condensed QP.
+
+        With Δx_k = d_k + Φ_k δ0 + Γ_k ΔU (the condensing's state map T_k = [d_k | Φ_k | Γ_k]),
+        h(x̄_k) + D_k Δx_k ∈ [lo, hi] is the general row block D_k Γ_k ΔU ∈
+        [lo − h(x̄_k) − D_k d_k, hi − h(x̄_k) − D_k d_k] − D_k Φ_k δ0 (k = 1..N), i.e. rows
+        of C, l0, u0 and Φ (in E: the bounds move by −Φ δ0), between the state-bound rows
+        and the torque rows.
+        """
+        raw, nx, nU, nr, N, nh = self._raw, self.nx, self.N * self.nu, self._n_rows, self.N, self._n_h
+        n_pc, n_in, n0 = self._n_pc, self._n_in, self._raw.n_in
+        P = np.matmul(self._pc_D, self._T_flat[nx:].reshape(N, nx, -1))  # D_k T_k (N, nh, 1 + nx + nU)
+        C, E, e0 = self._C, self._E, self._e0
+        C[:nr] = raw.C[:nr]
+        C[nr: nr + n_pc] = P[:, :, 1 + nx:].reshape(n_pc, nU)
+        C[nr + n_pc:] = raw.C[nr:]
+        off = (self._pc_h + P[:, :, 0]).reshape(-1)
+        for bound, lim, part in ((self._l0, self._pc_lo, raw.l0), (self._u0, self._pc_hi, raw.u0)):
+            bound[:nr] = part[:nr]
+            np.subtract(np.tile(lim, N), off, out=bound[nr: nr + n_pc])
+            bound[nr + n_pc:] = part[nr:]
+        E[:nU] = raw.E[:nU]
+        lo_E = E[nU: nU + n_in]  # −Φ of the augmented rows
+        lo_E[:nr] = raw.E[nU: nU + nr]
+        np.negative(P[:, :, 1: 1 + nx].reshape(n_pc, nx), out=lo_E[nr: nr + n_pc])
+        lo_E[nr + n_pc:] = raw.E[nU + nr: nU + n0]
+        E[nU + n_in: nU + 2 * n_in] = lo_E
+        E[nU + 2 * n_in:] = raw.E[nU + 2 * n0:]
+        parts = [self._g0, self._l0, self._u0] + ([self._b0] if self._n_eq else [])
+        np.concatenate(parts, out=e0)
 
     def _load_condensed(self) -> None:
         Aeq = self._Aeq if self._n_eq else None
@@ -1246,9 +1345,21 @@ class RTIController:
         bounded = np.flatnonzero(np.isfinite(self._lbw) | np.isfinite(self._ubw))
         bounded = bounded[bounded >= nx]
         self._bounded = bounded
-        n_in = bounded.size
-        self._Cs = sp.csc_matrix((np.ones(n_in), (np.arange(n_in), bounded)), shape=(n_in, n_w))
-        self._n_in, self._n_eq = n_in, n_eq
+        n_b, nh = bounded.size, self._n_h
+        n_in = n_b + self._n_pc
+        if nh:  # rows [bounded entries (constant 1); D_k on x_k, k = 1..N (source: D's entries)]
+            rows, cols, src = [np.arange(n_b)], [bounded], [np.zeros(n_b, dtype=np.int64)]
+            ii, jj = np.meshgrid(np.arange(nh), np.arange(nx), indexing="ij")
+            for k in range(1, N + 1):
+                rows.append(n_b + (k - 1) * nh + ii.ravel())
+                cols.append(k * nz + jj.ravel())
+                src.append(1 + ((k - 1) * nx + jj.ravel()) * nh + ii.ravel())  # column-major D
+            self._Cs, self._C_perm = _csc_with_source(np.concatenate(rows), np.concatenate(cols),
+                                                      np.concatenate(src), (n_in, n_w))
+            self._C_src = np.ones(1 + N * nx * nh)
+        else:
+            self._Cs = sp.csc_matrix((np.ones(n_in), (np.arange(n_in), bounded)), shape=(n_in, n_w))
+        self._n_b, self._n_in, self._n_eq = n_b, n_in, n_eq
         self._gs = np.zeros(n_w)
         self._bs = np.zeros(n_eq)
         self._ls, self._us = np.zeros(n_in), np.zeros(n_in)
@@ -1266,7 +1377,7 @@ class RTIController:
             nb = int(b) + nz
             if nb in pos and nb < N * nz + nx:
                 zs[i] = pos[nb]
-        self._z_shift = zs.astype(np.int64)
+        self._z_shift = np.concatenate([zs[:n_b], n_b + _stage_shift(N, nh)]).astype(np.int64)
         self._qp_initialised = False
 
     def _prepare_sparse(self) -> None:
@@ -1285,11 +1396,20 @@ class RTIController:
         if self._terminal_eq:
             self._bs[nx * (N + 1):] = self.problem.xf - self.w[N * nz:]
         wb = self.w[self._bounded]
-        np.subtract(self._lbw[self._bounded], wb, out=self._ls)
-        np.subtract(self._ubw[self._bounded], wb, out=self._us)
+        n_b = self._n_b
+        np.subtract(self._lbw[self._bounded], wb, out=self._ls[:n_b])
+        np.subtract(self._ubw[self._bounded], wb, out=self._us[:n_b])
+        if self._n_h:  # h(x̄_k) + D_k Δx_k ∈ [lo, hi]
+            self._C_src[1:] = self._path.outputs[1]
+            np.take(self._C_src, self._C_perm, out=self._Cs.data)
+            h = self._pc_h.reshape(-1)
+            np.subtract(np.tile(self._pc_lo, self.N), h, out=self._ls[n_b:])
+            np.subtract(np.tile(self._pc_hi, self.N), h, out=self._us[n_b:])
         if not self._qp_initialised:
             self._qp.init(self._Hs, gs, self._As, self._bs, self._Cs, self._ls, self._us)
             self._qp_initialised = True
+        elif self._n_h:
+            self._qp.update(H=self._Hs, g=gs, A=self._As, b=self._bs, C=self._Cs, l=self._ls, u=self._us)
         else:
             self._qp.update(H=self._Hs, g=gs, A=self._As, b=self._bs, l=self._ls, u=self._us)
 
@@ -1307,6 +1427,13 @@ class RTIController:
             self._qp_z[:] = res.z
         if self.hessian == "exact":
             self.Y[:] = res.y[self.nx: self.nx * (self.N + 1)]
+
+
+def _stage_shift(N: int, per_stage: int) -> np.ndarray:
+    """Shift map of N stage blocks of ``per_stage`` rows: block k takes block k + 1, the last is kept."""
+    idx = np.arange(N * per_stage) + per_stage
+    idx[idx >= N * per_stage] -= per_stage
+    return idx
 
 
 def _csc_with_source(rows: np.ndarray, cols: np.ndarray, src: np.ndarray,

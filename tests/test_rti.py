@@ -247,3 +247,100 @@ def test_cli_rti_writes_phase_times(tmp_path, rti):
     assert data["settings"]["solver"] == "rti (condensed)"
     assert main(["mpc", "rest-to-rest", "--solver", "rti", "--robot", "ur5", "--mismatch"]) == 2
     assert main(["mpc", "rest-to-rest", "--solver", "rti", "--sampling", "0"]) == 2
+
+
+# ---------------------------------------------------------------------------------
+# The 6-PGK parallel robot: reduced dynamics and a path constraint (stroke / speed / rod)
+# ---------------------------------------------------------------------------------
+# Slider speed bound (m/s) low enough to be active in the first half of the motion (the
+# default 2 m/s of the URDF never is on this scenario); a terminal cost keeps the
+# prediction feasible under it.
+PGK6_SPEED = 0.3
+
+
+@pytest.fixture(scope="module")
+def pgk6_mpc():
+    pgk6 = pytest.importorskip("mpc.pgk6")
+    return pgk6.mpc_problem(velocity_limit=PGK6_SPEED, terminal="cost", terminal_weight=100.0)  # N = 10, 0.05 s
+
+
+@pytest.fixture(scope="module")
+def pgk6_nlp(pgk6_mpc):
+    """The full NLP from home, IPOPT (exact Hessian, the path constraint's curvature included)."""
+    plan = OCPSolver(pgk6_mpc, "ipopt", tol=1e-10, compile=False).solve(pgk6_mpc.x0, replay_controls=False)
+    assert plan.success
+    return plan
+
+
+def _slider_speeds(problem, X):
+    return np.array([np.array(problem.path_constraint.function(x)).ravel()[6:12] for x in X])
+
+
+@pytest.mark.parametrize("qp", ["condensed", "sparse"])
+def test_rti_with_a_path_constraint_converges_to_the_full_nlp_solution(pgk6_mpc, pgk6_nlp, qp):
+    ctrl = RTIController(pgk6_mpc, qp=qp, compile=False)  # the VM: the pgk6 C source takes minutes to compile
+    assert ctrl._n_pc == 10 * 18  # 18 bounded components (strokes, speeds, rods) on nodes 1..N
+    info = ctrl.iterate(pgk6_mpc.x0, max_iter=50, tol=1e-10)
+    assert info["converged"], info
+    X, U = ctrl.plan
+    assert np.abs(_slider_speeds(pgk6_mpc, pgk6_nlp.x)).max() == pytest.approx(PGK6_SPEED, abs=1e-6)  # active
+    np.testing.assert_allclose(X, pgk6_nlp.x, atol=1e-6)
+    np.testing.assert_allclose(U / pgk6_mpc.u_max, pgk6_nlp.u / pgk6_mpc.u_max, atol=1e-6)
+    if qp == "sparse":
+        return
+    # Without the path constraint the same RTI runs faster than the bound: the rows matter.
+    free = RTIController(pgk6_mpc.with_(path_constraint=None), compile=False)
+    assert free.iterate(pgk6_mpc.x0, max_iter=50, tol=1e-10)["converged"]
+    assert np.abs(_slider_speeds(pgk6_mpc, free.plan[0])).max() > 1.5 * PGK6_SPEED
+
+
+@pytest.fixture(scope="module")
+def pgk6_loops(pgk6_mpc):
+    """2 s closed loops of the condensed (affine feedback) and sparse RTI on the reduced dynamics."""
+    from toolkit.pgk6.plant import ReducedPlant
+
+    runs = {}
+    for qp in ("condensed", "sparse"):
+        ctrl = RTIController(pgk6_mpc, qp=qp, compile=False)
+        runs[qp] = (ctrl, run_closed_loop(ctrl, ReducedPlant(pgk6_mpc.robot.parallel, ctrl.dt), pgk6_mpc.x0, 2.0))
+    return runs
+
+
+def test_rti_closed_loop_on_pgk6_respects_the_stroke_and_speed_limits(pgk6_mpc, pgk6_loops):
+    pc = pgk6_mpc.path_constraint
+    ctrl, res = pgk6_loops["condensed"]
+    assert np.all(res.step_success) and not np.any(res.step_fallback)
+    assert max(pc.violation(x) for x in res.x) < 1e-6  # every applied node (m, m/s)
+    assert np.abs(_slider_speeds(pgk6_mpc, res.x)).max() > PGK6_SPEED - 1e-3  # the bound was active
+    assert np.all(np.abs(res.u) <= pgk6_mpc.u_max + 1e-9)
+    e0 = np.linalg.norm(pgk6_mpc.x0 - pgk6_mpc.xf)
+    assert res.final_error < 0.05 * e0  # moved to the target (0.23 -> 4e-3 measured)
+    # The affine feedback held with path rows active (the active-set check includes them).
+    assert [r.qp_status for r in ctrl.records[1:12]].count("AFFINE_FEEDBACK") >= 6
+    _, sparse = pgk6_loops["sparse"]
+    np.testing.assert_allclose(sparse.u, res.u, atol=1e-3)  # N, of 60 N bounds
+
+
+def test_path_constraint_with_the_exact_hessian_is_refused(pgk6_mpc):
+    with pytest.raises(ProblemError, match="path_constraint"):
+        RTIController(pgk6_mpc, hessian="exact", compile=False)
+
+
+def test_numpy_condensing_with_path_rows_and_terminal_equality(pgk6_mpc, monkeypatch):
+    """The NumPy condenser (large problems) with the path rows inserted and a terminal
+    equality (speed bound 0.8 m/s: active, still feasible in 0.5 s) reaches the same
+    point as the generated condensing."""
+    import mpc.rti as rti_module
+
+    pb = pgk6_mpc.with_(terminal="equality",
+                        path_constraint=pytest.importorskip("mpc.pgk6").actuator_constraint(
+                            pgk6_mpc.robot.parallel, velocity_limit=0.8))
+    generated = RTIController(pb, compile=False)
+    monkeypatch.setattr(rti_module, "NUMPY_CONDENSING_OPS", 0)
+    numpy_ = RTIController(pb, compile=False)
+    assert numpy_.numpy_condensing and not generated.numpy_condensing
+    for ctrl in (generated, numpy_):
+        assert ctrl.iterate(pb.x0, max_iter=50, tol=1e-10)["converged"]
+    np.testing.assert_allclose(numpy_.w, generated.w, atol=1e-9)
+    assert np.abs(_slider_speeds(pb, generated.plan[0])).max() == pytest.approx(0.8, abs=1e-6)
+    np.testing.assert_allclose(generated.plan[0][-1], pb.xf, atol=1e-9)
