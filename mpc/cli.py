@@ -188,10 +188,12 @@ def cmd_solve(args: argparse.Namespace) -> int:
     print(plan.summary())
     replay = plan.replay_terminal_error
     if plan.success and replay is not None and replay > REPLAY_WARN:
-        # The plan satisfies its own discrete dynamics but not the arm's: say so, with the fix.
+        # The plan satisfies its own discrete dynamics but not the robot's: say so, with the fix.
+        example = (" (seed min-time-energy, RK4 N=50, needs --substeps 14)"
+                   if args.problem == "rest-to-rest" and args.robot == "planar_2dof" else "")
         print(f"note: the controls replayed on the plant end {replay:.2g} from x_f (> {REPLAY_WARN:g}): the "
-              f"transcription is too coarse; use --integrator rk4 and more --steps or --substeps "
-              f"(seed min-time-energy, RK4 N=50, needs --substeps 16)", file=sys.stderr)
+              f"transcription is too coarse; use --integrator rk4 and more --steps or --substeps{example}",
+              file=sys.stderr)
     if args.json:
         plan.save_json(args.json)
         print(f"wrote {args.json}")
