@@ -9,9 +9,11 @@ once. Cache folder: ``$PINMPC_CACHE_DIR`` or ``~/.cache/pinmpc/codegen``.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -25,7 +27,10 @@ from .exceptions import SolverError
 
 logger = logging.getLogger(__name__)
 
-CFLAGS = ("-O1", "-fPIC", "-shared")
+CFLAGS = ("-fPIC", "-shared", "-march=native")
+# -O2 with the host's vector instructions made the arm's RK4 N=100 NLP functions ~25 % faster
+# than -O1 (FATROP solve 18 vs 23 ms); on large sources -O2 costs minutes of gcc, so -O1 there.
+O2_MAX_SOURCE_BYTES = 2_000_000
 # Above this size gcc takes minutes (UR5's exact-Hessian RK4 NLP is ~21 MB of C):
 # such solvers stay on CasADi's virtual machine.
 MAX_SOURCE_BYTES = 4_000_000
@@ -44,10 +49,25 @@ def compiler_available() -> bool:
     return shutil.which(os.environ.get("CC", "gcc")) is not None
 
 
+@functools.lru_cache(maxsize=1)
+def _cpu_fingerprint() -> str:
+    """The CPU model and instruction-set flags (Linux), else the platform's machine name."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+        keep = [ln for ln in lines if ln.startswith(("model name", "flags"))][:2]
+        if keep:
+            return "\n".join(keep)
+    except OSError:
+        pass
+    return platform.machine() + platform.processor()
+
+
 def compile_shared_object(source: str, name: str) -> tuple[Path, bool]:
     """Compile C ``source`` to a cached shared object; returns (path, was_cached)."""
     cc = os.environ.get("CC", "gcc")
-    key = hashlib.sha256((source + " ".join(CFLAGS) + ca.__version__).encode()).hexdigest()[:20]
+    flags = ("-O2" if len(source) <= O2_MAX_SOURCE_BYTES else "-O1", *CFLAGS)
+    # -march=native objects only run on this CPU model: it is part of the key.
+    key = hashlib.sha256((source + " ".join(flags) + ca.__version__ + _cpu_fingerprint()).encode()).hexdigest()[:20]
     target = cache_dir() / f"{name}_{key}.so"
     if target.is_file():
         return target, True
@@ -55,7 +75,7 @@ def compile_shared_object(source: str, name: str) -> tuple[Path, bool]:
         c_file = Path(tmp) / f"{name}.c"
         c_file.write_text(source)
         out = Path(tmp) / f"{name}.so"
-        proc = subprocess.run([cc, *CFLAGS, str(c_file), "-o", str(out), "-lm"], capture_output=True, text=True)
+        proc = subprocess.run([cc, *flags, str(c_file), "-o", str(out), "-lm"], capture_output=True, text=True)
         if proc.returncode != 0:
             raise SolverError(f"compiling {name} with {cc} failed: {proc.stderr.strip()[:500]}")
         # Atomic move: concurrent processes never load a half-written file.
