@@ -207,7 +207,7 @@ def custom_acceleration_jacobians(f: ca.Function, n: int) -> ca.Function:
 def sensitivity_dynamics(problem: RestToRestProblem) -> ca.Function:
     """x⁺, [∂x⁺/∂x, ∂x⁺/∂ũ] = G(x, ũ) for one shooting interval.
 
-    The problem's integrator (``substeps`` steps, via :func:`~mpc.transcription.discrete_dynamics`)
+    The problem's integrator (``substeps`` steps, via :func:`~toolkit.integrators.discrete_dynamics`)
     applied to the state augmented with its sensitivity S = ∂x/∂(x₀, u), Ṡ = ∂f/∂x S + ∂f/∂u:
     for an explicit Runge-Kutta method with a fixed step this is exactly the Jacobian of F.
     A problem with its own dynamics (``problem.dynamics``) is differentiated by AD.

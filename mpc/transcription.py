@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 
 from toolkit import dynamics
-from toolkit.integrators import integrator_step
+from toolkit.integrators import discrete_dynamics
 
 from .exceptions import ProblemError
 from .problem import RestToRestProblem
@@ -40,19 +40,6 @@ def continuous_dynamics(robot) -> ca.Function:
     u = ca.SX.sym("u", n)
     a = dynamics.forward_dynamics(robot)(x[:n], x[n:], u)
     return ca.Function("f", [x, u], [ca.vertcat(x[n:], a)], ["x", "u"], ["xdot"])
-
-
-def discrete_dynamics(f: ca.Function, integrator: str, substeps: int) -> ca.Function:
-    """x⁺ = F(x, u, dt): ``substeps`` steps of the named integrator with u held."""
-    step = integrator_step(integrator)
-    x = ca.SX.sym("x", f.size1_in(0))
-    u = ca.SX.sym("u", f.size1_in(1))
-    dt = ca.SX.sym("dt")
-    h = dt / substeps
-    xn = x
-    for _ in range(substeps):
-        xn = step(lambda xx, uu: f(xx, uu), xn, u, h)
-    return ca.Function("F", [x, u, dt], [xn], ["x", "u", "dt"], ["x_next"])
 
 
 @dataclass

@@ -10,6 +10,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
@@ -44,6 +45,19 @@ def integrator_step(name: str) -> Callable[[Dynamics, Any, Any, float], Any]:
         return INTEGRATORS[name]
     except KeyError:
         raise ParameterError(f"unknown integrator '{name}': choose one of {sorted(INTEGRATORS)}") from None
+
+
+def discrete_dynamics(f: ca.Function, integrator: str, substeps: int) -> ca.Function:
+    """x⁺ = F(x, u, dt): ``substeps`` steps of the named integrator with u held."""
+    step = integrator_step(integrator)
+    x = ca.SX.sym("x", f.size1_in(0))
+    u = ca.SX.sym("u", f.size1_in(1))
+    dt = ca.SX.sym("dt")
+    h = dt / substeps
+    xn = x
+    for _ in range(substeps):
+        xn = step(lambda xx, uu: f(xx, uu), xn, u, h)
+    return ca.Function("F", [x, u, dt], [xn], ["x", "u", "dt"], ["x_next"])
 
 
 @dataclass

@@ -56,7 +56,7 @@ from .. import dynamics
 from ..exceptions import DimensionError, ParameterError, PinmpcError, RobotLoadError
 from ..robot import Robot, load_robot, load_urdf
 from ..symbolic import PointConstraint
-from ..validation import as_vector
+from ..validation import as_positive, as_vector
 from .geometry import PLATFORM_JOINTS, PLATFORM_LINK
 
 logger = logging.getLogger(__name__)
@@ -872,12 +872,7 @@ class PGK6:
     def with_platform_mass(self, factor: float) -> "PGK6":
         """A copy whose platform mass and rotational inertia are multiplied by ``factor`` (> 0),
         centre of mass unchanged (e.g. 1.2 for a model 20 % heavier)."""
-        try:
-            factor = float(factor)
-        except (TypeError, ValueError):
-            raise ParameterError(f"platform mass factor must be a number, got {factor!r}") from None
-        if not (np.isfinite(factor) and factor > 0):
-            raise ParameterError(f"platform mass factor must be positive, got {factor}")
+        factor = as_positive(factor, "platform mass factor")
         model = self.tree.model.copy()
         j = self.platform_joints[-1]
         body = model.inertias[j]

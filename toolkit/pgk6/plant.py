@@ -19,11 +19,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from ..exceptions import ParameterError
-from ..integrators import rk4_step
+from ..integrators import discrete_dynamics, rk4_step
 from ..validation import as_positive, as_vector
 from .model import PGK6
 
@@ -70,11 +69,7 @@ class ReducedPlant(_PlatformPlant):
     def __init__(self, model: PGK6, dt: float, substeps: int = 1) -> None:
         super().__init__(model, dt, substeps)
         f = model.state_derivative_function()
-        x, u, h = ca.SX.sym("x", 12), ca.SX.sym("u", 6), ca.SX.sym("h")
-        xn = x
-        for _ in range(self.substeps):
-            xn = rk4_step(lambda xx, uu: f(xx, uu), xn, u, h / self.substeps)
-        self._step = ca.Function("pgk6_reduced_step", [x, u, h], [xn], ["x", "u", "h"], ["x_next"])
+        self._step = discrete_dynamics(f, "rk4", self.substeps)
         self._x = np.zeros(12)
 
     @property
