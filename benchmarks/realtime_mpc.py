@@ -6,7 +6,7 @@ What is measured, per case:
          (prediction 1 s, sampling 0.1 s, N = 10, RK4, LQR stage cost with Bryson-scaled R,
          Riccati terminal cost), 10 s closed loop from x0 = (-5, -4, 0, 0) to
          xf = (π/2, 0, 0, 0), nominal plant (fine RK4 of Pinocchio's ABA, no noise).
-``ur5``  UR5 joint-space rest-to-rest, ``mpc.rti.joint_space_mpc_problem`` (N = 20,
+``ur5``  UR5 joint-space rest-to-rest, ``mpc.controller.joint_space_mpc_problem`` (N = 20,
          sampling 0.05 s, horizon 1 s, URDF torque/velocity/position limits), 3 s closed loop.
 ``pgk6`` the 6-PGK parallel robot's platform, ``mpc.pgk6.mpc_problem`` (N = 10, sampling
          0.05 s, RK4 on the symbolic reduced dynamics, LQR cost, |τ_a| ≤ 60 N) with a
@@ -75,8 +75,8 @@ import numpy as np
 import proxsuite
 
 from mpc.closed_loop import ClosedLoopResult, run_closed_loop
-from mpc.controller import NMPC, seed_mpc_problem
-from mpc.rti import RTIController, joint_space_mpc_problem
+from mpc.controller import NMPC, joint_space_mpc_problem, seed_mpc_problem
+from mpc.rti import RTIController
 from toolkit.pgk6.plant import ReducedPlant
 from toolkit.plant import Plant
 from toolkit.results import write_json

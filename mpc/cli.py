@@ -68,7 +68,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     from toolkit.robot import load_robot
 
     from .closed_loop import run_closed_loop
-    from .controller import NMPC, seed_mpc_problem
+    from .controller import NMPC, joint_space_mpc_problem, seed_mpc_problem
     from .plotting import plot_trajectory
     from .seed import mismatched_arm
 
@@ -87,8 +87,6 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     elif args.mismatch or args.seed_settings:
         raise ParameterError("--mismatch and --seed-settings are seed 001's arm experiments: use --robot planar_2dof")
     else:
-        from .rti import joint_space_mpc_problem
-
         steps = max(1, int(round(args.horizon / args.sampling)))
         problem = joint_space_mpc_problem(plant_robot, steps=steps, sampling=args.sampling)
     if args.solver == "rti":

@@ -18,11 +18,12 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from toolkit import dynamics
+from toolkit.robot import Robot
 
 from .exceptions import ProblemError
 from .objectives import LQR
 from .plan import Plan
-from .problem import SEED_U_MAX, SEED_V_MAX, SEED_XF, RestToRestProblem
+from .problem import SEED_U_MAX, SEED_V_MAX, SEED_XF, RestToRestProblem, joint_space_problem
 from .solvers import OCPSolver
 from .transcription import MultipleShooting
 
@@ -79,6 +80,23 @@ def seed_mpc_problem(robot, *, seed_settings: bool = False, horizon: float = 1.0
         return RestToRestProblem(objective=LQR(), terminal_weight=1e4, **common)
     n = robot.nv
     pb = RestToRestProblem(objective=LQR(Q=np.eye(2 * n), R=np.eye(n) / SEED_U_MAX**2), terminal_weight=1.0, **common)
+    return pb.with_(terminal_weight=riccati_terminal_weight(pb))
+
+
+def joint_space_mpc_problem(robot: Robot, *, steps: int = 20, sampling: float = 0.05,
+                            **overrides: Any) -> RestToRestProblem:
+    """Joint-space rest-to-rest MPC for any fixed-base robot with its URDF limits.
+
+    :func:`~mpc.problem.joint_space_problem` (motion and bounds) with the default MPC
+    cost of :func:`seed_mpc_problem`: Q = I, Bryson-scaled R = diag(1/u_max²)
+    and the Riccati terminal cost of the linearisation at x_f; horizon = steps · sampling.
+    """
+    n = robot.nv
+    u_max = np.asarray(overrides.get("u_max", robot.model.effortLimit), dtype=np.float64)
+    obj = LQR(Q=np.eye(2 * n), R=np.diag(1.0 / np.broadcast_to(u_max, (n,)) ** 2))
+    settings = dict(horizon=steps * sampling, steps=steps, integrator="rk4", terminal="cost", terminal_weight=1.0)
+    settings.update(overrides)
+    pb = joint_space_problem(robot, obj, **settings)
     return pb.with_(terminal_weight=riccati_terminal_weight(pb))
 
 

@@ -82,10 +82,10 @@ from toolkit import dynamics
 from toolkit.robot import Robot
 
 from .codegen import compile_shared_object, compiler_available
-from .controller import StepRecord, riccati_terminal_weight, shift
+from .controller import StepRecord, shift
 from .exceptions import ProblemError, SolverError
 from .objectives import LQR, Objective, Tracking
-from .problem import RestToRestProblem, joint_space_problem
+from .problem import RestToRestProblem
 from .transcription import MultipleShooting, discrete_dynamics
 
 logger = logging.getLogger(__name__)
@@ -1449,18 +1449,3 @@ def _csc_with_source(rows: np.ndarray, cols: np.ndarray, src: np.ndarray,
 # ---------------------------------------------------------------------------------
 # Problems
 # ---------------------------------------------------------------------------------
-def joint_space_mpc_problem(robot: Robot, *, steps: int = 20, sampling: float = 0.05,
-                            **overrides: Any) -> RestToRestProblem:
-    """Joint-space rest-to-rest MPC for any fixed-base robot with its URDF limits.
-
-    :func:`~mpc.problem.joint_space_problem` (motion and bounds) with the default MPC
-    cost of :func:`~mpc.controller.seed_mpc_problem`: Q = I, Bryson-scaled R = diag(1/u_max²)
-    and the Riccati terminal cost of the linearisation at x_f; horizon = steps · sampling.
-    """
-    n = robot.nv
-    u_max = np.asarray(overrides.get("u_max", robot.model.effortLimit), dtype=np.float64)
-    obj = LQR(Q=np.eye(2 * n), R=np.diag(1.0 / np.broadcast_to(u_max, (n,)) ** 2))
-    settings = dict(horizon=steps * sampling, steps=steps, integrator="rk4", terminal="cost", terminal_weight=1.0)
-    settings.update(overrides)
-    pb = joint_space_problem(robot, obj, **settings)
-    return pb.with_(terminal_weight=riccati_terminal_weight(pb))
