@@ -64,13 +64,13 @@ import numpy as np
 import pinocchio as pin
 
 from toolkit.robot import Robot, load_robot
-from toolkit.symbolic import SymbolicDynamics, symbolic_dynamics
+from toolkit.symbolic import SymbolicDynamics, jit_compiled, symbolic_dynamics
 
 ROBOTS = ("planar_2dof", "ur5")
 ALGORITHMS = ("rnea", "crba", "aba", "nle", "coriolis", "gravity", "jacobian")
 DEFAULT_JSON = Path(__file__).resolve().parent.parent / "out" / "bench" / "dynamics.json"
 N_CACHED = 100  # cached requests timed per repeat (each is a few µs)
-JIT_OPTIONS: dict[str, Any] = {"jit": True, "compiler": "shell", "jit_options": {"compiler": "gcc", "flags": ["-O2"]}}
+JIT_FLAGS = ("-O2",)  # toolkit.symbolic.jit_compiled (CasADi's "shell" JIT through gcc)
 
 
 def _getter(alg: str, fid: int) -> Callable[[SymbolicDynamics], ca.Function]:
@@ -116,13 +116,6 @@ def _per_point(mapped: ca.Function, args: list[ca.DM], n: int) -> float:
         return (time.perf_counter() - start) / n
     finally:
         gc.enable()
-
-
-def _jit(f: ca.Function, directory: str) -> ca.Function:
-    """``f`` rebuilt from its SX graph as a JIT-compiled Function (gcc -O2)."""
-    ins = f.sx_in()
-    opts = {**JIT_OPTIONS, "jit_options": {**JIT_OPTIONS["jit_options"], "directory": directory}}
-    return ca.Function(f"{f.name()}_jit", ins, f.call(ins), f.name_in(), f.name_out(), opts)
 
 
 def _as_full(x: Any) -> np.ndarray:
@@ -176,7 +169,7 @@ def bench_robot(name: str, repeats: int, n_map: int, n_numeric: int, n_python: i
         jit_diff = None
         try:
             start = time.perf_counter()
-            fj = _jit(f, jit_dir)
+            fj = jit_compiled(f, jit_dir, JIT_FLAGS)
             jit_compile_s = time.perf_counter() - start
             jit_mapped = fj.map(n_map, "serial")
             ref_out = mapped(*map_args)
@@ -286,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
         "n_map": 100 if args.quick else 1000,
         "n_numeric": 200 if args.quick else 2000,
         "n_python": 50 if args.quick else 500,
-        "jit_options": JIT_OPTIONS,
+        "jit_options": {"compiler": "shell (gcc)", "flags": list(JIT_FLAGS)},
     }
     wall = time.perf_counter()
     results = []

@@ -56,7 +56,7 @@ import pinocchio as pin
 
 from .exceptions import ParameterError
 from .robot import Robot
-from .symbolic import symbolic_dynamics
+from .symbolic import jit_compiled, symbolic_dynamics
 
 logger = logging.getLogger(__name__)
 
@@ -645,8 +645,8 @@ def _best_time(fn: Callable[[], Any], repeat: int, number: int) -> float:
     return best
 
 
-# CasADi's own JIT: the mapped function as C, compiled by gcc through the "shell" compiler.
-JIT_FLAGS = ["-O1"]
+# The mapped function JIT-compiled by gcc (toolkit.symbolic.jit_compiled) with these flags.
+JIT_FLAGS = ("-O1",)
 # Larger graphs take gcc minutes (Lagrange at n = 12 is 170k instructions): not compiled.
 MAX_JIT_INSTRUCTIONS = 20_000
 
@@ -666,12 +666,9 @@ def _time_casadi(f: ca.Function, n: int, rng: np.random.Generator, points: int |
     if not compiled or f.n_instructions() > MAX_JIT_INSTRUCTIONS:
         return vm, None, None
     start = time.perf_counter()
-    ins = fm.mx_in()
     with tempfile.TemporaryDirectory(prefix="pinmpc_jit_") as tmp:
-        opts = {"jit": True, "compiler": "shell",
-                "jit_options": {"compiler": "gcc", "flags": JIT_FLAGS, "directory": tmp + "/"}}
-        fj = ca.Function(f"{f.name()}_jit", ins, fm.call(ins), opts)
-        out = np.asarray(fj(*args))  # compiles on first call; the library stays loaded
+        fj = jit_compiled(fm, tmp, JIT_FLAGS)
+        out = np.asarray(fj(*args))
     compile_s = time.perf_counter() - start
     if not np.allclose(out, reference, rtol=1e-9, atol=1e-9):
         raise RuntimeError(f"JIT-compiled {f.name()} disagrees with the virtual machine")

@@ -206,3 +206,15 @@ def symbolic_dynamics(model: pin.Model) -> SymbolicDynamics:
             sym = SymbolicDynamics(model, serialized, key)
             _CACHE[key] = sym
         return sym
+
+
+def jit_compiled(f: ca.Function, directory: str, flags: Sequence[str] = ("-O2",)) -> ca.Function:
+    """``f`` rebuilt as a Function JIT-compiled to C by gcc (CasADi's "shell" compiler).
+
+    ``directory`` holds gcc's temporary files (it must exist; the loaded library stays in
+    memory after it is removed). Inputs and outputs keep their names.
+    """
+    ins = f.sx_in() if f.is_a("SXFunction") else f.mx_in()
+    opts = {"jit": True, "compiler": "shell",
+            "jit_options": {"compiler": "gcc", "flags": list(flags), "directory": str(directory).rstrip("/") + "/"}}
+    return ca.Function(f"{f.name()}_jit", ins, f.call(ins), f.name_in(), f.name_out(), opts)
