@@ -15,8 +15,10 @@ What is measured (issue 5, DESIGN.md §5), at random feasible platform states (p
 ``constraint map`` /  the bridge's symbolic ``constraintDynamics`` on the tree (the same
 ``constraint jit-map`` algorithm as SX), per point, interpreted / compiled.
 ``NMPC``              ``pinmpc solve pgk6-rest-to-rest`` problems (tracking, min-time) solved from
-                      a cold start (interpolated guess), IPOPT on the CasADi VM: solver time,
-                      iterations, replay error; and the one-off build time.
+                      a cold start (interpolated guess, no warm start) by IPOPT: the default
+                      (Gauss-Newton Hessian, f compiled once with its Jacobian) against the
+                      same on CasADi's VM and the exact Hessian on the VM: solver time,
+                      iterations, replay error, build time, and the ratio to the default.
 ``closed loop``       (``--closed-loop``) the receding-horizon NMPC (warm-started) on the
                       24-DoF tree simulator: time per step, final error, loop residual.
 
@@ -48,9 +50,10 @@ import numpy as np
 import pinocchio as pin
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from dynamics import _jit, _median, _per_call, _per_point  # noqa: E402  (benchmarks/dynamics.py)
+from dynamics import JIT_FLAGS, _median, _per_call, _per_point  # noqa: E402  (benchmarks/dynamics.py)
 
 from toolkit.pgk6 import PGK6, load_pgk6  # noqa: E402
+from toolkit.symbolic import jit_compiled  # noqa: E402
 from toolkit.results import write_json  # noqa: E402
 
 DEFAULT_JSON = Path(__file__).resolve().parent.parent / "out" / "bench" / "parallel_robot.json"
@@ -79,10 +82,10 @@ def bench_dynamics(robot: PGK6, repeats: int, n_map: int, n_calls: int, jit_dir:
     fd = robot.forward_dynamics()  # symbolic reduced dynamics (q_p, dq_p, tau_a) -> ddq_p
     cd = robot.tree.symbolic.constraint_dynamics(robot.point_constraints())
     start = time.perf_counter()
-    fd_jit = _jit(fd, jit_dir)
+    fd_jit = jit_compiled(fd, jit_dir, JIT_FLAGS)
     jit_reduced_s = time.perf_counter() - start
     start = time.perf_counter()
-    cd_jit = _jit(cd, jit_dir)
+    cd_jit = jit_compiled(cd, jit_dir, JIT_FLAGS)
     jit_constraint_s = time.perf_counter() - start
 
     reduced_args = [ca.DM(np.column_stack([s[i] for s in states])) for i in range(3)]
@@ -126,29 +129,50 @@ def bench_dynamics(robot: PGK6, repeats: int, n_map: int, n_calls: int, jit_dir:
     }
 
 
-def bench_nmpc(repeats: int) -> dict[str, Any]:
-    """Cold-start solves of the platform's rest-to-rest problems (IPOPT on the CasADi VM)."""
+#: NMPC configurations: (label, OCPSolver keywords). The first is the default ('auto').
+NMPC_CONFIGS = (
+    ("gauss-newton, compiled f", {"hessian": "gauss-newton", "compile": True}),
+    ("gauss-newton, VM", {"hessian": "gauss-newton", "compile": False}),
+    ("exact Hessian, VM", {"hessian": "exact", "compile": False}),
+)
+
+
+def bench_nmpc(repeats: int, baseline_repeats: int) -> dict[str, Any]:
+    """Cold-start solves (interpolated guess, no warm start) of the platform's rest-to-rest
+    problems with IPOPT: the default (Gauss-Newton Hessian, dynamics compiled once with their
+    Jacobian) against the same on CasADi's VM and against the exact Hessian on the VM (the
+    exact-Hessian C code is 156 MB: not compilable), all in this process."""
     from mpc.pgk6 import pgk6_problem
     from mpc.solvers import OCPSolver
 
     out: dict[str, Any] = {}
     for objective in ("tracking", "min-time"):
         problem = pgk6_problem(objective)
-        ocp = OCPSolver(problem, "ipopt", compile=False, replay_substeps=10)
-        plans = [ocp.solve(initial_guess="interpolation") for _ in range(repeats)]
-        p = plans[-1]
-        out[objective] = {
-            "steps": problem.steps, "integrator": problem.integrator, "force_limit_N": problem.u_max.tolist(),
-            "build_s": ocp.build_time_s, "solve_s": [pl.solve_time_s for pl in plans],
-            "median_solve_s": _median([pl.solve_time_s for pl in plans]), "iterations": p.iterations,
-            "success": p.success, "status": p.status, "T": p.T, "cost": p.cost,
-            "replay_terminal_error": p.replay_terminal_error, "constraint_violation": p.constraint_violation,
-        }
+        rows: dict[str, Any] = {}
+        for label, kwargs in NMPC_CONFIGS:
+            ocp = OCPSolver(problem, "ipopt", replay_substeps=10, **kwargs)
+            n = repeats if label == NMPC_CONFIGS[0][0] else baseline_repeats
+            plans = [ocp.solve(initial_guess="interpolation") for _ in range(n)]
+            p = plans[-1]
+            dyn_cg = ocp.codegen.get("dynamics") or {}
+            rows[label] = {
+                "hessian": ocp.hessian, "compiled_dynamics": bool(dyn_cg),
+                "dynamics_compile_s": dyn_cg.get("compile_s"), "dynamics_cached": dyn_cg.get("cached"),
+                "build_s": ocp.build_time_s, "solve_s": [pl.solve_time_s for pl in plans],
+                "median_solve_s": _median([pl.solve_time_s for pl in plans]), "iterations": p.iterations,
+                "success": p.success, "status": p.status, "T": p.T, "cost": p.cost,
+                "replay_terminal_error": p.replay_terminal_error, "constraint_violation": p.constraint_violation,
+            }
+        base = rows[NMPC_CONFIGS[0][0]]["median_solve_s"]
+        for row in rows.values():
+            row["x_default"] = row["median_solve_s"] / base
+        out[objective] = {"steps": problem.steps, "integrator": problem.integrator,
+                          "force_limit_N": problem.u_max.tolist(), "configs": rows}
     return out
 
 
 def bench_closed_loop(duration: float) -> dict[str, Any]:
-    """Receding-horizon NMPC (warm-started IPOPT, VM) in closed loop with the tree simulator."""
+    """Receding-horizon NMPC (warm-started IPOPT, default Hessian) in closed loop with the tree simulator."""
     from mpc.pgk6 import closed_loop_on_tree, mpc_problem
 
     problem = mpc_problem()
@@ -187,11 +211,17 @@ def print_table(dyn: dict[str, Any], nmpc: dict[str, Any] | None, settings: dict
           f"constraintDynamics, {dyn['speedup_jit_reduced_vs_constraint_jit']:.3g}x faster than the compiled SX one; "
           f"max |Δq̈_p| = {dyn['max_abs_difference_ddq_p']:.2e}")
     if nmpc:
-        print(f"\n{'NMPC (cold start, IPOPT, VM)':<30}{'N':>4}{'iter':>6}{'solve s':>9}{'build s':>9}{'T s':>7}"
-              f"{'replay err':>12}  status")
-        for obj, row in nmpc.items():
-            print(f"{obj:<30}{row['steps']:>4}{row['iterations']:>6}{row['median_solve_s']:>9.2f}{row['build_s']:>9.2f}"
-                  f"{row['T']:>7.3f}{row['replay_terminal_error']:>12.2e}  {row['status']}")
+        print(f"\n{'NMPC, cold start, IPOPT':<40}{'N':>4}{'iter':>6}{'solve s':>9}{'x default':>10}{'build s':>9}"
+              f"{'T s':>7}{'cost':>11}{'replay err':>11}  status")
+        for obj, block in nmpc.items():
+            for label, row in block["configs"].items():
+                print(f"{obj + ' / ' + label:<40}{block['steps']:>4}{row['iterations']:>6}{row['median_solve_s']:>9.3f}"
+                      f"{row['x_default']:>10.3g}{row['build_s']:>9.2f}{row['T']:>7.3f}{row['cost']:>11.5g}"
+                      f"{row['replay_terminal_error']:>11.2e}  {row['status']}")
+        first = next(iter(nmpc.values()))["configs"][NMPC_CONFIGS[0][0]]
+        if first["dynamics_compile_s"] is not None:
+            print(f"dynamics C (f and its Jacobian): {'loaded from cache' if first['dynamics_cached'] else 'compiled'} "
+                  f"in {first['dynamics_compile_s']:.1f} s (once per model, cached on disk)")
     if loop:
         print(f"\nclosed-loop NMPC on the tree simulator ({loop['duration_s']} s, sampling {loop['sampling_s']:.3g} s, "
               f"N = {loop['steps']}): first step {loop['first_step_s']:.2f} s, warm steps median "
@@ -211,13 +241,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
     settings = {"repeats": args.repeats, "quick": args.quick, "n_map": 100 if args.quick else 500,
-                "n_calls": 50 if args.quick else 300, "nmpc_repeats": 1 if args.quick else 3}
+                "n_calls": 50 if args.quick else 300, "nmpc_repeats": 1 if args.quick else 7,
+                "nmpc_baseline_repeats": 1 if args.quick else 2}
     wall = time.perf_counter()
     robot = load_pgk6()
     with tempfile.TemporaryDirectory(prefix="pinmpc_bench_pgk6_") as jit_dir:
         dyn = bench_dynamics(robot, args.repeats, settings["n_map"], settings["n_calls"], jit_dir + os.sep)
         gc.collect()
-    nmpc = None if args.no_nmpc else bench_nmpc(settings["nmpc_repeats"])
+    nmpc = None if args.no_nmpc else bench_nmpc(settings["nmpc_repeats"], settings["nmpc_baseline_repeats"])
     loop = bench_closed_loop(0.6) if args.closed_loop else None
     wall = time.perf_counter() - wall
     print_table(dyn, nmpc, settings, loop)

@@ -109,7 +109,7 @@ def _controllers(problem, case: str) -> dict[str, Callable[[], Any]]:
             "rti-condensed": lambda: RTIController(problem, qp="condensed"),
             "rti-condensed-proxqp": lambda: RTIController(problem, qp="condensed", affine_feedback=False),
             "rti-sparse": lambda: RTIController(problem, qp="sparse"),
-            "nmpc-ipopt": lambda: NMPC(problem, "ipopt", compile=False, replay_substeps=1),
+            "nmpc-ipopt": lambda: NMPC(problem, "ipopt", replay_substeps=1),  # Gauss-Newton, compiled f
         }
     makers: dict[str, Callable[[], Any]] = {
         "rti-condensed": lambda: RTIController(problem, qp="condensed"),

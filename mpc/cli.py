@@ -14,7 +14,7 @@ from toolkit import cli_control, cli_pgk6
 from toolkit.exceptions import PinmpcError
 
 from .objectives import OBJECTIVES
-from .solvers import SOLVERS
+from .solvers import HESSIANS, SOLVERS
 
 # Replay terminal error (‖x(T) − x_f‖ on the fine plant) above which `solve` warns (issue 3 goal).
 REPLAY_WARN = 1e-3
@@ -146,7 +146,10 @@ def _register_solve(sub) -> None:
     p.add_argument("--horizon", type=float, default=None, help="T in s (fixed-horizon objectives)")
     p.add_argument("--solver", choices=SOLVERS, default="auto")
     p.add_argument("--guess", choices=["interpolation", "constant", "gravity"], default="interpolation")
-    p.add_argument("--no-compile", action="store_true", help="do not compile the NLP to C")
+    p.add_argument("--hessian", choices=HESSIANS, default="auto",
+                   help="exact, or gauss-newton (cost Hessian only; the dynamics compiled once with their "
+                        "Jacobian); auto: gauss-newton for large dynamics such as pgk6's")
+    p.add_argument("--no-compile", action="store_true", help="do not compile the NLP (or the dynamics) to C")
     p.add_argument("--json", metavar="FILE", help="write the result as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="write the q, q̇, u and q1-q2 plots")
     p.add_argument("--html", metavar="FILE.html", help="write a standalone meshcat animation")
@@ -180,9 +183,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
             from .problem import joint_space_problem
 
             problem = joint_space_problem(robot, args.objective, **overrides)
-    # The pgk6 NLP's exact-Hessian C code is far beyond what gcc compiles quickly: VM only.
-    compile_nlp = not args.no_compile and args.problem != "pgk6-rest-to-rest"
-    plan = solve(problem, args.solver, initial_guess=args.guess, compile=compile_nlp)
+    plan = solve(problem, args.solver, initial_guess=args.guess, compile=not args.no_compile, hessian=args.hessian)
     print(plan.summary())
     replay = plan.replay_terminal_error
     if plan.success and replay is not None and replay > REPLAY_WARN:

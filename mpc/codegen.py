@@ -2,7 +2,9 @@
 
 ``compiled_nlpsol`` generates the C code of an NLP solver's functions (objective,
 constraints, their derivatives and the Hessian of the Lagrangian), compiles it with gcc
-and loads it back. The cache key is the SHA-256 of the generated source and the flags,
+and loads it back. ``compiled_function`` does the same for one function and its Jacobian
+(e.g. a robot's dynamics ẋ = f(x, u)), loaded as a ``casadi.external`` that symbolic
+expressions call: its C size does not grow with the number of shooting intervals. The cache key is the SHA-256 of the generated source and the flags,
 so a changed model, problem or CasADi version compiles anew and a repeated one loads at
 once. Cache folder: ``$PINMPC_CACHE_DIR`` or ``~/.cache/pinmpc/codegen``.
 """
@@ -120,3 +122,29 @@ def compiled_nlpsol(name: str, solver: str, nlp: dict[str, Any], options: dict[s
     logger.info("%s: generated in %.2f s, %s in %.2f s", name, info["generate_s"],
                 "loaded from cache" if cached else "compiled", info["compile_s"])
     return fast, info
+
+
+def compiled_function(f: ca.Function, *, jacobian: bool = True) -> tuple[ca.Function, dict]:
+    """``f`` (and its Jacobian, ``jac_<name>``) as compiled C, cached on disk, loaded with
+    ``casadi.external``: MX expressions that call it get compiled first derivatives from
+    CasADi's AD (no second derivatives: a Hessian through it is not available).
+
+    Returns the external Function and build info {generate_s, compile_s, cached, path,
+    source_bytes}.
+    """
+    if not compiler_available():
+        raise SolverError("compiled_function needs a C compiler (gcc, or $CC)")
+    start = time.perf_counter()
+    gen = ca.CodeGenerator(f"{f.name()}_ext", {"with_header": False})
+    gen.add(f)
+    if jacobian:
+        gen.add(f.jacobian())  # named jac_<name>: casadi.external finds it by that name
+    source = gen.dump()
+    generated = time.perf_counter()
+    so_path, cached = compile_shared_object(source, f"{f.name()}_ext")
+    compiled = time.perf_counter()
+    info = {"generate_s": generated - start, "compile_s": compiled - generated, "cached": cached,
+            "path": str(so_path), "source_bytes": len(source)}
+    logger.info("%s: %.1f MB of C %s in %.2f s", f.name(), len(source) / 1e6,
+                "loaded from cache" if cached else "compiled", info["compile_s"])
+    return ca.external(f.name(), str(so_path)), info

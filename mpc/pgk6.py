@@ -163,9 +163,11 @@ def mpc_problem(model: PGK6 | None = None, *, horizon: float = 0.5, steps: int =
 
 
 def closed_loop_on_tree(problem: RestToRestProblem, duration: float, *, solver: str = "ipopt",
-                        max_step: float = 2e-3, progress: bool = False):
+                        hessian: str = "auto", compile: bool = True, max_step: float = 2e-3,
+                        progress: bool = False):
     """Receding-horizon NMPC (:class:`~mpc.controller.NMPC`, warm-started, on the reduced
-    dynamics) in closed loop with the 24-DoF tree under Pinocchio's constraint dynamics
+    dynamics; ``hessian`` and ``compile`` as for :class:`~mpc.solvers.OCPSolver`) in closed
+    loop with the 24-DoF tree under Pinocchio's constraint dynamics
     (:class:`~toolkit.pgk6.plant.TreePlant`, RK4 steps of at most ``max_step`` seconds).
 
     Returns the :class:`~mpc.closed_loop.ClosedLoopResult` (platform states and forces);
@@ -177,10 +179,11 @@ def closed_loop_on_tree(problem: RestToRestProblem, duration: float, *, solver: 
     model = problem.robot.parallel
     if not isinstance(model, PGK6):
         raise ProblemError("closed_loop_on_tree needs a problem of mpc.pgk6 (a PGK6 platform model)")
-    controller = NMPC(problem, solver, compile=False, replay_substeps=1)
+    controller = NMPC(problem, solver, compile=compile, hessian=hessian, replay_substeps=1)
     plant = TreePlant(model, controller.dt, max(1, int(np.ceil(controller.dt / max_step - 1e-9))))
     result = run_closed_loop(controller, plant, problem.x0, duration, progress=progress,
                              settings={"robot": model.name, "solver": controller.ocp.solver_name,
-                                       "horizon": problem.horizon, "steps": problem.steps})
+                                       "hessian": controller.ocp.hessian, "horizon": problem.horizon,
+                                       "steps": problem.steps})
     result.settings["loop_residual_m"] = plant.loop_residual
     return result

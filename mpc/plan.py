@@ -73,8 +73,9 @@ class Plan:
     def summary(self) -> str:
         """A few lines for a terminal."""
         verdict = "solved" if self.success else "FAILED"
+        hessian = " (Gauss-Newton Hessian)" if self.extra.get("hessian") == "gauss-newton" else ""
         return (
-            f"{self.objective} / {self.integrator} N={self.steps} (x{self.substeps}) / {self.solver}: "
+            f"{self.objective} / {self.integrator} N={self.steps} (x{self.substeps}) / {self.solver}{hessian}: "
             f"{verdict} ({self.status})\n"
             f"  iterations {self.iterations}, solver time {self.solve_time_s * 1e3:.1f} ms, "
             f"build {self.build_time_s:.2f} s\n"

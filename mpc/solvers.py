@@ -10,6 +10,11 @@ recursion over the stages instead of IPOPT's general sparse MUMPS, which made it
 1.5-2x faster here (benchmarks/rest_to_rest.py). A free horizon couples every stage
 through T, which FATROP cannot express, so IPOPT takes those. SQP on proxqp is offered
 but was the least robust from cold starts on these nonconvex problems.
+
+Hessian ('auto'): exact, unless the dynamics are large (:data:`LARGE_DYNAMICS_INSTRUCTIONS`,
+e.g. a closed chain's reduced dynamics): then the Gauss-Newton Hessian, with the dynamics
+compiled once as one C function with its Jacobian (:func:`~mpc.codegen.compiled_function`)
+and IPOPT.
 """
 
 from __future__ import annotations
@@ -23,15 +28,31 @@ import numpy as np
 
 from toolkit.plant import replay
 
-from .codegen import compiled_nlpsol, compiler_available
+from .codegen import compiled_function, compiled_nlpsol, compiler_available
 from .exceptions import ProblemError, SolverError
 from .plan import Plan
 from .problem import RestToRestProblem
-from .transcription import GUESSES, MultipleShooting, discrete_dynamics
+from .transcription import GUESSES, MultipleShooting, continuous_dynamics, discrete_dynamics
 
 logger = logging.getLogger(__name__)
 
 SOLVERS = ("auto", "ipopt", "fatrop", "sqp")
+HESSIANS = ("auto", "exact", "gauss-newton")
+
+#: Dynamics ẋ = f(x, u) with more CasADi instructions than this get, under hessian='auto',
+#: the Gauss-Newton Hessian with f compiled once: the exact Hessian of RK4 ∘ f is then too
+#: large to compile (the 6-PGK's reduced dynamics, 9 k instructions: 156 MB of C) and slow
+#: on the virtual machine (9–16 s per solve). The arm's ABA has 92, UR5's 1362.
+LARGE_DYNAMICS_INSTRUCTIONS = 4000
+
+
+def resolve_hessian(hessian: str, f: ca.Function) -> str:
+    """'exact' or 'gauss-newton' for ``hessian`` ('auto' decides by the size of f)."""
+    if hessian not in HESSIANS:
+        raise ProblemError(f"unknown hessian '{hessian}': choose one of {', '.join(HESSIANS)}")
+    if hessian != "auto":
+        return hessian
+    return "gauss-newton" if f.n_instructions() > LARGE_DYNAMICS_INSTRUCTIONS else "exact"
 
 
 def solver_options(solver: str, *, tol: float, max_iter: int, warm_start: bool, n_g: int,
@@ -94,6 +115,12 @@ class OCPSolver:
         warm_start: configure the solver for warm starts (MPC).
         tol, max_iter: convergence tolerance and iteration limit.
         replay_substeps: RK4 steps per interval when replaying controls on the plant.
+        hessian: 'exact' (the Lagrangian's, through the dynamics), 'gauss-newton' (the
+            cost's only, :meth:`~mpc.transcription.MultipleShooting.gauss_newton_hessian`:
+            the dynamics are then compiled once as one function with its Jacobian and the
+            NLP calls it, so the C code does not grow with N), or 'auto' (Gauss-Newton for
+            dynamics above :data:`LARGE_DYNAMICS_INSTRUCTIONS`). Gauss-Newton runs on
+            IPOPT or SQP, not FATROP (which computes its own exact Hessian).
     """
 
     def __init__(
@@ -106,34 +133,48 @@ class OCPSolver:
         tol: float = 1e-8,
         max_iter: int = 1000,
         replay_substeps: int = 50,
+        hessian: str = "auto",
     ):
         if solver not in SOLVERS:
             raise ProblemError(f"unknown solver '{solver}': choose one of {', '.join(SOLVERS)}")
+        start = time.perf_counter()
+        f = problem.dynamics if problem.dynamics is not None else continuous_dynamics(problem.robot)
+        self.hessian = hessian = resolve_hessian(hessian, f)
         self.auto = solver == "auto"
         if solver == "auto":  # path constraints are appended after the stages: not FATROP's layout
-            solver = "ipopt" if problem.free_time or problem.path_constraint is not None else "fatrop"
+            fatrop_ok = not (problem.free_time or problem.path_constraint is not None or hessian == "gauss-newton")
+            solver = "fatrop" if fatrop_ok else "ipopt"
         self._options = dict(compile=compile, warm_start=warm_start, tol=tol, max_iter=max_iter,
-                             replay_substeps=replay_substeps)
+                             replay_substeps=replay_substeps, hessian=hessian)
         self._fallback: OCPSolver | None = None
         if solver == "fatrop" and problem.free_time:
             raise ProblemError("fatrop needs a stage-wise problem: a free horizon couples all stages; use ipopt or sqp")
         if solver == "fatrop" and problem.path_constraint is not None:
             raise ProblemError(f"fatrop needs a stage-wise problem: the {problem.path_constraint.name} are not laid "
                                "out stage by stage; use ipopt or sqp")
-        start = time.perf_counter()
+        if solver == "fatrop" and hessian == "gauss-newton":
+            raise ProblemError("fatrop takes only the exact Hessian; use hessian='exact' or the ipopt or sqp solver")
         self.problem = problem
         self.solver_name = solver
         self.replay_substeps = replay_substeps
-        self.transcription = ms = MultipleShooting(problem)
+        self.codegen: dict[str, Any] = {}
+        compile = compile and compiler_available()
+        if self._options["compile"] and not compile:
+            logger.warning("no C compiler found: the NLP runs on CasADi's virtual machine")
+        # Gauss-Newton needs first derivatives of f only: compile f with its Jacobian, once.
+        self.dynamics = f
+        if hessian == "gauss-newton" and compile:
+            self.dynamics, info = compiled_function(f)
+            self.codegen = {"compiled": False, "dynamics": info}
+        self.transcription = ms = MultipleShooting(problem, dynamics=self.dynamics)
         plugin, opts = solver_options(solver, tol=tol, max_iter=max_iter, warm_start=warm_start, n_g=ms.lbg.size,
                                       equality=(ms.lbg == ms.ubg).tolist())
-        self.codegen: dict[str, Any] = {}
+        if hessian == "gauss-newton":
+            opts["hess_lag"] = ms.gauss_newton_hessian()
         try:
-            if compile and compiler_available():
+            if compile and hessian == "exact":
                 self._solver, self.codegen = compiled_nlpsol(f"ocp_{solver}", plugin, ms.nlp, opts)
             else:
-                if compile:
-                    logger.warning("no C compiler found: the NLP runs on CasADi's virtual machine")
                 self._solver = ca.nlpsol(f"ocp_{solver}", plugin, ms.nlp, opts)
         except RuntimeError as exc:
             raise SolverError(f"cannot create the {solver} solver: {exc}") from None
@@ -203,8 +244,8 @@ class OCPSolver:
             float(np.max(np.maximum(w - ms.ubw, 0.0))),
         )
         if replay_controls and pb.dynamics is not None:
-            if self._replay is None:  # fine RK4 on the problem's own dynamics
-                self._replay = discrete_dynamics(pb.dynamics, "rk4", self.replay_substeps).mapaccum(pb.steps)
+            if self._replay is None:  # fine RK4 on the problem's own dynamics (compiled if it is)
+                self._replay = discrete_dynamics(self.dynamics, "rk4", self.replay_substeps).mapaccum(pb.steps)
             xr = np.vstack([x_init, np.array(self._replay(x_init, U.T, np.full((1, pb.steps), T / pb.steps))).T])
         elif replay_controls:
             xr = replay(pb.robot, x_init, U, T / pb.steps, substeps=self.replay_substeps)
@@ -238,7 +279,7 @@ class OCPSolver:
             terminal_error=float(np.linalg.norm(X[-1] - x_target)),
             initial_guess="warm start" if warm_start is not None else initial_guess,
             robot=pb.robot.name,
-            extra={"codegen": self.codegen, "cost_scale": scale},
+            extra={"codegen": self.codegen, "cost_scale": scale, "hessian": self.hessian},
             w=w,
             lam_w=np.array(sol["lam_x"]).reshape(-1),
             lam_g=np.array(sol["lam_g"]).reshape(-1),

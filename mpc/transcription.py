@@ -91,11 +91,16 @@ class MultipleShooting:
         cost_fn: unscaled cost J(w, p) (MX Function).
     """
 
-    def __init__(self, problem: RestToRestProblem):
+    def __init__(self, problem: RestToRestProblem, *, dynamics: ca.Function | None = None):
+        """``dynamics``: an implementation of the problem's ẋ = f(x, u) to call instead of
+        its symbolic graph, e.g. :func:`~mpc.codegen.compiled_function`'s compiled C."""
         self.problem = pb = problem
         n, nx, nu, N = pb.robot.nv, pb.nx, pb.nu, pb.steps
         self.layout = NLPLayout(nx, nu, N, pb.free_time)
-        self.f = pb.dynamics if pb.dynamics is not None else continuous_dynamics(pb.robot)
+        if dynamics is not None:
+            self.f = dynamics
+        else:
+            self.f = pb.dynamics if pb.dynamics is not None else continuous_dynamics(pb.robot)
         self.F = discrete_dynamics(self.f, pb.integrator, pb.substeps)
 
         # Stage cost dt * l(x, u) on scaled controls.
@@ -104,7 +109,9 @@ class MultipleShooting:
         L = ca.Function("L", [xs, us, xfs, dts], [dts * pb.objective.stage_cost(xs, umax * us, xfs, n)])
 
         # Scaled torques enter the dynamics as u = u_max * ũ.
-        Fs = ca.Function("Fs", [xs, us, dts], [self.F(xs, umax * us, dts)])
+        sym = ca.SX.sym if self.F.is_a("SXFunction") else ca.MX.sym
+        xd, ud, dtd = sym("x", nx), sym("u", nu), sym("dt")
+        Fs = ca.Function("Fs", [xd, ud, dtd], [self.F(xd, umax * ud, dtd)])
 
         w = ca.MX.sym("w", self.layout.n_w)
         p = ca.MX.sym("p", 2 * nx + 1)
@@ -157,6 +164,18 @@ class MultipleShooting:
         if pc is not None:
             self.lbg[n_eq:] = np.tile(pc.lower, N + 1)
             self.ubg[n_eq:] = np.tile(pc.upper, N + 1)
+
+    def gauss_newton_hessian(self) -> ca.Function:
+        r"""The Lagrangian Hessian with the constraints' curvature dropped, σ ∇²f(w) (upper
+        triangle, IPOPT's ``hess_lag`` signature (x, p, lam_f, lam_g)): for a least-squares
+        cost (tracking, LQR) the Gauss-Newton Hessian; it needs no second derivative of the
+        dynamics."""
+        w, p = self.nlp["x"], self.nlp["p"]
+        lam_f = ca.MX.sym("lam_f")
+        lam_g = ca.MX.sym("lam_g", self.nlp["g"].shape[0])
+        H = ca.triu(ca.hessian(self.nlp["f"], w)[0])
+        return ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [lam_f * H], ["x", "p", "lam_f", "lam_g"],
+                           ["triu_hess_gamma_x_x"])
 
     # -- parameters and guesses ---------------------------------------------------
     def parameters(self, x_init: np.ndarray, x_target: np.ndarray, cost_scale: float) -> np.ndarray:

@@ -267,7 +267,8 @@ def pgk6_mpc():
 @pytest.fixture(scope="module")
 def pgk6_nlp(pgk6_mpc):
     """The full NLP from home, IPOPT (exact Hessian, the path constraint's curvature included)."""
-    plan = OCPSolver(pgk6_mpc, "ipopt", tol=1e-10, compile=False).solve(pgk6_mpc.x0, replay_controls=False)
+    plan = OCPSolver(pgk6_mpc, "ipopt", tol=1e-10, compile=False, hessian="exact").solve(pgk6_mpc.x0,
+                                                                                      replay_controls=False)
     assert plan.success
     return plan
 

@@ -48,11 +48,16 @@ def integrator_step(name: str) -> Callable[[Dynamics, Any, Any, float], Any]:
 
 
 def discrete_dynamics(f: ca.Function, integrator: str, substeps: int) -> ca.Function:
-    """x⁺ = F(x, u, dt): ``substeps`` steps of the named integrator with u held."""
+    """x⁺ = F(x, u, dt): ``substeps`` steps of the named integrator with u held.
+
+    F is an SX Function when f is one, else an MX Function calling f (e.g. compiled C
+    loaded with ``casadi.external``, which SX cannot call).
+    """
     step = integrator_step(integrator)
-    x = ca.SX.sym("x", f.size1_in(0))
-    u = ca.SX.sym("u", f.size1_in(1))
-    dt = ca.SX.sym("dt")
+    sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
+    x = sym("x", f.size1_in(0))
+    u = sym("u", f.size1_in(1))
+    dt = sym("dt")
     h = dt / substeps
     xn = x
     for _ in range(substeps):

@@ -1,0 +1,125 @@
+"""Gauss-Newton Hessian and dynamics compiled once (mpc.codegen.compiled_function).
+
+The Gauss-Newton Hessian changes the path of the iterates, not the KKT point: every solve
+here is compared with the exact-Hessian solve of the same problem.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from mpc.codegen import compiled_function
+from mpc.exceptions import ProblemError
+from mpc.pgk6 import pgk6_problem
+from mpc.problem import seed_problem
+from mpc.solvers import LARGE_DYNAMICS_INSTRUCTIONS, OCPSolver, resolve_hessian
+from mpc.transcription import MultipleShooting, continuous_dynamics
+from toolkit.pgk6 import load_pgk6
+from toolkit.robot import load_robot
+
+
+@pytest.fixture(scope="module")
+def pgk6():
+    return load_pgk6()
+
+
+def _random_states(model, rng, count):
+    """Platform states near home (inside the workspace) and forces (N)."""
+    xs = [np.concatenate([model.home + rng.uniform(-0.04, 0.04, 6), rng.uniform(-0.3, 0.3, 6)]) for _ in range(count)]
+    return xs, [rng.uniform(-60.0, 60.0, 6) for _ in range(count)]
+
+
+def test_compiled_dynamics_equal_the_symbolic_ones_with_their_jacobian(pgk6):
+    f = pgk6.state_derivative_function()
+    fc, info = compiled_function(f)
+    assert info["source_bytes"] > 1e6 and info["path"].endswith(".so")
+    x, u = ca.SX.sym("x", 12), ca.SX.sym("u", 6)
+    jac_sx = ca.Function("J", [x, u], [ca.jacobian(f(x, u), ca.vertcat(x, u))])
+    xm, um = ca.MX.sym("x", 12), ca.MX.sym("u", 6)
+    jac_c = ca.Function("Jc", [xm, um], [ca.jacobian(fc(xm, um), ca.vertcat(xm, um))])  # AD through jac_<name>
+    rng = np.random.default_rng(3)
+    for xk, uk in zip(*_random_states(pgk6, rng, 5)):
+        np.testing.assert_allclose(np.array(fc(xk, uk)), np.array(f(xk, uk)), rtol=1e-12, atol=1e-12)
+        J = np.array(jac_sx(xk, uk))
+        np.testing.assert_allclose(np.array(jac_c(xk, uk)), J, rtol=1e-10, atol=1e-10 * np.abs(J).max())
+        # and both against central finite differences of the compiled function
+        z, eps = np.concatenate([xk, uk]), 1e-6
+        fd = np.column_stack([(np.array(fc((z + e)[:12], (z + e)[12:])) - np.array(fc((z - e)[:12], (z - e)[12:])))
+                              .ravel() / (2 * eps) for e in eps * np.eye(18)])
+        np.testing.assert_allclose(fd, J, atol=1e-5 * np.abs(J).max())
+    again, info2 = compiled_function(f)
+    assert info2["cached"] and info2["path"] == info["path"]
+
+
+def test_gauss_newton_hessian_is_the_cost_hessian_only():
+    pb = seed_problem("tracking", steps=10)
+    ms = MultipleShooting(pb)
+    H = ms.gauss_newton_hessian()
+    rng = np.random.default_rng(0)
+    w = ms.initial_guess() + 0.1 * rng.standard_normal(ms.layout.n_w)
+    p = ms.parameters(pb.x0, pb.xf, 0.5)
+    n_g = ms.lbg.size
+    a = np.array(H(w, p, 2.0, rng.standard_normal(n_g)).full())
+    b = np.array(H(w, p, 2.0, np.zeros(n_g)).full())
+    np.testing.assert_array_equal(a, b)  # no constraint curvature
+    exact = ca.Function("h", [ms.nlp["x"], ms.nlp["p"]], [ca.hessian(ms.nlp["f"], ms.nlp["x"])[0]])
+    full = np.array(exact(w, p).full())
+    np.testing.assert_allclose(a, 2.0 * np.triu(full), atol=1e-12)
+    assert np.count_nonzero(np.tril(a, -1)) == 0  # IPOPT's hess_lag takes the upper triangle
+
+
+@pytest.mark.parametrize("solver, tol, rel, x_tol", [("ipopt", 1e-10, 1e-9, 2e-3), ("sqp", 1e-8, 1e-6, 2e-2)])
+def test_gauss_newton_reaches_the_exact_hessian_optimum_on_the_arm(solver, tol, rel, x_tol):
+    pb = seed_problem("tracking", steps=30)
+    exact = OCPSolver(pb, "ipopt", hessian="exact", tol=1e-10).solve()
+    gn = OCPSolver(pb, solver, hessian="gauss-newton", tol=tol).solve()
+    assert exact.success and gn.success and gn.extra["hessian"] == "gauss-newton"
+    assert gn.extra["codegen"]["dynamics"]["path"]  # the arm's ABA compiled with its Jacobian
+    assert gn.cost == pytest.approx(exact.cost, rel=rel)
+    # the optimum is flat (cost equal to 1e-11 at states 4e-4 apart): states to x_tol (rad, rad/s)
+    np.testing.assert_allclose(gn.x, exact.x, atol=x_tol)
+
+
+def test_pgk6_auto_is_gauss_newton_on_compiled_dynamics_with_the_exact_optimum(pgk6):
+    pb = pgk6_problem("tracking", model=pgk6, steps=4, horizon=0.4)
+    auto = OCPSolver(pb, replay_substeps=5)
+    assert auto.hessian == "gauss-newton" and auto.solver_name == "ipopt"
+    assert auto.codegen["dynamics"]["cached"] in (True, False)
+    plan = auto.solve()
+    exact = OCPSolver(pb, hessian="exact", compile=False, replay_substeps=5).solve()  # VM: a few seconds
+    assert plan.success and exact.success
+    assert plan.cost == pytest.approx(exact.cost, rel=1e-7)
+    np.testing.assert_allclose(plan.w, exact.w, atol=1e-6)
+    np.testing.assert_allclose(plan.replay_x, exact.replay_x, atol=1e-7)  # compiled replay = symbolic replay
+    assert plan.constraint_violation < 1e-8
+
+
+def test_hessian_choice_and_its_errors(pgk6):
+    assert resolve_hessian("auto", pgk6.state_derivative_function()) == "gauss-newton"
+    for name in ("planar_2dof", "ur5"):
+        f = continuous_dynamics(load_robot(name))
+        assert f.n_instructions() < LARGE_DYNAMICS_INSTRUCTIONS
+        assert resolve_hessian("auto", f) == "exact"
+    with pytest.raises(ProblemError, match="unknown hessian 'newton'"):
+        OCPSolver(seed_problem("tracking", steps=5), hessian="newton")
+    with pytest.raises(ProblemError, match="fatrop takes only the exact Hessian"):
+        OCPSolver(seed_problem("tracking", steps=5), "fatrop", hessian="gauss-newton")
+    # 'auto' never hands the Gauss-Newton Hessian to FATROP
+    assert OCPSolver(seed_problem("tracking", steps=5), hessian="gauss-newton", compile=False).solver_name == "ipopt"
+
+
+def test_cli_solve_pgk6_reports_the_hessian(tmp_path, capsys):
+    import json
+
+    from mpc.cli import main
+
+    out = tmp_path / "plan.json"
+    assert main(["solve", "pgk6-rest-to-rest", "--steps", "4", "--horizon", "0.4", "--json", str(out)]) == 0
+    assert "Gauss-Newton Hessian" in capsys.readouterr().out
+    plan = json.loads(out.read_text())
+    assert plan["success"] and plan["extra"]["hessian"] == "gauss-newton"
+    with pytest.raises(SystemExit) as exc:
+        main(["solve", "pgk6-rest-to-rest", "--hessian", "nope"])
+    assert exc.value.code == 2 and "invalid choice: 'nope'" in capsys.readouterr().err
