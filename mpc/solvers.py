@@ -41,9 +41,11 @@ HESSIANS = ("auto", "exact", "gauss-newton")
 
 #: Dynamics ẋ = f(x, u) with more CasADi instructions than this get, under hessian='auto',
 #: the Gauss-Newton Hessian with f compiled once: the exact Hessian of RK4 ∘ f is then too
-#: large to compile (the 6-PGK's reduced dynamics, 9 k instructions: 156 MB of C) and slow
-#: on the virtual machine (9–16 s per solve). The arm's ABA has 92, UR5's 1362.
-LARGE_DYNAMICS_INSTRUCTIONS = 4000
+#: large to compile and slow on the virtual machine. The arm's ABA has 92 instructions (its
+#: exact-Hessian NLP compiles); UR5's ABA 1362 (its NLP is 21-44 MB of C; N = 40 x 2 RK4
+#: tracking: exact 162 s on the VM, Gauss-Newton 0.35 s); the 6-PGK's reduced dynamics 9 k
+#: (156 MB of C; 7.7 s on the VM, Gauss-Newton 0.18 s).
+LARGE_DYNAMICS_INSTRUCTIONS = 1000
 
 
 def resolve_hessian(hessian: str, f: ca.Function) -> str:
@@ -139,7 +141,8 @@ class OCPSolver:
             raise ProblemError(f"unknown solver '{solver}': choose one of {', '.join(SOLVERS)}")
         start = time.perf_counter()
         f = problem.dynamics if problem.dynamics is not None else continuous_dynamics(problem.robot)
-        self.hessian = hessian = resolve_hessian(hessian, f)
+        # FATROP computes its own exact Hessian: 'auto' gives it that.
+        self.hessian = hessian = "exact" if solver == "fatrop" and hessian == "auto" else resolve_hessian(hessian, f)
         self.auto = solver == "auto"
         if solver == "auto":  # path constraints are appended after the stages: not FATROP's layout
             fatrop_ok = not (problem.free_time or problem.path_constraint is not None or hessian == "gauss-newton")

@@ -13,7 +13,7 @@ import pytest
 from mpc.codegen import compiled_function
 from mpc.exceptions import ProblemError
 from mpc.pgk6 import pgk6_problem
-from mpc.problem import seed_problem
+from mpc.problem import joint_space_problem, seed_problem
 from mpc.solvers import LARGE_DYNAMICS_INSTRUCTIONS, OCPSolver, resolve_hessian
 from mpc.transcription import MultipleShooting, continuous_dynamics
 from toolkit.pgk6 import load_pgk6
@@ -98,10 +98,10 @@ def test_pgk6_auto_is_gauss_newton_on_compiled_dynamics_with_the_exact_optimum(p
 
 def test_hessian_choice_and_its_errors(pgk6):
     assert resolve_hessian("auto", pgk6.state_derivative_function()) == "gauss-newton"
-    for name in ("planar_2dof", "ur5"):
-        f = continuous_dynamics(load_robot(name))
-        assert f.n_instructions() < LARGE_DYNAMICS_INSTRUCTIONS
-        assert resolve_hessian("auto", f) == "exact"
+    arm, ur5 = (continuous_dynamics(load_robot(name)) for name in ("planar_2dof", "ur5"))
+    assert arm.n_instructions() < LARGE_DYNAMICS_INSTRUCTIONS < ur5.n_instructions()
+    assert resolve_hessian("auto", arm) == "exact" and resolve_hessian("auto", ur5) == "gauss-newton"
+    assert OCPSolver(joint_space_problem(load_robot("ur5"), steps=5), "fatrop", compile=False).hessian == "exact"
     with pytest.raises(ProblemError, match="unknown hessian 'newton'"):
         OCPSolver(seed_problem("tracking", steps=5), hessian="newton")
     with pytest.raises(ProblemError, match="fatrop takes only the exact Hessian"):
