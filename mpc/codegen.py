@@ -64,12 +64,19 @@ def _cpu_fingerprint() -> str:
     return platform.machine() + platform.processor()
 
 
-def compile_shared_object(source: str, name: str) -> tuple[Path, bool]:
-    """Compile C ``source`` to a cached shared object; returns (path, was_cached)."""
+def compile_shared_object(source: str, name: str, *, link: tuple[str | Path, ...] = ()) -> tuple[Path, bool]:
+    """Compile C ``source`` to a cached shared object; returns (path, was_cached).
+
+    ``link``: shared objects (absolute paths, e.g. from :func:`compiled_function`) whose
+    functions the source calls; the result loads them from there (rpath).
+    """
     cc = os.environ.get("CC", "gcc")
+    libs = [str(Path(lib).resolve()) for lib in link]
     flags = ("-O2" if len(source) <= O2_MAX_SOURCE_BYTES else "-O1", *CFLAGS)
-    # -march=native objects only run on this CPU model: it is part of the key.
-    key = hashlib.sha256((source + " ".join(flags) + ca.__version__ + _cpu_fingerprint()).encode()).hexdigest()[:20]
+    # -march=native objects only run on this CPU model: it is part of the key. Linked
+    # objects are named by their own content hash, so their paths are enough.
+    key = hashlib.sha256((source + " ".join(flags) + " ".join(libs) + ca.__version__
+                          + _cpu_fingerprint()).encode()).hexdigest()[:20]
     target = cache_dir() / f"{name}_{key}.so"
     if target.is_file():
         return target, True
@@ -77,7 +84,9 @@ def compile_shared_object(source: str, name: str) -> tuple[Path, bool]:
         c_file = Path(tmp) / f"{name}.c"
         c_file.write_text(source)
         out = Path(tmp) / f"{name}.so"
-        proc = subprocess.run([cc, *flags, str(c_file), "-o", str(out), "-lm"], capture_output=True, text=True)
+        rpaths = [f"-Wl,-rpath,{Path(lib).parent}" for lib in libs]
+        proc = subprocess.run([cc, *flags, str(c_file), "-o", str(out), *libs, *rpaths, "-lm"], capture_output=True,
+                              text=True)
         if proc.returncode != 0:
             raise SolverError(f"compiling {name} with {cc} failed: {proc.stderr.strip()[:500]}")
         # Atomic move: concurrent processes never load a half-written file.

@@ -52,7 +52,9 @@ cost gradient and Hessian; all mapped over the horizon in one function) are gene
 by CasADi, compiled once with :func:`mpc.codegen.compile_shared_object` (the cache key
 is the hash of the C source, which embeds the model's inertial parameters and the
 problem's Δt, weights and target), loaded with ``casadi.external`` and evaluated through
-a ``casadi.FunctionBuffer`` into preallocated NumPy arrays.
+a ``casadi.FunctionBuffer`` into preallocated NumPy arrays. Large custom dynamics (a closed
+chain's reduced dynamics) are not inlined into the sensitivities: they are compiled once
+with their Jacobian (:func:`mpc.codegen.compiled_function`) and the RTI code links to them.
 
 Example::
 
@@ -81,7 +83,7 @@ from scipy.linalg.lapack import dposv as _dposv
 from toolkit import dynamics
 from toolkit.robot import Robot
 
-from .codegen import compile_shared_object, compiler_available
+from .codegen import compile_shared_object, compiled_function, compiler_available
 from .controller import StepRecord, shift
 from .exceptions import ProblemError, SolverError
 from .objectives import LQR, Objective, Tracking
@@ -95,7 +97,9 @@ HESSIANS = ("gauss-newton", "exact")
 # Version of the generated functions' layout: part of the source, hence of the cache key.
 _LAYOUT_VERSION = "rti-v2"
 # Above this condensing_ops count the condensing is NumPy's (BLAS), below it unrolled C (SX).
-NUMPY_CONDENSING_OPS = 200_000
+# The 6-PGK's N = 10 (199 k): unrolled, 7.4 MB of C (2 min of gcc) and 2.32 ms per RTI step;
+# NumPy 0.17 MB and 2.09 ms (the arm's N = 10: 7 k, unrolled).
+NUMPY_CONDENSING_OPS = 100_000
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 _FROM_PREVIOUS = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
 _WARM = proxsuite.proxqp.InitialGuess.WARM_START
@@ -204,17 +208,26 @@ def custom_acceleration_jacobians(f: ca.Function, n: int) -> ca.Function:
                        ["q", "v", "tau"], ["a", "da_dqv", "da_dtau"])
 
 
-def sensitivity_dynamics(problem: RestToRestProblem) -> ca.Function:
+def sensitivity_dynamics(problem: RestToRestProblem, dynamics: ca.Function | None = None) -> ca.Function:
     """x⁺, [∂x⁺/∂x, ∂x⁺/∂ũ] = G(x, ũ) for one shooting interval.
 
     The problem's integrator (``substeps`` steps, via :func:`~toolkit.integrators.discrete_dynamics`)
     applied to the state augmented with its sensitivity S = ∂x/∂(x₀, u), Ṡ = ∂f/∂x S + ∂f/∂u:
     for an explicit Runge-Kutta method with a fixed step this is exactly the Jacobian of F.
     A problem with its own dynamics (``problem.dynamics``) is differentiated by AD.
+    ``dynamics``: an implementation of the problem's f to call instead (e.g. the compiled C of
+    :func:`~mpc.codegen.compiled_function`): G is then an MX Function whose Jacobian comes
+    from f's own (``jac_<name>``), so f's graph is not copied into every RK4 stage.
     """
     pb = problem
     n, nx, nu = pb.robot.nv, pb.nx, pb.nu
     nz = nx + nu
+    dt = float(pb.horizon) / pb.steps
+    umax = ca.DM(pb.u_max)
+    if dynamics is not None:
+        xm, um = ca.MX.sym("x", nx), ca.MX.sym("u", nu)
+        xn = discrete_dynamics(dynamics, pb.integrator, pb.substeps)(xm, umax * um, dt)
+        return ca.Function("G", [xm, um], [xn, ca.jacobian(xn, ca.vertcat(xm, um))], ["x", "u"], ["x_next", "jac"])
     custom = getattr(pb, "dynamics", None)
     jac = acceleration_jacobians(pb.robot) if custom is None else custom_acceleration_jacobians(custom, n)
     z, u = ca.SX.sym("z", nx + nx * nz), ca.SX.sym("u", nu)
@@ -224,8 +237,6 @@ def sensitivity_dynamics(problem: RestToRestProblem) -> ca.Function:
     f_aug = ca.Function("f_aug", [z, u], [ca.vertcat(x[n:], a, ca.vec(dS))])
     F_aug = discrete_dynamics(f_aug, pb.integrator, pb.substeps)
     xs, us = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
-    dt = float(pb.horizon) / pb.steps
-    umax = ca.DM(pb.u_max)
     z0 = ca.vertcat(xs, ca.vec(ca.horzcat(ca.DM.eye(nx), ca.DM.zeros(nx, nu))))
     z1 = F_aug(z0, umax * us, dt)
     J = ca.reshape(z1[nx:], nx, nz)
@@ -233,17 +244,20 @@ def sensitivity_dynamics(problem: RestToRestProblem) -> ca.Function:
     return ca.Function("G", [xs, us], [z1[:nx], J], ["x", "u"], ["x_next", "jac"])
 
 
-def _stage_functions(problem: RestToRestProblem, ms: MultipleShooting, hessian: str) -> tuple[ca.Function, ca.Function]:
-    """Per-interval (x, ũ[, y]) -> (x⁺, J, ∇ℓ, ∇²) and terminal x_N -> (∇V_f, ∇²V_f) (SX)."""
+def _stage_functions(problem: RestToRestProblem, ms: MultipleShooting, hessian: str,
+                     dynamics: ca.Function | None = None) -> tuple[ca.Function, ca.Function]:
+    """Per-interval (x, ũ[, y]) -> (x⁺, J, ∇ℓ, ∇²) and terminal x_N -> (∇V_f, ∇²V_f) (SX;
+    MX around a given ``dynamics`` implementation, Gauss-Newton only)."""
     pb = problem
     nx, nu, n = pb.nx, pb.nu, pb.robot.nv
     nz = nx + nu
     dt = float(pb.horizon) / pb.steps
-    x, us, xN = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("xN", nx)
+    sym = ca.MX.sym if dynamics is not None else ca.SX.sym
+    x, us, xN = sym("x", nx), sym("u", nu), ca.SX.sym("xN", nx)
     z = ca.vertcat(x, us)
     if hessian == "gauss-newton":
         r_stage, r_term = least_squares_residuals(pb)
-        G = sensitivity_dynamics(pb)
+        G = sensitivity_dynamics(pb, dynamics)
         xn, J = G(x, us)
         r = r_stage(x, us)
         Jr = ca.jacobian(r, z)
@@ -256,6 +270,8 @@ def _stage_functions(problem: RestToRestProblem, ms: MultipleShooting, hessian: 
             JN = ca.jacobian(rN, xN)
             gN, HN = 2.0 * ca.mtimes(JN.T, rN), 2.0 * ca.mtimes(JN.T, JN)
     else:
+        if dynamics is not None:
+            raise ProblemError("hessian='exact' needs the dynamics' second derivatives: not with compiled dynamics")
         # Exact Hessian of the Lagrangian ℓ + yᵀ(x_{k+1} − F(x, u)) on the inlined SX dynamics.
         y = ca.SX.sym("y", nx)
         umax = ca.DM(pb.u_max)
@@ -276,16 +292,18 @@ def _stage_functions(problem: RestToRestProblem, ms: MultipleShooting, hessian: 
     return stage, terminal
 
 
-def stage_function(problem: RestToRestProblem, hessian: str = "gauss-newton") -> ca.Function:
+def stage_function(problem: RestToRestProblem, hessian: str = "gauss-newton",
+                   dynamics: ca.Function | None = None) -> ca.Function:
     """The linearisation over the horizon in one call: w̄ (and the dynamics multipliers Y
     (nx, N) for the exact Hessian) -> defects c (nx, N), Jacobians [A_k B_k] (nx, nz N),
     stage gradients (nz, N), stage Hessians (nz, nz N), terminal gradient (nx) and
     Hessian (nx, nx). The stage function is mapped over the horizon (a loop in C).
+    ``dynamics``: as for :func:`sensitivity_dynamics`.
     """
     pb = problem
     ms = MultipleShooting(pb)
     nx, N = pb.nx, pb.steps
-    stage, terminal = _stage_functions(pb, ms, hessian)
+    stage, terminal = _stage_functions(pb, ms, hessian, dynamics)
     w = ca.MX.sym("w", ms.layout.n_w)
     X, xN, U, _ = ms.layout.symbolic(w)
     inputs, names = [w], ["w"]
@@ -347,7 +365,7 @@ def condensing_function(problem: RestToRestProblem, sym: Any = None) -> ca.Funct
     nx, nu, N = pb.nx, pb.nu, pb.steps
     nz, nU = nx + nu, N * nu
     if sym is None:
-        sym = ca.SX if condensing_ops(pb) <= 200_000 else ca.MX
+        sym = ca.SX if condensing_ops(pb) <= NUMPY_CONDENSING_OPS else ca.MX
     c, J = sym.sym("c", nx, N), sym.sym("jac", nx, nz * N)
     grad, hess = sym.sym("grad", nz, N), sym.sym("hess", nz, nz * N)
     gN, HN = sym.sym("gN", nx), sym.sym("HN", nx, nx)
@@ -563,12 +581,14 @@ def path_function(problem: RestToRestProblem) -> ca.Function:
     return ca.Function("rti_path", [w], [ca.densify(hk), ca.densify(Dk)], ["w"], ["h", "D"])
 
 
-def rti_functions(problem: RestToRestProblem, hessian: str = "gauss-newton") -> list[ca.Function]:
+def rti_functions(problem: RestToRestProblem, hessian: str = "gauss-newton",
+                  dynamics: ca.Function | None = None) -> list[ca.Function]:
     """The functions compiled for a problem: ``rti_stages``, ``rti_condense`` and, for the
     Gauss-Newton Hessian, ``rti_prep`` = condensing ∘ stages (the whole preparation in one
     call); only ``rti_stages`` when the condensing runs in NumPy (large problems); plus
-    ``rti_path`` (:func:`path_function`) for a problem with a path constraint."""
-    stages = stage_function(problem, hessian)
+    ``rti_path`` (:func:`path_function`) for a problem with a path constraint.
+    ``dynamics``: as for :func:`sensitivity_dynamics`."""
+    stages = stage_function(problem, hessian, dynamics)
     extra = [path_function(problem)] if path_rows(problem).size else []
     if numpy_condensing(problem):
         return [stages] + extra
@@ -587,13 +607,29 @@ def compiled_rti_functions(problem: RestToRestProblem, hessian: str = "gauss-new
     with ``casadi.external``.
 
     Returns ({name: function}, info) with info = {generate_s, compile_s, cached, path,
-    compiled, source_bytes, source_sha256}. The cache key is the hash of the generated
-    source, which holds every number of the model and the problem the functions use.
+    compiled, source_bytes, source_sha256[, dynamics]}. The cache key is the hash of the
+    generated source, which holds every number of the model and the problem the functions use.
+
+    Large custom dynamics (more than :data:`~mpc.solvers.LARGE_DYNAMICS_INSTRUCTIONS`, e.g.
+    the 6-PGK's reduced dynamics) with the Gauss-Newton Hessian are compiled on their own
+    with their Jacobian (:func:`~mpc.codegen.compiled_function`, shared with the NLP
+    solver's) and the RTI functions call them: info["dynamics"] describes that object.
+    Inlining them into every RK4 stage's sensitivity made 15 MB of C (7 min of gcc).
     """
+    from .solvers import LARGE_DYNAMICS_INSTRUCTIONS
+
     start = time.perf_counter()
-    funs = rti_functions(problem, hessian)
-    if not compile or not compiler_available():
-        if compile:
+    requested, compile = compile, compile and compiler_available()
+    custom = problem.dynamics
+    large = (custom is not None and hessian == "gauss-newton"
+             and custom.n_instructions() > LARGE_DYNAMICS_INSTRUCTIONS)
+    dyn_info: dict[str, Any] | None = None
+    dynamics = None
+    if compile and large:
+        dynamics, dyn_info = compiled_function(custom)
+    funs = rti_functions(problem, hessian, dynamics)
+    if not compile:
+        if requested:
             logger.warning("no C compiler found: the RTI functions run on CasADi's virtual machine")
         return {f.name(): f for f in funs}, {"generate_s": time.perf_counter() - start, "compile_s": 0.0,
                                              "cached": False, "path": None, "compiled": False, "source_bytes": 0}
@@ -602,7 +638,8 @@ def compiled_rti_functions(problem: RestToRestProblem, hessian: str = "gauss-new
         gen.add(f)
     source = f"/* pinmpc {_LAYOUT_VERSION} */\n" + gen.dump()
     generated = time.perf_counter()
-    so_path, cached = compile_shared_object(source, "rti")
+    link = (dyn_info["path"],) if dyn_info else ()
+    so_path, cached = compile_shared_object(source, "rti", link=link)
     compiled = time.perf_counter()
     try:
         ext = {f.name(): ca.external(f.name(), str(so_path)) for f in funs}
@@ -611,6 +648,8 @@ def compiled_rti_functions(problem: RestToRestProblem, hessian: str = "gauss-new
     info = {"generate_s": generated - start, "compile_s": compiled - generated, "cached": cached,
             "path": str(so_path), "compiled": True, "source_bytes": len(source),
             "source_sha256": hashlib.sha256(source.encode()).hexdigest()[:20]}
+    if dyn_info:
+        info["dynamics"] = dyn_info
     logger.info("RTI functions: generated in %.2f s, %s in %.2f s (%s)", info["generate_s"],
                 "loaded from cache" if cached else "compiled", info["compile_s"], so_path.name)
     return ext, info

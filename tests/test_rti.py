@@ -302,7 +302,7 @@ def pgk6_loops(pgk6_mpc):
 
     runs = {}
     for qp in ("condensed", "sparse"):
-        ctrl = RTIController(pgk6_mpc, qp=qp, compile=False)
+        ctrl = RTIController(pgk6_mpc, qp=qp)  # compiled: the RTI code calls the dynamics' own C
         runs[qp] = (ctrl, run_closed_loop(ctrl, ReducedPlant(pgk6_mpc.robot.parallel, ctrl.dt), pgk6_mpc.x0, 2.0))
     return runs
 
@@ -322,6 +322,21 @@ def test_rti_closed_loop_on_pgk6_respects_the_stroke_and_speed_limits(pgk6_mpc, 
     np.testing.assert_allclose(sparse.u, res.u, atol=1e-3)  # N, of 60 N bounds
 
 
+def test_compiled_rti_calls_the_compiled_dynamics_and_matches_the_vm(pgk6_mpc):
+    """Large custom dynamics: f and its Jacobian are one shared object (the NLP solver's), the
+    RTI code links to it instead of inlining f into every RK4 stage's sensitivity."""
+    compiled = RTIController(pgk6_mpc)
+    cg = compiled.codegen
+    assert cg["compiled"] and cg["dynamics"]["path"].endswith(".so")
+    assert cg["source_bytes"] < 1_000_000  # inlined, the sensitivities alone were 7.5 MB
+    vm = RTIController(pgk6_mpc, compile=False)
+    for ctrl in (compiled, vm):
+        assert ctrl.iterate(pgk6_mpc.x0, max_iter=50, tol=1e-10)["converged"]
+    np.testing.assert_allclose(compiled.w, vm.w, atol=1e-9)
+    again = RTIController(pgk6_mpc).codegen
+    assert again["cached"] and again["path"] == cg["path"]
+
+
 def test_path_constraint_with_the_exact_hessian_is_refused(pgk6_mpc):
     with pytest.raises(ProblemError, match="path_constraint"):
         RTIController(pgk6_mpc, hessian="exact", compile=False)
@@ -336,6 +351,7 @@ def test_numpy_condensing_with_path_rows_and_terminal_equality(pgk6_mpc, monkeyp
     pb = pgk6_mpc.with_(terminal="equality",
                         path_constraint=pytest.importorskip("mpc.pgk6").actuator_constraint(
                             pgk6_mpc.robot.parallel, velocity_limit=0.8))
+    monkeypatch.setattr(rti_module, "NUMPY_CONDENSING_OPS", 10**9)
     generated = RTIController(pb, compile=False)
     monkeypatch.setattr(rti_module, "NUMPY_CONDENSING_OPS", 0)
     numpy_ = RTIController(pb, compile=False)
