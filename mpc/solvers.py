@@ -174,6 +174,12 @@ class OCPSolver:
                                       equality=(ms.lbg == ms.ubg).tolist())
         if hessian == "gauss-newton":
             opts["hess_lag"] = ms.gauss_newton_hessian()
+        if compile and hessian == "exact" and f.n_instructions() > LARGE_DYNAMICS_INSTRUCTIONS:
+            # Its C would be far above MAX_SOURCE_BYTES (the 6-PGK's: 134 MB, 26 s just to generate).
+            logger.info("exact Hessian of %d-instruction dynamics: the NLP runs on CasADi's virtual machine",
+                        f.n_instructions())
+            compile = False
+            self.codegen = {"compiled": False, "reason": "dynamics too large for the exact-Hessian C code"}
         try:
             if compile and hessian == "exact":
                 self._solver, self.codegen = compiled_nlpsol(f"ocp_{solver}", plugin, ms.nlp, opts)

@@ -88,7 +88,9 @@ def test_pgk6_auto_is_gauss_newton_on_compiled_dynamics_with_the_exact_optimum(p
     assert auto.hessian == "gauss-newton" and auto.solver_name == "ipopt"
     assert auto.codegen["dynamics"]["cached"] in (True, False)
     plan = auto.solve()
-    exact = OCPSolver(pb, hessian="exact", compile=False, replay_substeps=5).solve()  # VM: a few seconds
+    exact_solver = OCPSolver(pb, hessian="exact", replay_substeps=5)  # its C would be > 100 MB: the VM
+    assert exact_solver.codegen["compiled"] is False and "too large" in exact_solver.codegen["reason"]
+    exact = exact_solver.solve()  # a few seconds
     assert plan.success and exact.success
     assert plan.cost == pytest.approx(exact.cost, rel=1e-7)
     np.testing.assert_allclose(plan.w, exact.w, atol=1e-6)
