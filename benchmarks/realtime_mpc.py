@@ -15,8 +15,9 @@ What is measured, per case:
          during the first half of the motion; 2 s closed loop from home to home + (0.1, 0.1,
          0.05) m rolled 10°, plant: RK4 of the reduced dynamics
          (:class:`toolkit.pgk6.plant.ReducedPlant`). Reference: IPOPT (FATROP does not take
-         the path constraint's layout), on CasADi's VM (its generated C is too large to
-         compile in reasonable time); the RTI is compiled (minutes, once: cached).
+         the path constraint's layout) with the Gauss-Newton Hessian on the dynamics compiled
+         once with their Jacobian (``mpc.codegen.compiled_function``); the RTI code links to
+         the same compiled dynamics.
 
 Controllers (all on the same problem object, so the same horizon, model and cost):
 

@@ -42,9 +42,10 @@ HESSIANS = ("auto", "exact", "gauss-newton")
 #: Dynamics ẋ = f(x, u) with more CasADi instructions than this get, under hessian='auto',
 #: the Gauss-Newton Hessian with f compiled once: the exact Hessian of RK4 ∘ f is then too
 #: large to compile and slow on the virtual machine. The arm's ABA has 92 instructions (its
-#: exact-Hessian NLP compiles); UR5's ABA 1362 (its NLP is 21-44 MB of C; N = 40 x 2 RK4
-#: tracking: exact 162 s on the VM, Gauss-Newton 0.35 s); the 6-PGK's reduced dynamics 9 k
-#: (156 MB of C; 7.7 s on the VM, Gauss-Newton 0.18 s).
+#: exact-Hessian NLP compiles, and FATROP on it beats Gauss-Newton 3.75x); UR5's ABA 1362 (its
+#: NLP is 21-44 MB of C; N = 40 x 2 RK4 tracking: exact IPOPT 10.7 s on the VM, Gauss-Newton
+#: 0.49 s); the 6-PGK's reduced dynamics 9 k (134 MB of C; 9.4 s on the VM, Gauss-Newton
+#: 0.18-0.31 s). Measured by benchmarks/hessian.py.
 LARGE_DYNAMICS_INSTRUCTIONS = 1000
 
 
