@@ -141,7 +141,7 @@ def bench_nmpc(repeats: int, baseline_repeats: int) -> dict[str, Any]:
     """Cold-start solves (interpolated guess, no warm start) of the platform's rest-to-rest
     problems with IPOPT: the default (Gauss-Newton Hessian, dynamics compiled once with their
     Jacobian) against the same on CasADi's VM and against the exact Hessian on the VM (the
-    exact-Hessian C code is 156 MB: not compilable), all in this process."""
+    exact-Hessian C code is 134 MB: not compilable), all in this process."""
     from mpc.pgk6 import pgk6_problem
     from mpc.solvers import OCPSolver
 

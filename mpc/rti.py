@@ -616,20 +616,25 @@ def compiled_rti_functions(problem: RestToRestProblem, hessian: str = "gauss-new
     solver's) and the RTI functions call them: info["dynamics"] describes that object.
     Inlining them into every RK4 stage's sensitivity made 15 MB of C (7 min of gcc).
     """
-    from .solvers import LARGE_DYNAMICS_INSTRUCTIONS
+    from .solvers import large_dynamics
 
     start = time.perf_counter()
     requested, compile = compile, compile and compiler_available()
     custom = problem.dynamics
-    large = (custom is not None and hessian == "gauss-newton"
-             and custom.n_instructions() > LARGE_DYNAMICS_INSTRUCTIONS)
     dyn_info: dict[str, Any] | None = None
     dynamics = None
-    if compile and large:
+    if custom is not None and custom.is_a("External"):
+        # Someone else's compiled f: called as it is; the RTI code cannot link to it, so it stays on the VM.
+        if hessian == "exact":
+            raise ProblemError(f"hessian='exact' needs second derivatives of the dynamics; '{custom.name()}' is an "
+                               "External (compiled) function without them: use hessian='gauss-newton'")
+        dynamics, compile = custom, False
+        logger.info("dynamics '%s' are an External: the RTI functions run on CasADi's virtual machine", custom.name())
+    elif compile and custom is not None and hessian == "gauss-newton" and large_dynamics(custom):
         dynamics, dyn_info = compiled_function(custom)
     funs = rti_functions(problem, hessian, dynamics)
     if not compile:
-        if requested:
+        if requested and not compiler_available():
             logger.warning("no C compiler found: the RTI functions run on CasADi's virtual machine")
         return {f.name(): f for f in funs}, {"generate_s": time.perf_counter() - start, "compile_s": 0.0,
                                              "cached": False, "path": None, "compiled": False, "source_bytes": 0}

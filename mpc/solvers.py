@@ -49,13 +49,22 @@ HESSIANS = ("auto", "exact", "gauss-newton")
 LARGE_DYNAMICS_INSTRUCTIONS = 1000
 
 
+def large_dynamics(f: ca.Function) -> bool:
+    """Whether f is too large for exact-Hessian C code (or is already compiled: an External,
+    which has first derivatives at most)."""
+    return f.is_a("External") or f.n_instructions() > LARGE_DYNAMICS_INSTRUCTIONS
+
+
 def resolve_hessian(hessian: str, f: ca.Function) -> str:
     """'exact' or 'gauss-newton' for ``hessian`` ('auto' decides by the size of f)."""
     if hessian not in HESSIANS:
         raise ProblemError(f"unknown hessian '{hessian}': choose one of {', '.join(HESSIANS)}")
+    if hessian == "exact" and f.is_a("External"):
+        raise ProblemError(f"hessian='exact' needs second derivatives of the dynamics; '{f.name()}' is an External "
+                           "(compiled) function without them: use hessian='gauss-newton'")
     if hessian != "auto":
         return hessian
-    return "gauss-newton" if f.n_instructions() > LARGE_DYNAMICS_INSTRUCTIONS else "exact"
+    return "gauss-newton" if large_dynamics(f) else "exact"
 
 
 def solver_options(solver: str, *, tol: float, max_iter: int, warm_start: bool, n_g: int,
@@ -167,7 +176,7 @@ class OCPSolver:
             logger.warning("no C compiler found: the NLP runs on CasADi's virtual machine")
         # Gauss-Newton needs first derivatives of f only: compile f with its Jacobian, once.
         self.dynamics = f
-        if hessian == "gauss-newton" and compile:
+        if hessian == "gauss-newton" and compile and not f.is_a("External"):
             self.dynamics, info = compiled_function(f)
             self.codegen = {"compiled": False, "dynamics": info}
         self.transcription = ms = MultipleShooting(problem, dynamics=self.dynamics)
@@ -175,7 +184,7 @@ class OCPSolver:
                                       equality=(ms.lbg == ms.ubg).tolist())
         if hessian == "gauss-newton":
             opts["hess_lag"] = ms.gauss_newton_hessian()
-        if compile and hessian == "exact" and f.n_instructions() > LARGE_DYNAMICS_INSTRUCTIONS:
+        if compile and hessian == "exact" and large_dynamics(f):
             # Its C would be far above MAX_SOURCE_BYTES (the 6-PGK's: 134 MB, 26 s just to generate).
             logger.info("exact Hessian of %d-instruction dynamics: the NLP runs on CasADi's virtual machine",
                         f.n_instructions())

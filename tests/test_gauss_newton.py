@@ -125,3 +125,23 @@ def test_cli_solve_pgk6_reports_the_hessian(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["solve", "pgk6-rest-to-rest", "--hessian", "nope"])
     assert exc.value.code == 2 and "invalid choice: 'nope'" in capsys.readouterr().err
+
+
+def test_external_dynamics_are_called_as_they_are(pgk6):
+    """A problem whose f is already compiled (a casadi External): Gauss-Newton without a new
+    compilation, the same optimum; the exact Hessian is refused with the reason."""
+    from mpc.rti import RTIController
+
+    pb = pgk6_problem("tracking", model=pgk6, steps=4, horizon=0.4)
+    fc, _ = compiled_function(pb.dynamics)
+    external = pb.with_(dynamics=fc)
+    ocp = OCPSolver(external, replay_substeps=5)
+    assert ocp.hessian == "gauss-newton" and "dynamics" not in ocp.codegen and ocp.dynamics is fc
+    plan, ref = ocp.solve(), OCPSolver(pb, replay_substeps=5).solve()
+    assert plan.success and plan.cost == pytest.approx(ref.cost, rel=1e-10)
+    with pytest.raises(ProblemError, match="External .* without them"):
+        OCPSolver(external, hessian="exact")
+    with pytest.raises(ProblemError, match="External .* without them"):
+        RTIController(external.with_(path_constraint=None, terminal="cost"), hessian="exact")
+    rti = RTIController(external.with_(terminal="cost", terminal_weight=100.0))
+    assert rti.codegen["compiled"] is False and rti.iterate(pb.x0, max_iter=50, tol=1e-10)["converged"]
