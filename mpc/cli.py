@@ -39,16 +39,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _register_mpc(sub) -> None:
     p = sub.add_parser("mpc", help="run a closed-loop NMPC experiment")
-    p.add_argument("problem", choices=["rest-to-rest"], help="the problem family")
+    p.add_argument("problem", choices=["rest-to-rest", "pgk6-rest-to-rest"],
+                   help="the arm's (or --robot's) joint-space problem, or the 6-PGK platform's (mpc.pgk6.mpc_problem)")
     p.add_argument("--seed-settings", action="store_true",
                    help="seed 001's MPC exactly: Q = I, R = I (N m), beta = 1e4 terminal weight")
-    p.add_argument("--mismatch", action="store_true", help="controller model with b1 = 180, b2 = 45 (plant 200/50)")
+    p.add_argument("--mismatch", action="store_true",
+                   help="controller model with b1 = 180, b2 = 45 (plant 200/50); pgk6: platform mass +20 %%")
     p.add_argument("--noise-var", type=float, default=None, metavar="V",
                    help="variance of Gaussian noise on the measured q (rad²), e.g. 0.12566 = pi/25")
     p.add_argument("--seed", type=int, default=0, help="noise seed")
-    p.add_argument("--duration", type=float, default=10.0, help="closed-loop time (s)")
-    p.add_argument("--horizon", type=float, default=1.0, help="prediction horizon (s)")
-    p.add_argument("--sampling", type=float, default=None, help="sampling period (s); default 0.1 (arm), 0.05 (ur5)")
+    p.add_argument("--duration", type=float, default=None, help="closed-loop time (s); default 10 (pgk6: 2)")
+    p.add_argument("--horizon", type=float, default=None, help="prediction horizon (s); default 1 (pgk6: 0.5)")
+    p.add_argument("--sampling", type=float, default=None,
+                   help="sampling period (s); default 0.1 (arm), 0.05 (ur5, pgk6)")
+    p.add_argument("--simulator", choices=["tree", "reduced"], default="tree",
+                   help="pgk6 plant: the 24-DoF tree under Pinocchio's constraint dynamics, or the reduced dynamics")
     p.add_argument("--solver", choices=[*SOLVERS, "rti"], default="auto",
                    help="NLP solver re-solved every step, or 'rti': one SQP real-time iteration on proxqp")
     p.add_argument("--qp", choices=["condensed", "sparse"], default="condensed", help="QP form of --solver rti")
@@ -56,6 +61,7 @@ def _register_mpc(sub) -> None:
                    help="seed 001's arm, or UR5 joint-space rest-to-rest with its URDF limits")
     p.add_argument("--json", metavar="FILE", help="write the closed loop as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="write the q, q̇, u and q1-q2 plots")
+    p.add_argument("--html", metavar="FILE.html", help="pgk6: write a standalone meshcat animation of the closed loop")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_mpc)
 
@@ -72,13 +78,25 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     from .plotting import plot_trajectory
     from .seed import mismatched_arm
 
+    pgk6 = args.problem == "pgk6-rest-to-rest"
     if args.noise_var is not None and not (np.isfinite(args.noise_var) and args.noise_var >= 0):
         raise ParameterError(f"--noise-var must be a variance >= 0, got {args.noise_var}")
+    if pgk6 and (args.seed_settings or args.noise_var or args.robot != "planar_2dof"):
+        raise ParameterError("--seed-settings, --noise-var and --robot are the joint-space problem's: not with "
+                             "pgk6-rest-to-rest")
+    if not pgk6 and (args.html or args.simulator != "tree"):
+        raise ParameterError("--html and --simulator are pgk6-rest-to-rest's")
+    if args.duration is None:
+        args.duration = 2.0 if pgk6 else 10.0
+    if args.horizon is None:
+        args.horizon = 0.5 if pgk6 else 1.0
     if args.sampling is None:
-        args.sampling = 0.1 if args.robot == "planar_2dof" else 0.05
+        args.sampling = 0.1 if args.robot == "planar_2dof" and not pgk6 else 0.05
     for name in ("duration", "horizon", "sampling"):
         if not getattr(args, name) > 0:
             raise ParameterError(f"--{name} must be positive, got {getattr(args, name)}")
+    if pgk6:
+        return _mpc_pgk6(args)
     plant_robot = load_robot(args.robot)
     if args.robot == "planar_2dof":
         model = mismatched_arm() if args.mismatch else plant_robot
@@ -117,6 +135,67 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         plot_trajectory(result.t, result.x, result.u, args.plot, xf=problem.xf, u_max=problem.u_max,
                         v_max=problem.v_max, title=f"closed-loop NMPC: final error {result.final_error:.2e}")
         print(f"wrote {args.plot}")
+    if not np.all(result.step_success):
+        print(f"pinmpc: error: {int(np.sum(~result.step_success))} MPC steps failed to converge", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _mpc_pgk6(args: argparse.Namespace) -> int:
+    """The 6-PGK platform's rest-to-rest NMPC (or RTI) in closed loop on the tree or reduced plant."""
+    import numpy as np
+
+    from toolkit.pgk6 import load_pgk6
+    from toolkit.pgk6.plant import ReducedPlant, TreePlant
+
+    from .closed_loop import run_closed_loop
+    from .controller import NMPC
+    from .pgk6 import mpc_problem
+    from .plotting import plot_trajectory
+
+    model = load_pgk6()
+    steps = max(1, int(round(args.horizon / args.sampling)))
+    controller_model = model.with_platform_mass(1.2) if args.mismatch else model
+    problem = mpc_problem(controller_model, horizon=steps * args.sampling, steps=steps)
+    if args.solver == "rti":
+        from .rti import RTIController
+
+        controller = RTIController(problem, qp=args.qp)
+    else:
+        controller = NMPC(problem, args.solver, replay_substeps=1)
+    if args.simulator == "tree":  # RK4 steps of at most 2 ms on the constraint dynamics
+        plant = TreePlant(model, controller.dt, max(1, int(np.ceil(controller.dt / 2e-3 - 1e-9))))
+    else:
+        plant = ReducedPlant(model, controller.dt, substeps=4)
+    settings = {"robot": model.name, "mismatch": "platform mass +20 %" if args.mismatch else None,
+                "simulator": args.simulator, "horizon": problem.horizon, "sampling": args.sampling, "steps": steps,
+                "solver": f"rti ({args.qp})" if args.solver == "rti" else
+                f"{controller.ocp.solver_name} ({controller.ocp.hessian} Hessian)"}
+    result = run_closed_loop(controller, plant, problem.x0, args.duration, progress=not args.no_progress,
+                             settings=settings)
+    if args.simulator == "tree":
+        result.settings["loop_residual_m"] = plant.loop_residual
+    violation = max(problem.path_constraint.violation(x) for x in result.x)
+    result.settings["path_violation_max"] = violation
+    print(f"pgk6 platform NMPC ({settings['solver']}, {args.simulator} plant"
+          + (", controller model with platform mass +20 %" if args.mismatch else "") + ")")
+    print(result.summary())
+    print(f"  final platform pose {np.round(result.final_state[:6], 4)}, target {np.round(problem.xf[:6], 4)}; "
+          f"largest stroke/speed/rod-limit violation {violation:.1e}"
+          + (f", loop residual {plant.loop_residual:.1e} m" if args.simulator == "tree" else ""))
+    if args.json:
+        result.save_json(args.json)
+        print(f"wrote {args.json}")
+    if args.plot:
+        labels = [("t [s]", "q_p [m, rad]"), ("t [s]", "q̇_p [m/s, rad/s]"), ("t [s]", "τ_a [N]"), ("x [m]", "y [m]")]
+        plot_trajectory(result.t, result.x, result.u, args.plot, xf=problem.xf, u_max=problem.u_max, labels=labels,
+                        title=f"pgk6 closed-loop NMPC: final error {result.final_error:.2e}")
+        print(f"wrote {args.plot}")
+    if args.html:
+        from toolkit.visualization import animate
+
+        animate(model.tree, result.t, model.tree_configurations(result.x[:, :6]), args.html)
+        print(f"wrote {args.html}")
     if not np.all(result.step_success):
         print(f"pinmpc: error: {int(np.sum(~result.step_success))} MPC steps failed to converge", file=sys.stderr)
         return 1

@@ -18,8 +18,11 @@ def _figure(nrows: int, ncols: int, size=(11, 7)):
 
 def plot_trajectory(t: np.ndarray, x: np.ndarray, u: np.ndarray, path: str | Path, *, title: str = "",
                     xf: np.ndarray | None = None, t_u: np.ndarray | None = None, replay_x: np.ndarray | None = None,
-                    u_max: np.ndarray | None = None, v_max: np.ndarray | None = None) -> Path:
-    """2x2 grid: q(t), q̇(t), u(t) (steps), and the q1-q2 plane. Returns the PNG path."""
+                    u_max: np.ndarray | None = None, v_max: np.ndarray | None = None,
+                    labels: list[tuple[str, str]] | None = None) -> Path:
+    """2x2 grid: q(t), q̇(t), u(t) (steps), and the q1-q2 plane. Returns the PNG path.
+
+    ``labels``: the four (x, y) axis labels (default: a joint-space arm's, rad and N m)."""
     n = u.shape[1]
     plt, fig, ax = _figure(2, 2)
     t_u = t[:-1] if t_u is None else t_u
@@ -42,7 +45,7 @@ def plot_trajectory(t: np.ndarray, x: np.ndarray, u: np.ndarray, path: str | Pat
     ax[1, 1].plot(x[0, 0], x[0, 1] if n > 1 else x[0, n], "go", label="start")
     if xf is not None:
         ax[1, 1].plot(xf[0], xf[1] if n > 1 else xf[n], "r*", ms=12, label="target")
-    labels = [("t [s]", "q [rad]"), ("t [s]", "q̇ [rad/s]"), ("t [s]", "u [N m]"), ("q1 [rad]", "q2 [rad]")]
+    labels = labels or [("t [s]", "q [rad]"), ("t [s]", "q̇ [rad/s]"), ("t [s]", "u [N m]"), ("q1 [rad]", "q2 [rad]")]
     for a, (xl, yl) in zip(ax.flat, labels):
         a.set_xlabel(xl)
         a.set_ylabel(yl)

@@ -474,3 +474,26 @@ def test_nmpc_closed_loop_on_the_tree_simulator(pgk6):
     assert np.max(np.abs(result.u)) <= problem.u_max[0] + 1e-6
     start, end = (np.linalg.norm(x[:6] - problem.xf[:6]) for x in (result.x[0], result.x[-1]))
     assert end < 0.5 * start  # half-way there after half the horizon
+
+
+def test_cli_mpc_pgk6_closed_loop_on_the_tree(tmp_path, capsys):
+    """`pinmpc mpc pgk6-rest-to-rest`: the receding-horizon NMPC (or RTI) with the tree as the plant."""
+    from mpc.cli import main
+
+    out = tmp_path / "loop.json"
+    assert main(["mpc", "pgk6-rest-to-rest", "--duration", "0.2", "--no-progress", "--json", str(out),
+                 "--plot", str(tmp_path / "loop.png")]) == 0
+    text = capsys.readouterr().out
+    assert "gauss-newton Hessian" in text and "tree plant" in text
+    run = json.loads(out.read_text())
+    assert len(run["u"]) == 4 and all(run["step_success"])
+    assert run["settings"]["loop_residual_m"] < 1e-9 and run["settings"]["path_violation_max"] <= 1e-8
+    assert np.max(np.abs(run["u"])) <= 60.0 + 1e-6
+    assert (tmp_path / "loop.png").stat().st_size > 10_000
+    assert main(["mpc", "pgk6-rest-to-rest", "--solver", "rti", "--mismatch", "--simulator", "reduced",
+                 "--duration", "0.2", "--no-progress"]) == 0
+    assert "platform mass +20 %" in capsys.readouterr().out
+    assert main(["mpc", "pgk6-rest-to-rest", "--robot", "ur5"]) == 2
+    assert "not with pgk6-rest-to-rest" in capsys.readouterr().err
+    assert main(["mpc", "rest-to-rest", "--simulator", "reduced"]) == 2
+    assert "pgk6-rest-to-rest's" in capsys.readouterr().err
