@@ -36,6 +36,8 @@ O2_MAX_SOURCE_BYTES = 2_000_000
 # Above this size gcc takes minutes (UR5's exact-Hessian RK4 NLP is ~21 MB of C):
 # such solvers stay on CasADi's virtual machine.
 MAX_SOURCE_BYTES = 4_000_000
+# Sources above this size take gcc tens of seconds (the 6-PGK's dynamics, 2.5 MB: 45 s).
+LONG_COMPILE_SOURCE_BYTES = 1_000_000
 
 
 def cache_dir() -> Path:
@@ -80,6 +82,9 @@ def compile_shared_object(source: str, name: str, *, link: tuple[str | Path, ...
     target = cache_dir() / f"{name}_{key}.so"
     if target.is_file():
         return target, True
+    if len(source) > LONG_COMPILE_SOURCE_BYTES:  # say so before a silent minute of gcc
+        logger.warning("compiling %s (%.1f MB of C, %s, once; cached in %s): this can take a minute", name,
+                       len(source) / 1e6, flags[0], target.parent)
     with tempfile.TemporaryDirectory(prefix="pinmpc_cc_") as tmp:
         c_file = Path(tmp) / f"{name}.c"
         c_file.write_text(source)
