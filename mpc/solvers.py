@@ -152,7 +152,7 @@ class OCPSolver:
         start = time.perf_counter()
         f = problem.dynamics if problem.dynamics is not None else continuous_dynamics(problem.robot)
         # FATROP computes its own exact Hessian: 'auto' gives it that.
-        self.hessian = hessian = "exact" if solver == "fatrop" and hessian == "auto" else resolve_hessian(hessian, f)
+        self.hessian = hessian = resolve_hessian("exact" if solver == "fatrop" and hessian == "auto" else hessian, f)
         self.auto = solver == "auto"
         if solver == "auto":  # path constraints are appended after the stages: not FATROP's layout
             fatrop_ok = not (problem.free_time or problem.path_constraint is not None or hessian == "gauss-newton")
@@ -187,7 +187,7 @@ class OCPSolver:
         if compile and hessian == "exact" and large_dynamics(f):
             # Its C would be far above MAX_SOURCE_BYTES (the 6-PGK's: 134 MB, 26 s just to generate).
             logger.info("exact Hessian of %d-instruction dynamics: the NLP runs on CasADi's virtual machine",
-                        f.n_instructions())
+                        f.n_instructions())  # (an External has no exact Hessian: refused above)
             compile = False
             self.codegen = {"compiled": False, "reason": "dynamics too large for the exact-Hessian C code"}
         try:

@@ -141,6 +141,8 @@ def test_external_dynamics_are_called_as_they_are(pgk6):
     assert plan.success and plan.cost == pytest.approx(ref.cost, rel=1e-10)
     with pytest.raises(ProblemError, match="External .* without them"):
         OCPSolver(external, hessian="exact")
+    with pytest.raises(ProblemError, match="External .* without them"):  # FATROP's own Hessian is exact
+        OCPSolver(external.with_(path_constraint=None), "fatrop")
     with pytest.raises(ProblemError, match="External .* without them"):
         RTIController(external.with_(path_constraint=None, terminal="cost"), hessian="exact")
     rti = RTIController(external.with_(terminal="cost", terminal_weight=100.0))
