@@ -135,8 +135,14 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         plot_trajectory(result.t, result.x, result.u, args.plot, xf=problem.xf, u_max=problem.u_max,
                         v_max=problem.v_max, title=f"closed-loop NMPC: final error {result.final_error:.2e}")
         print(f"wrote {args.plot}")
-    if not np.all(result.step_success):
-        print(f"pinmpc: error: {int(np.sum(~result.step_success))} MPC steps failed to converge", file=sys.stderr)
+    return _closed_loop_status(result)
+
+
+def _closed_loop_status(result) -> int:
+    """The exit code of a closed loop: 1 (with a message) if any MPC step failed."""
+    failed = int((~result.step_success).sum())
+    if failed:
+        print(f"pinmpc: error: {failed} MPC steps failed to converge", file=sys.stderr)
         return 1
     return 0
 
@@ -146,11 +152,11 @@ def _mpc_pgk6(args: argparse.Namespace) -> int:
     import numpy as np
 
     from toolkit.pgk6 import load_pgk6
-    from toolkit.pgk6.plant import ReducedPlant, TreePlant
+    from toolkit.pgk6.plant import ReducedPlant
 
     from .closed_loop import run_closed_loop
     from .controller import NMPC
-    from .pgk6 import mpc_problem
+    from .pgk6 import closed_loop_on_tree, mpc_problem
     from .plotting import plot_trajectory
 
     model = load_pgk6()
@@ -163,18 +169,17 @@ def _mpc_pgk6(args: argparse.Namespace) -> int:
         controller = RTIController(problem, qp=args.qp)
     else:
         controller = NMPC(problem, args.solver, replay_substeps=1)
-    if args.simulator == "tree":  # RK4 steps of at most 2 ms on the constraint dynamics
-        plant = TreePlant(model, controller.dt, max(1, int(np.ceil(controller.dt / 2e-3 - 1e-9))))
-    else:
-        plant = ReducedPlant(model, controller.dt, substeps=4)
     settings = {"robot": model.name, "mismatch": "platform mass +20 %" if args.mismatch else None,
                 "simulator": args.simulator, "horizon": problem.horizon, "sampling": args.sampling, "steps": steps,
                 "solver": f"rti ({args.qp})" if args.solver == "rti" else
                 f"{controller.ocp.solver_name} ({controller.ocp.hessian} Hessian)"}
-    result = run_closed_loop(controller, plant, problem.x0, args.duration, progress=not args.no_progress,
-                             settings=settings)
     if args.simulator == "tree":
-        result.settings["loop_residual_m"] = plant.loop_residual
+        result = closed_loop_on_tree(problem, args.duration, controller=controller, plant_model=model,
+                                     progress=not args.no_progress, settings=settings)
+    else:
+        result = run_closed_loop(controller, ReducedPlant(model, controller.dt, substeps=4), problem.x0,
+                                 args.duration, progress=not args.no_progress, settings=settings)
+    residual = result.settings.get("loop_residual_m")
     violation = max(problem.path_constraint.violation(x) for x in result.x)
     result.settings["path_violation_max"] = violation
     print(f"pgk6 platform NMPC ({settings['solver']}, {args.simulator} plant"
@@ -182,7 +187,7 @@ def _mpc_pgk6(args: argparse.Namespace) -> int:
     print(result.summary())
     print(f"  final platform pose {np.round(result.final_state[:6], 4)}, target {np.round(problem.xf[:6], 4)}; "
           f"largest stroke/speed/rod-limit violation {violation:.1e}"
-          + (f", loop residual {plant.loop_residual:.1e} m" if args.simulator == "tree" else ""))
+          + (f", loop residual {residual:.1e} m" if residual is not None else ""))
     if args.json:
         result.save_json(args.json)
         print(f"wrote {args.json}")
@@ -196,10 +201,7 @@ def _mpc_pgk6(args: argparse.Namespace) -> int:
 
         animate(model.tree, result.t, model.tree_configurations(result.x[:, :6]), args.html)
         print(f"wrote {args.html}")
-    if not np.all(result.step_success):
-        print(f"pinmpc: error: {int(np.sum(~result.step_success))} MPC steps failed to converge", file=sys.stderr)
-        return 1
-    return 0
+    return _closed_loop_status(result)
 
 
 def _positive_int(text: str) -> int:

@@ -4,9 +4,9 @@
 constraints, their derivatives and the Hessian of the Lagrangian), compiles it with gcc
 and loads it back. ``compiled_function`` does the same for one function and its Jacobian
 (e.g. a robot's dynamics ẋ = f(x, u)), loaded as a ``casadi.external`` that symbolic
-expressions call: its C size does not grow with the number of shooting intervals. The cache key is the SHA-256 of the generated source and the flags,
-so a changed model, problem or CasADi version compiles anew and a repeated one loads at
-once. Cache folder: ``$PINMPC_CACHE_DIR`` or ``~/.cache/pinmpc/codegen``.
+expressions call: its C size does not grow with the number of shooting intervals. The
+cache key is the SHA-256 of the generated source and the flags, so a changed model,
+problem or CasADi version compiles anew and a repeated one loads at once. Cache folder: ``$PINMPC_CACHE_DIR`` or ``~/.cache/pinmpc/codegen``.
 """
 
 from __future__ import annotations
@@ -138,7 +138,7 @@ def compiled_nlpsol(name: str, solver: str, nlp: dict[str, Any], options: dict[s
     return fast, info
 
 
-def compiled_function(f: ca.Function, *, jacobian: bool = True) -> tuple[ca.Function, dict]:
+def compiled_function(f: ca.Function) -> tuple[ca.Function, dict]:
     """``f`` (and its Jacobian, ``jac_<name>``) as compiled C, cached on disk, loaded with
     ``casadi.external``: MX expressions that call it get compiled first derivatives from
     CasADi's AD (no second derivatives: a Hessian through it is not available).
@@ -151,8 +151,7 @@ def compiled_function(f: ca.Function, *, jacobian: bool = True) -> tuple[ca.Func
     start = time.perf_counter()
     gen = ca.CodeGenerator(f"{f.name()}_ext", {"with_header": False})
     gen.add(f)
-    if jacobian:
-        gen.add(f.jacobian())  # named jac_<name>: casadi.external finds it by that name
+    gen.add(f.jacobian())  # named jac_<name>: casadi.external finds it by that name
     source = gen.dump()
     generated = time.perf_counter()
     so_path, cached = compile_shared_object(source, f"{f.name()}_ext")

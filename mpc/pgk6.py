@@ -162,13 +162,21 @@ def mpc_problem(model: PGK6 | None = None, *, horizon: float = 0.5, steps: int =
     return pgk6_problem(LQR(Q=Q, R=force_weight * np.eye(6)), model=model, horizon=horizon, steps=steps, **overrides)
 
 
-def closed_loop_on_tree(problem: RestToRestProblem, duration: float, *, solver: str = "ipopt",
-                        hessian: str = "auto", compile: bool = True, max_step: float = 2e-3,
-                        progress: bool = False):
-    """Receding-horizon NMPC (:class:`~mpc.controller.NMPC`, warm-started, on the reduced
-    dynamics; ``hessian`` and ``compile`` as for :class:`~mpc.solvers.OCPSolver`) in closed
-    loop with the 24-DoF tree under Pinocchio's constraint dynamics
-    (:class:`~toolkit.pgk6.plant.TreePlant`, RK4 steps of at most ``max_step`` seconds).
+def closed_loop_on_tree(problem: RestToRestProblem, duration: float, *, controller: Any = None,
+                        plant_model: PGK6 | None = None, solver: str = "ipopt", hessian: str = "auto",
+                        compile: bool = True, max_step: float = 2e-3, progress: bool = False,
+                        settings: dict[str, Any] | None = None):
+    """Receding-horizon control of the platform in closed loop with the 24-DoF tree under
+    Pinocchio's constraint dynamics (:class:`~toolkit.pgk6.plant.TreePlant`, RK4 steps of at
+    most ``max_step`` seconds).
+
+    Args:
+        controller: any ``make_step`` controller on ``problem`` (e.g. an RTI); default the
+            warm-started NMPC (:class:`~mpc.controller.NMPC`) on the reduced dynamics, with
+            ``solver``, ``hessian`` and ``compile`` as for :class:`~mpc.solvers.OCPSolver`.
+        plant_model: the simulated robot; default the problem's own (give the nominal robot
+            when the controller's model is a mismatched one).
+        settings: extra entries for the result's ``settings``.
 
     Returns the :class:`~mpc.closed_loop.ClosedLoopResult` (platform states and forces);
     its ``settings`` hold the plant's largest loop residual (m).
@@ -179,11 +187,15 @@ def closed_loop_on_tree(problem: RestToRestProblem, duration: float, *, solver: 
     model = problem.robot.parallel
     if not isinstance(model, PGK6):
         raise ProblemError("closed_loop_on_tree needs a problem of mpc.pgk6 (a PGK6 platform model)")
-    controller = NMPC(problem, solver, compile=compile, hessian=hessian, replay_substeps=1)
-    plant = TreePlant(model, controller.dt, max(1, int(np.ceil(controller.dt / max_step - 1e-9))))
-    result = run_closed_loop(controller, plant, problem.x0, duration, progress=progress,
-                             settings={"robot": model.name, "solver": controller.ocp.solver_name,
-                                       "hessian": controller.ocp.hessian, "horizon": problem.horizon,
-                                       "steps": problem.steps})
+    if controller is None:
+        controller = NMPC(problem, solver, compile=compile, hessian=hessian, replay_substeps=1)
+    plant_model = model if plant_model is None else plant_model
+    plant = TreePlant(plant_model, controller.dt, max(1, int(np.ceil(controller.dt / max_step - 1e-9))))
+    info: dict[str, Any] = {"robot": model.name, "horizon": problem.horizon, "steps": problem.steps}
+    ocp = getattr(controller, "ocp", None)
+    if ocp is not None:
+        info.update(solver=ocp.solver_name, hessian=ocp.hessian)
+    info.update(settings or {})
+    result = run_closed_loop(controller, plant, problem.x0, duration, progress=progress, settings=info)
     result.settings["loop_residual_m"] = plant.loop_residual
     return result

@@ -616,7 +616,7 @@ def compiled_rti_functions(problem: RestToRestProblem, hessian: str = "gauss-new
     solver's) and the RTI functions call them: info["dynamics"] describes that object.
     Inlining them into every RK4 stage's sensitivity made 15 MB of C (7 min of gcc).
     """
-    from .solvers import large_dynamics
+    from .solvers import large_dynamics, resolve_hessian
 
     start = time.perf_counter()
     requested, compile = compile, compile and compiler_available()
@@ -626,8 +626,7 @@ def compiled_rti_functions(problem: RestToRestProblem, hessian: str = "gauss-new
     if custom is not None and custom.is_a("External"):
         # Someone else's compiled f: called as it is; the RTI code cannot link to it, so it stays on the VM.
         if hessian == "exact":
-            raise ProblemError(f"hessian='exact' needs second derivatives of the dynamics; '{custom.name()}' is an "
-                               "External (compiled) function without them: use hessian='gauss-newton'")
+            resolve_hessian("exact", custom)  # refuses it: an External has no second derivatives
         dynamics, compile = custom, False
         logger.info("dynamics '%s' are an External: the RTI functions run on CasADi's virtual machine", custom.name())
     elif compile and custom is not None and hessian == "gauss-newton" and large_dynamics(custom):
