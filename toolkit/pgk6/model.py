@@ -54,7 +54,7 @@ import pinocchio as pin
 
 from .. import dynamics
 from ..exceptions import DimensionError, ParameterError, PinmpcError, RobotLoadError
-from ..robot import Robot, load_robot, load_urdf
+from ..robot import Robot, load_robot
 from ..symbolic import PointConstraint
 from ..validation import as_positive, as_vector
 from .geometry import PLATFORM_JOINTS, PLATFORM_LINK
@@ -331,9 +331,7 @@ class PGK6:
     @classmethod
     def load(cls, name_or_path: str | Path = "pgk6", **kwargs: Any) -> "PGK6":
         """Load the bundled ``pgk6`` (or a generated URDF by path) as a :class:`PGK6`."""
-        text = str(name_or_path)
-        robot = load_urdf(text) if text.endswith(".urdf") or "/" in text else load_robot(text)
-        return cls(robot, **kwargs)
+        return cls(load_robot(name_or_path), **kwargs)  # load_robot tells names from paths
 
     # -- basic properties ------------------------------------------------------------------------
     @property
