@@ -1,7 +1,8 @@
 cmake_minimum_required(VERSION 3.18)
 project(pinmpc_bridge LANGUAGES CXX)
 
-# CasADi-Pinocchio bridge built from the PyPI wheels (DESIGN.md section 4).
+# CasADi-Pinocchio bridge built from the PyPI wheels (docs/design.md, section
+# "The CasADi-Pinocchio bridge").
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 if(NOT CMAKE_BUILD_TYPE)

@@ -1,4 +1,9 @@
-"""Speed of the dynamics: numeric Pinocchio vs the bridge's CasADi Functions (DESIGN.md §4, "Speed").
+"""Speed of the dynamics: numeric Pinocchio vs the bridge's CasADi Functions.
+
+What the design expects (docs/design.md, section "The CasADi-Pinocchio bridge", "Speed"):
+a Function called from Python pays tens of µs of overhead whatever it computes, while the
+same Function evaluated inside CasADi (``map``) or JIT-compiled costs a few µs or less per
+point; this script measures both so that hot loops are kept inside CasADi.
 
 What is measured, per robot (``planar_2dof``, ``ur5``) and per algorithm (rnea, crba = mass
 matrix, aba, nle, coriolis, gravity, frame Jacobian of the end effector in
@@ -39,7 +44,7 @@ at one state, and of the JIT map against the interpreted map), versions and sett
 
 Run::
 
-    cd /work/main && PYTHONPATH=/work/main .venv/bin/python benchmarks/dynamics.py [--quick]
+    PYTHONPATH=. .venv/bin/python benchmarks/dynamics.py [--quick]    # from the repository root
 
 No speed is asserted. The default run takes about 10 s (2 shared cores); ``--quick`` about 4 s.
 """

@@ -23,7 +23,7 @@ take minutes: ``--baseline-repeats`` (default 1). No speed is asserted.
 
 Run::
 
-    cd /work/main && PYTHONPATH=/work/main .venv/bin/python benchmarks/hessian.py [--repeats 5] [--quick]
+    PYTHONPATH=. .venv/bin/python benchmarks/hessian.py [--repeats 5] [--quick]    # from the repository root
 
 Writes ``out/bench/hessian.json``.
 """
@@ -47,7 +47,7 @@ DEFAULT_JSON = Path(__file__).resolve().parent.parent / "out" / "bench" / "hessi
 
 def _problems(quick: bool) -> dict[str, tuple[Any, list[tuple[str, dict[str, Any]]]]]:
     from mpc.pgk6 import pgk6_problem
-    from mpc.problem import joint_space_problem, seed_problem
+    from mpc.presets import joint_space_problem, seed_problem
     from toolkit.robot import load_robot
 
     ur5 = load_robot("ur5")
@@ -101,7 +101,8 @@ def bench_solves(repeats: int, baseline_repeats: int, quick: bool) -> dict[str, 
 
 def bench_ur5_mpc(duration: float) -> dict[str, Any]:
     from mpc.closed_loop import run_closed_loop
-    from mpc.controller import NMPC, joint_space_mpc_problem
+    from mpc.controller import NMPC
+    from mpc.presets import joint_space_mpc_problem
     from toolkit.plant import Plant
     from toolkit.robot import load_robot
 

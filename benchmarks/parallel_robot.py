@@ -1,7 +1,7 @@
 """Speed of the 6-PGK robot's reduced dynamics vs Pinocchio's constraint dynamics, and its NMPC.
 
-What is measured (issue 5, DESIGN.md §5), at random feasible platform states (pose within
-±0.1 m / ±10° of home, velocities ±0.6, forces 20-80 N):
+What is measured (docs/design.md, section "The 6-PGK parallel robot"), at random feasible
+platform states (pose within ±0.1 m / ±10° of home, velocities ±0.6, forces 20-80 N):
 
 ``reduced numeric``   ``PGK6.forward_dynamics(q_p, q̇_p, τ_a)`` from Python: closed-form
                       kinematics (a CasADi call), Pinocchio's numeric CRBA and NLE on the
@@ -28,7 +28,7 @@ Correctness is checked at the same states: max |q̈_p(reduced) − q̈_p(constra
 
 Run::
 
-    cd /work/main && PYTHONPATH=/work/main .venv/bin/python benchmarks/parallel_robot.py [--quick] [--no-nmpc] [--closed-loop]
+    PYTHONPATH=. .venv/bin/python benchmarks/parallel_robot.py [--quick] [--no-nmpc] [--closed-loop]
 
 Writes ``out/bench/parallel_robot.json`` (``--json``). No speed is asserted anywhere.
 """
@@ -61,8 +61,7 @@ DEFAULT_JSON = Path(__file__).resolve().parent.parent / "out" / "bench" / "paral
 
 def _states(robot: PGK6, n: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     rng = np.random.default_rng(seed)
-    view = robot.as_robot()
-    return [(view.random_configuration(rng), rng.uniform(-0.6, 0.6, 6), rng.uniform(20.0, 80.0, 6)) for _ in range(n)]
+    return [(robot.random_pose(rng), rng.uniform(-0.6, 0.6, 6), rng.uniform(20.0, 80.0, 6)) for _ in range(n)]
 
 
 def bench_dynamics(robot: PGK6, repeats: int, n_map: int, n_calls: int, jit_dir: str) -> dict[str, Any]:

@@ -1,4 +1,4 @@
-"""Real-time iteration NMPC vs the full-NLP NMPC, closed loop, same problem, same run (issue 4).
+"""Real-time iteration NMPC vs the full-NLP NMPC, closed loop, same problem, same run.
 
 What is measured, per case:
 
@@ -45,16 +45,20 @@ closed-loop cost Σ Δt l(x_k, u_k) on the true states and its difference to ``n
 applied states (pgk6, ``path_violation_max``, in h's units: m, m/s); final error ‖x_K − x_f‖; build time (compiled objects come from the cache
 when present). Repeats alternate the controllers; the garbage collector is paused during
 each closed loop (as a real-time loop would), and the plant's simulation is not timed.
-OpenBLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1`` unless set): on the 2 shared
-cores here its threads made a 120×120 solve 10x slower.
+OpenBLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1`` unless set): on a loaded machine
+its threads compete with the loop and make small dense solves (UR5's 120×120 KKT system)
+an order of magnitude slower.
 
 Run::
 
-    cd /work/main && PYTHONPATH=/work/main .venv/bin/python benchmarks/realtime_mpc.py [--quick]
+    PYTHONPATH=. .venv/bin/python benchmarks/realtime_mpc.py [--quick]    # from the repository root
 
-Writes ``out/bench/realtime_mpc.json`` and ``.md``. No speed is asserted: the goals of
-issue 4 are reported as met or missed. The machine is shared (2 cores): the load average
-is recorded before and after.
+Writes ``out/bench/realtime_mpc.json`` and ``.md``. No speed is asserted: the goals are
+reported as met or missed. The goals (``GOALS``), for the RTI controller as built by
+default: arm feedback ≤ 50 µs, arm step median ≤ 0.3 ms and p99 ≤ 1 ms, UR5 step median
+≤ 2 ms, closed-loop cost within 2 % of the full-NLP MPC's (arm, UR5, parallel robot), the
+arm within 1e-3 of x_f, the parallel robot's limits held on every applied node. The
+machine may be shared: the load average is recorded before and after.
 """
 
 from __future__ import annotations
@@ -76,7 +80,8 @@ import numpy as np
 import proxsuite
 
 from mpc.closed_loop import ClosedLoopResult, run_closed_loop
-from mpc.controller import NMPC, joint_space_mpc_problem, seed_mpc_problem
+from mpc.controller import NMPC
+from mpc.presets import joint_space_mpc_problem, seed_mpc_problem
 from mpc.rti import RTIController
 from toolkit.pgk6.plant import ReducedPlant
 from toolkit.plant import Plant
@@ -88,16 +93,17 @@ REFERENCE = "nmpc-fatrop"
 REFERENCES = {"pgk6": "nmpc-ipopt"}  # per case, when not REFERENCE
 PGK6_SPEED = 0.3  # slider speed bound of the pgk6 case (m/s)
 
-# Issue 4's goals: (case, controller, metric, bound, label).
+# The goals of real-time use, reported as met or missed, never asserted: (case, controller,
+# metric, bound, label); met when the metric of rti-condensed is <= bound.
 GOALS = [
-    ("arm", "rti", "feedback_median_us", 50.0, "arm feedback median <= 50 us"),
-    ("arm", "rti", "step_median_ms", 0.3, "arm step median <= 0.3 ms"),
-    ("arm", "rti", "step_p99_ms", 1.0, "arm step p99 <= 1 ms"),
-    ("ur5", "rti", "step_median_ms", 2.0, "UR5 step median <= 2 ms"),
+    ("arm", "rti", "feedback_median_us", 50.0, "arm feedback median ≤ 50 µs"),
+    ("arm", "rti", "step_median_ms", 0.3, "arm step median ≤ 0.3 ms"),
+    ("arm", "rti", "step_p99_ms", 1.0, "arm step p99 ≤ 1 ms"),
+    ("ur5", "rti", "step_median_ms", 2.0, "UR5 step median ≤ 2 ms"),
     ("arm", "rti", "cost_rel_diff_pct", 2.0, "arm closed-loop cost within 2 % of the full-NLP MPC"),
     ("ur5", "rti", "cost_rel_diff_pct", 2.0, "UR5 closed-loop cost within 2 % of the full-NLP MPC"),
     ("arm", "rti", "final_error", 1e-3, "arm reaches x_f within 1e-3"),
-    # Not in issue 4: the parallel robot's RTI against its full-NLP MPC and its limits.
+    # The parallel robot's RTI against its full-NLP MPC, and its limits.
     ("pgk6", "rti", "cost_rel_diff_pct", 2.0, "pgk6 closed-loop cost within 2 % of the full-NLP MPC"),
     ("pgk6", "rti", "path_violation_max", 1e-6, "pgk6 stroke/speed/rod limits held on every applied node"),
 ]
@@ -126,8 +132,8 @@ def _controllers(problem, case: str) -> dict[str, Callable[[], Any]]:
 
 def _plant(robot, problem, dt: float):
     """The nominal plant: fine RK4 of ABA, or for the parallel robot of its reduced dynamics."""
-    model = getattr(problem.robot, "parallel", None)
-    return ReducedPlant(model, dt) if problem.dynamics is not None and model is not None else Plant(robot, dt)
+    model = problem.model.source
+    return Plant(robot, dt) if problem.robot is not None else ReducedPlant(model, dt)
 
 
 def _run(controller, robot, problem, duration: float) -> tuple[ClosedLoopResult, float]:
@@ -174,7 +180,7 @@ def bench_case(case: str, repeats: int, quick: bool) -> dict[str, Any]:
         from mpc.pgk6 import mpc_problem
 
         problem = mpc_problem(velocity_limit=PGK6_SPEED, terminal="cost", terminal_weight=100.0)
-        robot = problem.robot
+        robot = problem.model.source
         duration = 2.0
     else:
         robot = load_robot("ur5")
@@ -258,7 +264,7 @@ def markdown(results: dict[str, dict], goal_rows: list[dict], meta: dict) -> str
                   f"step median: {res['speedup_rti_vs_nmpc']:.1f}x.", ""]
     lines += ["``affine_feedback_steps``: steps of the last run (of ``steps_per_run``) whose feedback was the "
               "affine map of the predicted solution (the others: a proxqp solve).", ""]
-    lines += ["## Goals of issue 4 (rti-condensed, reported, not asserted)", "", "| goal | measured | met |",
+    lines += ["## Goals of real-time use (rti-condensed, reported, not asserted)", "", "| goal | measured | met |",
               "|---|---|---|"]
     lines += [f"| {g['goal']} | {_fmt(g['value'])} | {'yes' if g['met'] else 'no'} |" for g in goal_rows]
     return "\n".join(lines) + "\n"

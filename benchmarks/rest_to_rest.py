@@ -1,6 +1,6 @@
 """Seed 001's rest-to-rest problems: our solvers vs the seed's report vs a plain CasADi Opti baseline.
 
-What is run (DESIGN.md section 3, issue 3 part 9), on the 2-DoF planar arm from
+What is run (docs/design.md, section "The 2-DoF planar arm"), on the 2-DoF planar arm from
 x0 = (-5, -4, 0, 0) to xf = (π/2, 0, 0, 0), |u| ≤ 1000 N m, |q̇| ≤ 3π/2 rad/s:
 
 * **seed rows**: every row of the seed's table, with the seed's settings (tracking Euler/RK4
@@ -45,18 +45,19 @@ How to read the table (one line per row and method):
                 optimum (see min-time-energy) or a failure.
 
 The machine is shared (2 cores, other jobs): ``os.getloadavg()`` is recorded before every row and
-printed; absolute times drift with it, ratios less. No speed is asserted. The goal of issue 3
-(tracking RK4 N = 100: auto ≤ 25 ms and ≥ 8x faster than opti) is checked and printed, not asserted.
+printed; absolute times drift with it, ratios less. No speed is asserted. The goal (tracking
+RK4 N = 100: auto ≤ 25 ms and ≥ 8x faster than opti, ``GOAL_MS``, ``GOAL_RATIO``) is checked and
+printed as met or not met, not asserted.
 
 Run::
 
-    cd /work/main && PYTHONPATH=/work/main .venv/bin/python benchmarks/rest_to_rest.py [--quick]
+    PYTHONPATH=. .venv/bin/python benchmarks/rest_to_rest.py [--quick]    # from the repository root
 
 Options: ``--repeats R`` (default 5), ``--quick`` (repeats 2, no opti baseline on the rows with
 substeps > 1, which are the slow ones), ``--rows SUBSTR`` (only rows whose label contains it,
 e.g. ``"tracking RK4 N=100"``), ``--json`` (default out/bench/rest_to_rest.json), ``--md``
-(default out/bench/rest_to_rest.md). With a warm codegen cache the default run takes about
-4-5 minutes, most of it the Opti baseline of the min-time-energy default row; with a cold cache,
+(default out/bench/rest_to_rest.md). With a warm codegen cache the default run takes a few
+minutes, most of it the Opti baseline of the min-time-energy default row; with a cold cache,
 gcc adds a few seconds per new NLP (minutes for large RK4 substeps).
 """
 
@@ -80,7 +81,7 @@ import numpy as np
 import pinocchio as pin
 
 
-from mpc.problem import seed_problem
+from mpc.presets import seed_problem
 from mpc.solvers import OCPSolver
 from mpc.exceptions import SolverError
 from toolkit.plant import replay
@@ -89,9 +90,11 @@ from toolkit.robot import load_robot
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / "out" / "bench"
 REPLAY_TOL = 1e-3
 MAX_SUBSTEPS = 32
+# Goal: tracking RK4 N = 100 solved by 'auto' in ≤ 25 ms and ≥ 8x faster than the Opti baseline.
 GOAL_MS, GOAL_RATIO = 25.0, 8.0
 
-# The seed's report (DESIGN.md section 3 table): (objective, integrator, N) -> iterations, time (s), T.
+# The seed's report (docs/design.md, section "The rest-to-rest problems"): (objective, integrator, N)
+# -> iterations, time (s), T.
 SEED_REPORT: dict[tuple[str, str, int], dict[str, Any]] = {
     ("tracking", "euler", 100): {"iterations": 98, "time_s": 15.8},
     ("tracking", "euler", 50): {"iterations": 77, "time_s": 5.5},
@@ -139,7 +142,7 @@ class OptiBaseline:
         start = time.perf_counter()
         pb = problem
         self.problem = pb
-        n, N = pb.robot.nv, pb.steps
+        n, N = pb.nq, pb.steps
         aba = load_robot("planar_2dof").symbolic.aba()  # the bridge's Pinocchio ABA Function
         opti = ca.Opti()
         X = opti.variable(2 * n, N + 1)
@@ -225,7 +228,7 @@ class OptiBaseline:
 
     def replay_error(self) -> float:
         pb, last = self.problem, self.last
-        xr = replay(pb.robot, pb.x0, last["u"], last["T"] / pb.steps, substeps=50)
+        xr = replay(pb.model.robot, pb.x0, last["u"], last["T"] / pb.steps, substeps=50)
         return float(np.linalg.norm(xr[-1] - pb.xf))
 
 
@@ -459,7 +462,7 @@ def markdown(report: dict[str, Any]) -> str:
     g = report.get("goal")
     if g:
         lines.append("")
-        lines.append(f"Goal (issue 3): tracking RK4 N=100, auto ≤ {GOAL_MS:.0f} ms and ≥ {GOAL_RATIO:.0f}x faster than opti: "
+        lines.append(f"Goal: tracking RK4 N=100, auto ≤ {GOAL_MS:.0f} ms and ≥ {GOAL_RATIO:.0f}x faster than opti: "
                      f"auto {g['auto_median_ms']:.1f} ms ({'met' if g['time_met'] else '**not met**'}), "
                      f"opti {g['opti_median_ms']:.0f} ms, speed-up {g['speedup']:.0f}x "
                      f"({'met' if g['ratio_met'] else '**not met**'}); load average before the row {g['loadavg']}.")

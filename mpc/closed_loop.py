@@ -1,7 +1,14 @@
-"""Closed-loop runs: controller and plant in the loop, as in the block diagram.
+"""Closed-loop MPC runs: toolkit's closed loop plus the MPC's metrics.
+
+The loop is :func:`toolkit.loop.run_loop` (any :class:`~toolkit.protocols.ControllerProtocol`
+on any :class:`~toolkit.protocols.PlantProtocol`)::
 
     y = plant.reset(x0)
     for k in range(n): u = controller.make_step(y); y = plant.make_step(u)
+
+:func:`run_closed_loop` adds what an MPC run reports: the closed-loop cost of the
+controller's problem (any objective, :meth:`~mpc.problem.OptimalControlProblem.stage_costs`),
+the final error to the target and the per-step solver reports.
 """
 
 from __future__ import annotations
@@ -12,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from toolkit.plant import Plant
+from toolkit.loop import run_loop
+from toolkit.protocols import ControllerProtocol, PlantProtocol
 from toolkit.results import write_json
 
 
@@ -20,7 +28,11 @@ from toolkit.results import write_json
 class ClosedLoopResult:
     """t (K+1,), true states x (K+1, nx), measurements y (K+1, nx), controls u (K, nu),
     per-step solver report, final state and ‖x_K − x_f‖₂. Controllers with a
-    preparation/feedback split (RTI) also report both phase times per step (s)."""
+    preparation/feedback split (RTI) also report both phase times per step (s).
+
+    Controllers without solver reports (e.g. computed torque) get their wall time per step,
+    zero iterations and success; without a problem the cost is NaN and the final error is
+    taken to the reference's state at t_K if the controller has one (else NaN)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -68,51 +80,58 @@ class ClosedLoopResult:
         return text
 
 
-def run_closed_loop(controller, plant: Plant, x0: np.ndarray, duration: float, *, progress: bool = False,
-                    settings: dict[str, Any] | None = None) -> ClosedLoopResult:
+def _target(controller: Any, t_final: float) -> np.ndarray | None:
+    """x_f of the controller's problem, else its reference's state at t_final, else None."""
+    problem = getattr(controller, "problem", None)
+    if problem is not None:
+        return problem.xf
+    reference = getattr(controller, "reference", None)
+    if reference is not None:
+        sample = reference.sample(t_final)
+        return np.concatenate([sample.q, sample.v])
+    return None
+
+
+def run_closed_loop(controller: ControllerProtocol, plant: PlantProtocol, x0: np.ndarray, duration: float, *,
+                    progress: bool = False, settings: dict[str, Any] | None = None) -> ClosedLoopResult:
     """Run ``controller`` (make_step(y) -> u) on ``plant`` from x0 for ``duration`` s.
 
-    The closed-loop cost is the controller problem's LQR stage cost summed over the
-    sampling instants (Δt l(x_k, u_k)) on the true states.
+    The closed-loop cost is the controller problem's stage cost summed over the sampling
+    instants, Σ Δt l(x_k, u_k), on the true states (any objective).
     """
     steps = int(round(duration / plant.dt))
-    controller.reset()
-    y = plant.reset(x0)
-    xs, ys, us = [plant.x.copy()], [y], []
-    iterator = range(steps)
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(iterator, desc="closed loop", unit="step", leave=False)
-    for _ in iterator:
-        u = controller.make_step(y)
-        y = plant.make_step(u)
-        xs.append(plant.x.copy())
-        ys.append(y)
-        us.append(u)
-    x, u = np.array(xs), np.array(us)
-    pb = controller.problem
-    Q, R = pb.objective.matrices(pb.nx, pb.nu)
-    dx = x[:-1] - pb.xf
-    cost = float(plant.dt * (np.einsum("ki,ij,kj->", dx, Q, dx) + np.einsum("ki,ij,kj->", u, R, u)))
-    rec = controller.records
+    trace = run_loop(controller, plant, x0, steps, progress=progress)
+    x, u, dt = trace.x, trace.u, float(plant.dt)
+    pb = getattr(controller, "problem", None)
+    if pb is None:
+        cost = float("nan")
+    else:
+        cost = float(dt * np.sum(pb.stage_costs(x[:-1], u.reshape(steps, pb.nu)))) if steps else 0.0
+    target = _target(controller, float(trace.t[-1]))
+    final_error = float(np.linalg.norm(x[-1] - target)) if target is not None else float("nan")
+    rec = list(getattr(controller, "records", None) or [])
     phases = {}
-    if rec and hasattr(rec[0], "feedback_time_s"):
-        phases = {"preparation_time_s": np.array([r.preparation_time_s for r in rec]),
-                  "feedback_time_s": np.array([r.feedback_time_s for r in rec])}
+    if rec and hasattr(rec[0], "solve_time_s"):
+        solver = dict(step_solve_time_s=np.array([r.solve_time_s for r in rec]),
+                      step_iterations=np.array([r.iterations for r in rec]),
+                      step_success=np.array([r.success for r in rec]),
+                      step_fallback=np.array([r.fallback for r in rec]))
+        if hasattr(rec[0], "feedback_time_s"):
+            phases = {"preparation_time_s": np.array([r.preparation_time_s for r in rec]),
+                      "feedback_time_s": np.array([r.feedback_time_s for r in rec])}
+    else:  # no solver: the loop's own timing, nothing can fail
+        solver = dict(step_solve_time_s=trace.step_time_s, step_iterations=np.zeros(steps, dtype=int),
+                      step_success=np.ones(steps, dtype=bool), step_fallback=np.zeros(steps, dtype=bool))
     return ClosedLoopResult(
-        t=np.arange(steps + 1) * plant.dt,
+        t=trace.t,
         x=x,
-        y=np.array(ys),
+        y=trace.y,
         u=u,
-        step_solve_time_s=np.array([r.solve_time_s for r in rec]),
-        step_iterations=np.array([r.iterations for r in rec]),
-        step_success=np.array([r.success for r in rec]),
-        step_fallback=np.array([r.fallback for r in rec]),
+        **solver,
         final_state=x[-1],
-        final_error=float(np.linalg.norm(x[-1] - pb.xf)),
+        final_error=final_error,
         cost=cost,
-        build_time_s=controller.build_time_s,
+        build_time_s=float(getattr(controller, "build_time_s", 0.0)),
         settings=settings or {},
         **phases,
     )

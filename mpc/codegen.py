@@ -30,13 +30,13 @@ from .exceptions import SolverError
 logger = logging.getLogger(__name__)
 
 CFLAGS = ("-fPIC", "-shared", "-march=native")
-# -O2 with the host's vector instructions made the arm's RK4 N=100 NLP functions ~25 % faster
-# than -O1 (FATROP solve 18 vs 23 ms); on large sources -O2 costs minutes of gcc, so -O1 there.
+# -O2 with the host's vector instructions makes small NLPs' functions (the arm's) markedly
+# faster than -O1; on large sources -O2 costs minutes of gcc, so -O1 there.
 O2_MAX_SOURCE_BYTES = 2_000_000
 # Above this size gcc takes minutes (UR5's exact-Hessian RK4 NLP is ~21 MB of C):
 # such solvers stay on CasADi's virtual machine.
 MAX_SOURCE_BYTES = 4_000_000
-# Sources above this size take gcc tens of seconds (the 6-PGK's dynamics, 2.5 MB: 45 s).
+# Sources above this size take gcc tens of seconds (e.g. the 6-PGK's reduced dynamics): warn first.
 LONG_COMPILE_SOURCE_BYTES = 1_000_000
 
 

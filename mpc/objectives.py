@@ -1,13 +1,16 @@
-r"""Objectives of rest-to-rest optimal control, as integrands l(x, u) of J = ∫ l dt.
+r"""Objectives of optimal control, as integrands l(x, u) of J = ∫ l dt.
 
-Each objective is data; :class:`~mpc.transcription.MultipleShooting` integrates it with
-the rectangle rule over the shooting intervals. ``x`` = (q, v) is the state, ``u`` the
-joint torque (N m), ``xf`` the target state.
+Each objective is data and owns its facts: the integrand (:meth:`Objective.stage_cost`,
+symbolic or numeric), its least-squares residual r with l = ‖r‖² where it has one
+(:meth:`Objective.residual`; Gauss-Newton Hessians and the RTI use it), and whether the
+horizon must be free. :class:`~mpc.transcription.MultipleShooting` integrates l with the
+rectangle rule over the shooting intervals. ``x`` = (q, v) is the state, ``u`` the input
+(N m), ``xf`` the target state, ``nq`` the number of positions.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
@@ -16,16 +19,44 @@ import numpy as np
 from .exceptions import ProblemError
 
 
+def psd_sqrt(M: np.ndarray, name: str) -> np.ndarray:
+    """S with SᵀS = M for a symmetric positive semi-definite M (ProblemError otherwise)."""
+    M = 0.5 * (M + M.T)
+    lam, V = np.linalg.eigh(M)
+    if lam.min() < -1e-10 * max(1.0, abs(lam.max())):
+        raise ProblemError(f"{name} must be positive semi-definite, its smallest eigenvalue is {lam.min():.3g}")
+    return (V * np.sqrt(np.clip(lam, 0.0, None))) @ V.T
+
+
 @dataclass(frozen=True)
 class Objective:
-    """Base class: ``stage_cost(x, u, xf)`` is the integrand; ``needs_free_time`` says whether
-    the horizon must be a decision variable."""
+    """Base class: ``stage_cost(x, u, xf, nq)`` is the integrand; ``residual`` its
+    least-squares form (None: it has none); ``needs_free_time`` says whether the horizon
+    must be a decision variable."""
 
     needs_free_time = False
+    #: Whether l = ‖r‖² with r = :meth:`residual` (the Gauss-Newton Hessian 2 J_rᵀ J_r applies).
+    least_squares = False
     name = "objective"
 
     def stage_cost(self, x: Any, u: Any, xf: Any, nq: int) -> Any:
         raise NotImplementedError
+
+    def residual(self, x: Any, u: Any, xf: Any, nq: int) -> Any | None:
+        """r(x, u) with l(x, u) = ‖r‖² (CasADi expression), or None when l is not a sum of squares."""
+        return None
+
+
+    def stage_cost_values(self, X: np.ndarray, U: np.ndarray, xf: np.ndarray, nq: int) -> np.ndarray:
+        """l(x_k, u_k) for states X (K, nx) and inputs U (K, nu), as a float64 (K,) array."""
+        X, U = np.atleast_2d(np.asarray(X, dtype=np.float64)), np.atleast_2d(np.asarray(U, dtype=np.float64))
+        if X.shape[0] != U.shape[0]:
+            raise ProblemError(f"stage_cost_values needs as many states as inputs, got {X.shape[0]} and {U.shape[0]}")
+        if X.shape[0] == 0:
+            return np.zeros(0)
+        x, u = ca.SX.sym("x", X.shape[1]), ca.SX.sym("u", U.shape[1])
+        ell = ca.Function("l", [x, u], [self.stage_cost(x, u, ca.DM(np.asarray(xf, dtype=np.float64)), nq)])
+        return np.array(ell.map(X.shape[0])(X.T, U.T), dtype=np.float64).reshape(-1)
 
 
 @dataclass(frozen=True)
@@ -34,9 +65,17 @@ class Tracking(Objective):
 
     weight: float = 1.0
     name = "tracking"
+    least_squares = True
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.weight) and self.weight >= 0):
+            raise ProblemError(f"tracking weight must be finite and >= 0, got {self.weight}")
 
     def stage_cost(self, x, u, xf, nq):
         return self.weight * ca.sumsqr(x[:nq] - xf[:nq])
+
+    def residual(self, x, u, xf, nq):
+        return float(np.sqrt(self.weight)) * (x[:nq] - xf[:nq])
 
 
 @dataclass(frozen=True)
@@ -46,6 +85,7 @@ class LQR(Objective):
     Q: Any = None
     R: Any = None
     name = "lqr"
+    least_squares = True
 
     def matrices(self, nx: int, nu: int) -> tuple[np.ndarray, np.ndarray]:
         Q = np.eye(nx) if self.Q is None else np.atleast_2d(np.asarray(self.Q, dtype=np.float64))
@@ -56,6 +96,8 @@ class LQR(Objective):
             R = np.diag(R[0])
         if Q.shape != (nx, nx) or R.shape != (nu, nu):
             raise ProblemError(f"LQR needs Q of shape ({nx}, {nx}) and R of shape ({nu}, {nu}), got {Q.shape}, {R.shape}")
+        if not (np.all(np.isfinite(Q)) and np.all(np.isfinite(R))):
+            raise ProblemError("LQR needs finite Q and R")
         if np.linalg.eigvalsh(0.5 * (Q + Q.T)).min() < 0 or np.linalg.eigvalsh(0.5 * (R + R.T)).min() <= 0:
             raise ProblemError("LQR needs Q positive semi-definite and R positive definite")
         return Q, R
@@ -64,6 +106,10 @@ class LQR(Objective):
         Q, R = self.matrices(x.shape[0], u.shape[0])
         dx = x - xf
         return ca.bilin(ca.DM(Q), dx, dx) + ca.bilin(ca.DM(R), u, u)
+
+    def residual(self, x, u, xf, nq):
+        Q, R = self.matrices(x.shape[0], u.shape[0])
+        return ca.vertcat(ca.mtimes(ca.DM(psd_sqrt(Q, "Q")), x - xf), ca.mtimes(ca.DM(psd_sqrt(R, "R")), u))
 
 
 @dataclass(frozen=True)
@@ -84,6 +130,10 @@ class MinTimeEnergy(Objective):
     energy_weight: float = 1.0
     needs_free_time = True
     name = "min-time-energy"
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.energy_weight) and self.energy_weight >= 0):
+            raise ProblemError(f"energy_weight must be finite and >= 0, got {self.energy_weight}")
 
     def stage_cost(self, x, u, xf, nq):
         return 1.0 + self.energy_weight * ca.sumsqr(u)

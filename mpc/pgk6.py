@@ -1,4 +1,5 @@
-r"""Rest-to-rest NMPC of the 6-PGK parallel robot's platform (issue 5, seed 000).
+r"""Rest-to-rest NMPC of the 6-PGK parallel robot's platform (seed 000; docs/design.md,
+section 'The 6-PGK parallel robot').
 
 The transcription is the arm's (:class:`~mpc.transcription.MultipleShooting`, RK4 multiple
 shooting) with the robot's *reduced* dynamics as the problem's own ẋ = f(x, u):
@@ -29,17 +30,19 @@ import casadi as ca
 import numpy as np
 
 from toolkit.pgk6 import PGK6, WorkspaceError, load_pgk6
+from toolkit.loop import replay
 from toolkit.pgk6.plant import TreePlant
 from toolkit.validation import as_vector
 
 from .exceptions import ProblemError
+from .model import DynamicModel
 from .objectives import Objective, objective_from_name
-from .problem import PathConstraint, RestToRestProblem
+from .problem import OptimalControlProblem, PathConstraint
 
 logger = logging.getLogger(__name__)
 
 __all__ = ["DEFAULT_OFFSET", "FORCE_LIMIT", "actuator_constraint", "closed_loop_on_tree", "mpc_problem", "pgk6_problem",
-           "replay_on_tree"]
+           "platform_model", "replay_on_tree"]
 
 #: Default target relative to home: 0.15 m away ((0.1, 0.1, 0.05) m) and rolled by 10°.
 DEFAULT_OFFSET = np.array([0.1, 0.1, 0.05, 0.0, 0.0, np.deg2rad(10.0)])
@@ -88,9 +91,20 @@ def actuator_constraint(model: PGK6, *, velocity_limit: float | None = None, rod
     return PathConstraint(h, lower, upper, name="actuator stroke / speed / rod-angle limits")
 
 
+def platform_model(model: PGK6, *, force_limit: float | None = None) -> DynamicModel:
+    """The platform's reduced dynamics as a :class:`~mpc.model.DynamicModel`: x = (q_p, q̇_p)
+    (12,), u = τ_a (6,) (N), |τ_a| ≤ ``force_limit`` (default :data:`FORCE_LIMIT`); its
+    ``source`` is the PGK6 (for the tree plant and the animation)."""
+    if not isinstance(model, PGK6):
+        raise ProblemError(f"model must be a toolkit.pgk6.PGK6, got {type(model).__name__}")
+    u_max = FORCE_LIMIT if force_limit is None else force_limit
+    return DynamicModel(name=f"{model.name}-platform", f=model.state_derivative_function(), u_max=u_max,
+                        source=model)
+
+
 def pgk6_problem(objective: str | Objective = "tracking", *, model: PGK6 | None = None,
                  start: Any = None, target: Any = None, force_limit: float | None = None,
-                 velocity_limit: float | None = None, **overrides: Any) -> RestToRestProblem:
+                 velocity_limit: float | None = None, **overrides: Any) -> OptimalControlProblem:
     """The platform's rest-to-rest problem: from ``start`` (default home) to ``target``
     (default home + :data:`DEFAULT_OFFSET`), at rest, under the actuator limits.
 
@@ -102,7 +116,7 @@ def pgk6_problem(objective: str | Objective = "tracking", *, model: PGK6 | None 
         force_limit: |τ_a| bound (N); default :data:`FORCE_LIMIT` (the URDF's effort limit is
             ``model.force_limit``).
         velocity_limit: slider speed bound (m/s); default: the URDF's.
-        overrides: any :class:`~mpc.problem.RestToRestProblem` field (steps, horizon,
+        overrides: any :class:`~mpc.problem.OptimalControlProblem` field (steps, horizon,
             integrator, substeps, time_bounds, ...).
     """
     model = load_pgk6() if model is None else model
@@ -116,12 +130,11 @@ def pgk6_problem(objective: str | Objective = "tracking", *, model: PGK6 | None 
             model.ik(pose)
         except WorkspaceError as exc:  # names the leg: out of reach or stroke exceeded
             raise WorkspaceError(f"{label}: {exc}") from None
-    u_max = FORCE_LIMIT if force_limit is None else force_limit
     settings = dict(integrator="rk4", time_bounds=(0.05, 10.0), **SETTINGS.get(obj.name, {}))
     settings.update(overrides)
-    return RestToRestProblem(
-        robot=model.as_robot(), x0=np.concatenate([q0, np.zeros(6)]), xf=np.concatenate([qf, np.zeros(6)]),
-        objective=obj, u_max=u_max, dynamics=model.state_derivative_function(),
+    return OptimalControlProblem(
+        model=platform_model(model, force_limit=force_limit), x0=np.concatenate([q0, np.zeros(6)]),
+        xf=np.concatenate([qf, np.zeros(6)]), objective=obj,
         path_constraint=actuator_constraint(model, velocity_limit=velocity_limit), **settings)
 
 
@@ -137,17 +150,13 @@ def replay_on_tree(model: PGK6, x0: Any, u: np.ndarray, dt: float | np.ndarray, 
     if u.ndim != 2 or u.shape[1] != 6:
         raise ProblemError(f"u must have shape (N, 6), got {u.shape}")
     dts = np.broadcast_to(np.asarray(dt, dtype=np.float64), (u.shape[0],))
-    plant = TreePlant(model, float(dts[0]), substeps, baumgarte)
-    xs = [plant.reset(x0)]
-    for k in range(u.shape[0]):
-        plant.dt = float(dts[k])
-        xs.append(plant.make_step(u[k]))
-    return {"x": np.array(xs), "loop_residual_m": plant.loop_residual}
+    plant = TreePlant(model, float(dts[0]) if len(dts) else 1.0, substeps, baumgarte)
+    return {"x": replay(plant, x0, u, dts), "loop_residual_m": plant.loop_residual}
 
 
 def mpc_problem(model: PGK6 | None = None, *, horizon: float = 0.5, steps: int = 10,
                 position_weight: float = 1e3, velocity_weight: float = 1.0, force_weight: float = 1e-3,
-                **overrides: Any) -> RestToRestProblem:
+                **overrides: Any) -> OptimalControlProblem:
     """The prediction problem of a receding-horizon NMPC of the platform: the LQR stage cost
     δxᵀQδx + uᵀRu with Q = diag(position_weight (1/m², 1/rad²) ×6, velocity_weight ×6),
     R = force_weight I (1/N²), x_N = x_f, under the actuator limits of :func:`pgk6_problem`;
@@ -162,7 +171,7 @@ def mpc_problem(model: PGK6 | None = None, *, horizon: float = 0.5, steps: int =
     return pgk6_problem(LQR(Q=Q, R=force_weight * np.eye(6)), model=model, horizon=horizon, steps=steps, **overrides)
 
 
-def closed_loop_on_tree(problem: RestToRestProblem, duration: float, *, controller: Any = None,
+def closed_loop_on_tree(problem: OptimalControlProblem, duration: float, *, controller: Any = None,
                         plant_model: PGK6 | None = None, solver: str = "ipopt", hessian: str = "auto",
                         compile: bool = True, max_step: float = 2e-3, progress: bool = False,
                         settings: dict[str, Any] | None = None):
@@ -184,7 +193,7 @@ def closed_loop_on_tree(problem: RestToRestProblem, duration: float, *, controll
     from .closed_loop import run_closed_loop
     from .controller import NMPC
 
-    model = problem.robot.parallel
+    model = problem.model.source
     if not isinstance(model, PGK6):
         raise ProblemError("closed_loop_on_tree needs a problem of mpc.pgk6 (a PGK6 platform model)")
     if controller is None:

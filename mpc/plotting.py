@@ -64,4 +64,6 @@ def plot_plan(plan, path: str | Path, *, xf: np.ndarray | None = None, **bounds)
     """The grid for a :class:`~mpc.plan.Plan`, with the replay on the plant dashed."""
     title = (f"{plan.objective}, {plan.integrator} N={plan.steps}, {plan.solver}: T = {plan.T:.3f} s, "
              f"cost {plan.cost:.4g}, replay error {plan.replay_terminal_error:.1e}")
+    if not plan.success:  # a failed solve must not look like a result
+        title = f"FAILED ({plan.status}): {title}"
     return plot_trajectory(plan.t, plan.x, plan.u, path, title=title, xf=xf, replay_x=plan.replay_x, **bounds)

@@ -1,33 +1,34 @@
 """Optimal-control problem descriptions (data only; see transcription.py for the NLP).
 
-A :class:`RestToRestProblem` says what to solve: robot, start and target states,
-objective, horizon (fixed or free), discretisation and bounds.
+An :class:`OptimalControlProblem` says what to solve and owns its facts: the dynamic
+model (:class:`~mpc.model.DynamicModel`: ẋ = f(x, u), dimensions, limits), start and
+target states, objective, horizon (fixed or free), discretisation, terminal condition
+(parsed once into :attr:`OptimalControlProblem.terminal_matrix`), path constraint, and
+the layout and bounds of its multiple-shooting decision vector. Transcriptions, NLP
+solvers and the RTI only read it. Presets (the seeds' problems, any robot's joint-space
+problem) live in :mod:`mpc.presets`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import warnings
+from dataclasses import dataclass, replace
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from toolkit.integrators import INTEGRATORS
-from toolkit.robot import Robot, load_robot
+from toolkit.robot import Robot
 from toolkit.validation import as_vector
 
 from .exceptions import ProblemError
-from .objectives import Objective, objective_from_name
+from .layout import NLPLayout
+from .model import LIMITS, DynamicModel, robot_model
+from .objectives import Objective, psd_sqrt
 
 TERMINALS = ("equality", "cost")
-
-
-def _per_joint(value: Any, n: int, name: str) -> np.ndarray | None:
-    if value is None:
-        return None
-    arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)).copy() if np.ndim(value) == 0 else as_vector(value, n, name)
-    return arr
-
+GUESSES = ("interpolation", "constant", "gravity")
 
 @dataclass(frozen=True)
 class PathConstraint:
@@ -64,29 +65,25 @@ class PathConstraint:
 
 
 @dataclass(frozen=True)
-class RestToRestProblem:
-    """Steer x = (q, v) from ``x0`` to ``xf``.
+class OptimalControlProblem:
+    """Steer x = (q, v) of a dynamic model from ``x0`` to ``xf``.
 
     Attributes:
-        robot: the model whose Pinocchio dynamics are transcribed (nq == nv).
-        x0, xf: start and target states (2 nv,), rad and rad/s.
+        model: the :class:`~mpc.model.DynamicModel` (ẋ = f(x, u) and its limits); a
+            :class:`~toolkit.robot.Robot` is accepted and becomes :func:`~mpc.model.robot_model`.
+        x0, xf: start and target states (nx,), rad (or m) and rad/s.
         objective: an :mod:`mpc.objectives` instance.
         horizon: final time T (s); None for a free horizon (required by min-time objectives).
         steps: number of shooting intervals N.
         integrator: 'euler' or 'rk4'; ``substeps`` integrator steps per interval.
-        u_max: torque bound |u_i| ≤ u_max (N m), scalar or per joint; None = the URDF's effort limits.
-        v_max: velocity bound |v_i| ≤ v_max (rad/s); None = unbounded.
-        q_min, q_max: optional position bounds (rad).
-        terminal: 'equality' (x_N = x_f) or 'cost' (β ‖x_N − x_f‖²).
-        terminal_weight: β for terminal='cost'; a (2nv, 2nv) matrix P gives δxᵀ P δx.
+        terminal: 'equality' (x_N = x_f) or 'cost' (δx_Nᵀ P δx_N, :attr:`terminal_matrix`).
+        terminal_weight: β (P = β I) or a (nx, nx) positive semi-definite matrix P, for
+            terminal='cost'.
         time_bounds: (T_min, T_max) for a free horizon (s).
-        dynamics: ẋ = f(x, u) as a CasADi Function (x (2 nv,), u (nv,)) to transcribe and
-            replay instead of the robot's ABA, e.g. a closed-chain robot's reduced dynamics
-            (``robot`` then only names the model and gives nv); None = ABA.
         path_constraint: optional :class:`PathConstraint` on every node (e.g. stroke limits).
     """
 
-    robot: Robot
+    model: DynamicModel
     x0: np.ndarray
     xf: np.ndarray
     objective: Objective
@@ -94,28 +91,26 @@ class RestToRestProblem:
     steps: int = 50
     integrator: str = "rk4"
     substeps: int = 1
-    u_max: Any = None
-    v_max: Any = None
-    q_min: Any = None
-    q_max: Any = None
     terminal: str = "equality"
     terminal_weight: Any = 1e4
     time_bounds: tuple[float, float] = (0.1, 30.0)
-    dynamics: ca.Function | None = None
     path_constraint: PathConstraint | None = None
 
     def __post_init__(self) -> None:
-        r = self.robot
-        if r.nq != r.nv:
-            raise ProblemError(f"robot '{r.name}' has nq != nv; rest-to-rest transcription needs x = (q, v) in a vector space")
-        n = r.nv
-        object.__setattr__(self, "x0", as_vector(self.x0, 2 * n, "x0"))
-        object.__setattr__(self, "xf", as_vector(self.xf, 2 * n, "xf"))
+        if isinstance(self.model, Robot):
+            object.__setattr__(self, "model", robot_model(self.model))
+        if not isinstance(self.model, DynamicModel):
+            raise ProblemError(f"model must be an mpc.model.DynamicModel or a toolkit.robot.Robot, "
+                               f"got {type(self.model).__name__}")
+        m = self.model
+        nx, n = m.nx, m.nq
+        object.__setattr__(self, "x0", as_vector(self.x0, nx, "x0"))
+        object.__setattr__(self, "xf", as_vector(self.xf, nx, "xf"))
         if not isinstance(self.objective, Objective):
             raise ProblemError(f"objective must be an mpc.objectives.Objective, got {type(self.objective).__name__}")
-        if not isinstance(self.steps, (int, np.integer)) or self.steps < 1:
+        if not isinstance(self.steps, (int, np.integer)) or isinstance(self.steps, bool) or self.steps < 1:
             raise ProblemError(f"steps must be an integer >= 1, got {self.steps!r}")
-        if not isinstance(self.substeps, (int, np.integer)) or self.substeps < 1:
+        if not isinstance(self.substeps, (int, np.integer)) or isinstance(self.substeps, bool) or self.substeps < 1:
             raise ProblemError(f"substeps must be an integer >= 1, got {self.substeps!r}")
         if self.integrator not in INTEGRATORS:
             raise ProblemError(f"unknown integrator '{self.integrator}': choose one of {', '.join(INTEGRATORS)}")
@@ -123,116 +118,219 @@ class RestToRestProblem:
             raise ProblemError(f"objective '{self.objective.name}' optimises the horizon: give horizon=None")
         if self.horizon is not None and not (np.isfinite(self.horizon) and self.horizon > 0):
             raise ProblemError(f"horizon must be a positive number of seconds, got {self.horizon}")
-        lo, hi = self.time_bounds
-        if not 0 < lo < hi:
-            raise ProblemError(f"time_bounds must satisfy 0 < T_min < T_max, got {self.time_bounds}")
+        try:
+            lo, hi = (float(t) for t in self.time_bounds)
+        except (TypeError, ValueError):
+            raise ProblemError(f"time_bounds must be (T_min, T_max) in seconds, got {self.time_bounds!r}") from None
+        if not (np.isfinite(hi) and 0 < lo < hi):
+            raise ProblemError(f"time_bounds must satisfy 0 < T_min < T_max < inf, got {self.time_bounds}")
+        object.__setattr__(self, "time_bounds", (lo, hi))
         if self.terminal not in TERMINALS:
             raise ProblemError(f"terminal must be one of {TERMINALS}, got '{self.terminal}'")
-        u_max = self.u_max if self.u_max is not None else np.asarray(r.model.effortLimit, dtype=np.float64)
-        u_max = _per_joint(u_max, n, "u_max")
-        if not np.all(np.isfinite(u_max)) or np.any(u_max <= 0):
-            raise ProblemError(f"u_max must be positive and finite for every joint, got {u_max}")
-        object.__setattr__(self, "u_max", u_max)
-        v_max = _per_joint(self.v_max, n, "v_max")
-        if v_max is not None and np.any(v_max <= 0):
-            raise ProblemError(f"v_max must be positive, got {v_max}")
-        object.__setattr__(self, "v_max", v_max)
-        q_min, q_max = _per_joint(self.q_min, n, "q_min"), _per_joint(self.q_max, n, "q_max")
-        object.__setattr__(self, "q_min", q_min)
-        object.__setattr__(self, "q_max", q_max)
+        object.__setattr__(self, "_terminal_matrix", self._parse_terminal_weight())
         # Infeasible bounds: the start and target must satisfy them.
         for label, x in (("x0", self.x0), ("xf", self.xf)):
-            if v_max is not None and np.any(np.abs(x[n:]) > v_max + 1e-12):
-                raise ProblemError(f"{label} violates the velocity bound v_max = {v_max}: {x[n:]}")
-            if q_min is not None and np.any(x[:n] < q_min - 1e-12):
-                raise ProblemError(f"{label} is below q_min = {q_min}: {x[:n]}")
-            if q_max is not None and np.any(x[:n] > q_max + 1e-12):
-                raise ProblemError(f"{label} is above q_max = {q_max}: {x[:n]}")
-        if q_min is not None and q_max is not None and np.any(q_min >= q_max):
-            raise ProblemError(f"q_min must be below q_max, got {q_min} and {q_max}")
-        f = self.dynamics
-        if f is not None and not (isinstance(f, ca.Function) and f.n_in() == 2 and f.n_out() == 1
-                                  and (f.size1_in(0), f.size1_in(1), f.size1_out(0)) == (2 * n, n, 2 * n)):
-            raise ProblemError(f"dynamics must be a CasADi Function (x ({2 * n},), u ({n},)) -> xdot ({2 * n},)")
+            if m.v_max is not None and np.any(np.abs(x[n:]) > m.v_max + 1e-12):
+                raise ProblemError(f"{label} violates the velocity bound v_max = {m.v_max}: {x[n:]}")
+            if m.q_min is not None and np.any(x[:n] < m.q_min - 1e-12):
+                raise ProblemError(f"{label} is below q_min = {m.q_min}: {x[:n]}")
+            if m.q_max is not None and np.any(x[:n] > m.q_max + 1e-12):
+                raise ProblemError(f"{label} is above q_max = {m.q_max}: {x[:n]}")
         pc = self.path_constraint
         if pc is not None:
             if not isinstance(pc, PathConstraint):
                 raise ProblemError(f"path_constraint must be an mpc.problem.PathConstraint, got {type(pc).__name__}")
-            if pc.function.size1_in(0) != 2 * n:
-                raise ProblemError(f"{pc.name}: function takes {pc.function.size1_in(0)} states, the problem has {2 * n}")
+            if pc.function.size1_in(0) != nx:
+                raise ProblemError(f"{pc.name}: function takes {pc.function.size1_in(0)} states, the problem has {nx}")
             for label, x in (("x0", self.x0), ("xf", self.xf)):
                 if not pc.violation(x) <= 1e-12:
                     raise ProblemError(f"{label} violates the {pc.name} (by {pc.violation(x):.3g})")
 
+    def _parse_terminal_weight(self) -> np.ndarray | None:
+        if self.terminal == "equality":
+            return None
+        nx = self.nx
+        try:
+            P = np.atleast_2d(np.asarray(self.terminal_weight, dtype=np.float64))
+        except (TypeError, ValueError):
+            raise ProblemError(f"terminal_weight must be a number or a ({nx}, {nx}) matrix, "
+                               f"got {self.terminal_weight!r}") from None
+        if P.size == 1:
+            beta = float(P.item())
+            if not (np.isfinite(beta) and beta >= 0):
+                raise ProblemError(f"terminal_weight must be finite and >= 0, got {beta}")
+            return beta * np.eye(nx)
+        if P.shape != (nx, nx):
+            raise ProblemError(f"terminal_weight must be a scalar or a ({nx}, {nx}) matrix, got shape {P.shape}")
+        if not np.all(np.isfinite(P)):
+            raise ProblemError("terminal_weight must be finite")
+        psd_sqrt(P, "terminal_weight")  # refuses an indefinite P
+        return 0.5 * (P + P.T)
+
+    # -- dimensions and limits ----------------------------------------------------
     @property
     def nx(self) -> int:
-        return 2 * self.robot.nv
+        return self.model.nx
 
     @property
     def nu(self) -> int:
-        return self.robot.nv
+        return self.model.nu
+
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    @property
+    def u_max(self) -> np.ndarray:
+        return self.model.u_max
+
+    @property
+    def v_max(self) -> np.ndarray | None:
+        return self.model.v_max
+
+    @property
+    def q_min(self) -> np.ndarray | None:
+        return self.model.q_min
+
+    @property
+    def q_max(self) -> np.ndarray | None:
+        return self.model.q_max
+
+    @property
+    def robot(self) -> Robot | None:
+        """The robot the model was built from (None for other systems)."""
+        return self.model.robot
 
     @property
     def free_time(self) -> bool:
         return self.horizon is None
 
-    def with_(self, **changes: Any) -> "RestToRestProblem":
-        """A copy with some fields changed (validated again)."""
+    @property
+    def dt(self) -> float:
+        """Shooting interval of a fixed horizon, T / N (s)."""
+        if self.horizon is None:
+            raise ProblemError("a free-horizon problem has no fixed interval length")
+        return float(self.horizon) / self.steps
+
+    # -- terminal condition -------------------------------------------------------
+    @property
+    def terminal_matrix(self) -> np.ndarray | None:
+        """P (nx, nx) of the terminal cost δx_Nᵀ P δx_N, or None for x_N = x_f."""
+        return self._terminal_matrix  # type: ignore[attr-defined]
+
+    def terminal_cost(self, xN: Any, x_target: Any) -> Any:
+        """V_f = δxᵀ P δx with δx = x_N − x_target (CasADi); 0 for an equality terminal."""
+        P = self.terminal_matrix
+        if P is None:
+            return ca.DM(0.0)
+        dx = xN - x_target
+        return ca.bilin(ca.DM(P), dx, dx)
+
+    def terminal_residual(self, xN: Any, x_target: Any) -> Any | None:
+        """r_N with V_f = ‖r_N‖² (S_P δx, SᵀS = P), or None for an equality terminal."""
+        P = self.terminal_matrix
+        return None if P is None else ca.mtimes(ca.DM(psd_sqrt(P, "terminal_weight")), xN - x_target)
+
+    # -- costs on numbers ---------------------------------------------------------
+    def stage_costs(self, X: np.ndarray, U: np.ndarray, xf: np.ndarray | None = None) -> np.ndarray:
+        """l(x_k, u_k) (K,) of the objective on states X (K, nx) and inputs U (K, nu) (N m)."""
+        return self.objective.stage_cost_values(X, U, self.xf if xf is None else xf, self.nq)
+
+    # -- decision vector ----------------------------------------------------------
+    @property
+    def layout(self) -> NLPLayout:
+        return NLPLayout(self.nx, self.nu, self.steps, self.free_time)
+
+    def decision_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lbw, ubw) of the decision vector: state bounds on every node, |ũ| ≤ 1, T bounds."""
+        x_lo, x_hi = self.model.state_bounds()
+        N, nu = self.steps, self.nu
+        lo = [np.tile(np.concatenate([x_lo, -np.ones(nu)]), N), x_lo]
+        hi = [np.tile(np.concatenate([x_hi, np.ones(nu)]), N), x_hi]
+        if self.free_time:
+            lo.append([self.time_bounds[0]])
+            hi.append([self.time_bounds[1]])
+        return np.concatenate(lo), np.concatenate(hi)
+
+    def horizon_guess(self) -> float:
+        """T for the initial guess: the fixed horizon, or a velocity-limited estimate."""
+        if not self.free_time:
+            return float(self.horizon)
+        n = self.nq
+        dq = np.abs(self.xf[:n] - self.x0[:n])
+        vref = self.v_max if self.v_max is not None else np.full(n, np.pi)
+        T = float(np.max(2.0 * dq / vref)) if np.any(dq > 0) else 1.0
+        return float(np.clip(T, *self.time_bounds))
+
+    def initial_guess(self, strategy: str = "interpolation", x_init: np.ndarray | None = None) -> np.ndarray:
+        """A decision vector: 'interpolation' (linear in q, matching constant v, u = 0),
+        'constant' (x = x0, u = 0) or 'gravity' (interpolation with the holding input)."""
+        if strategy not in GUESSES:
+            raise ProblemError(f"unknown initial guess '{strategy}': choose one of {', '.join(GUESSES)}")
+        n, N = self.nq, self.steps
+        x0 = self.x0 if x_init is None else np.asarray(x_init, dtype=np.float64)
+        T = self.horizon_guess()
+        if strategy == "constant":
+            X = np.tile(x0, (N + 1, 1))
+        else:
+            s = np.linspace(0.0, 1.0, N + 1)[:, None]
+            q = (1 - s) * x0[:n] + s * self.xf[:n]
+            v = np.tile((self.xf[:n] - x0[:n]) / T, (N + 1, 1))
+            if self.v_max is not None:
+                v = np.clip(v, -self.v_max, self.v_max)
+            X = np.hstack([q, v])
+        U = np.zeros((N, self.nu))
+        if strategy == "gravity":
+            U = np.clip(np.array([self.model.holding_control(X[k, :n]) for k in range(N)]) / self.u_max, -1.0, 1.0)
+        return self.layout.pack(X, U, T if self.free_time else None)
+
+    def with_(self, **changes: Any) -> "OptimalControlProblem":
+        """A copy with some fields changed (validated again); the model's limits
+        (u_max, v_max, q_min, q_max) may be changed here too."""
+        if "dynamics" in changes:  # the old spelling of a model's own f
+            _warn_once("with_dynamics", "problem.with_(dynamics=f) is deprecated: use "
+                       "problem.with_(model=dataclasses.replace(problem.model, f=f))")
+            changes["model"] = replace(changes.get("model", self.model), f=changes.pop("dynamics"),
+                                       acceleration_derivatives=None)
+        limits = {k: changes.pop(k) for k in list(changes) if k in LIMITS}
+        if limits:
+            changes["model"] = changes.get("model", self.model).with_limits(**limits)
         return replace(self, **changes)
 
 
-# Seed 001 (DESIGN.md section 3): x0 = (-5, -4, 0, 0) to xf = (π/2, 0, 0, 0),
-# |u| ≤ 1000 N m, |q̇| ≤ 3π/2 rad/s.
-SEED_X0 = np.array([-5.0, -4.0, 0.0, 0.0])
-SEED_XF = np.array([np.pi / 2, 0.0, 0.0, 0.0])
-SEED_U_MAX = 1000.0
-SEED_V_MAX = 1.5 * np.pi
-
-# The seed's horizon per objective (None: free) and our default discretisation.
-SEED_SETTINGS = {
-    "tracking": dict(horizon=3.0, steps=100, integrator="rk4"),
-    "lqr": dict(horizon=3.0, steps=100, integrator="euler"),
-    "min-time": dict(horizon=None, steps=100, integrator="euler"),
-    "min-time-energy": dict(horizon=None, steps=50, integrator="rk4"),
-}
+_warned: set[str] = set()
 
 
-def seed_problem(
-    objective: str | Objective = "tracking",
-    *,
-    robot: Robot | None = None,
-    **overrides: Any,
-) -> RestToRestProblem:
-    """Seed 001's rest-to-rest problem for an objective, with the seed's settings.
-
-    ``overrides`` replace any field (e.g. ``integrator='rk4', steps=50``).
-    """
-    obj = objective_from_name(objective) if isinstance(objective, str) else objective
-    settings = dict(x0=SEED_X0, xf=SEED_XF, u_max=SEED_U_MAX, v_max=SEED_V_MAX, **SEED_SETTINGS.get(obj.name, {}))
-    settings.update(overrides)
-    return RestToRestProblem(robot=robot if robot is not None else load_robot("planar_2dof"), objective=obj, **settings)
+def _warn_once(key: str, message: str) -> None:
+    if key not in _warned:
+        _warned.add(key)
+        warnings.warn(message, DeprecationWarning, stacklevel=3)
 
 
-def joint_space_problem(robot: Robot, objective: str | Objective = "tracking", *, x0: np.ndarray | None = None,
-                        xf: np.ndarray | None = None, **overrides: Any) -> RestToRestProblem:
-    """Rest-to-rest in joint space for any fixed-base robot with its own URDF limits.
+def RestToRestProblem(robot: Robot | None = None, *, dynamics: ca.Function | None = None, u_max: Any = None,
+                      v_max: Any = None, q_min: Any = None, q_max: Any = None,
+                      **fields: Any) -> OptimalControlProblem:
+    """Deprecated spelling of :class:`OptimalControlProblem` (robot + limits + optional own
+    dynamics): builds the model and returns the problem."""
+    _warn_once("RestToRestProblem", "RestToRestProblem(robot=..., ...) is deprecated: use "
+               "OptimalControlProblem(model=mpc.model.robot_model(robot, u_max=...), ...)")
+    if "model" in fields:
+        return OptimalControlProblem(**fields)
+    if robot is None:
+        raise ProblemError("RestToRestProblem needs a robot")
+    if dynamics is None:
+        model = robot_model(robot, u_max=u_max, v_max=v_max, q_min=q_min, q_max=q_max)
+    else:
+        model = DynamicModel(name=robot.name, f=dynamics, v_max=v_max, q_min=q_min, q_max=q_max,
+                             u_max=np.asarray(robot.model.effortLimit) if u_max is None else u_max, source=robot)
+    return OptimalControlProblem(model=model, **fields)
 
-    Default motion: from 0.3 of the way between the neutral pose and the lower joint
-    limits to 0.3 of the way toward the upper limits (both clipped to ±π), at rest.
-    Torque and velocity bounds: the URDF's effort and velocity limits.
-    """
-    n = robot.nv
-    lo = np.clip(np.asarray(robot.model.lowerPositionLimit, dtype=np.float64), -np.pi, np.pi)
-    hi = np.clip(np.asarray(robot.model.upperPositionLimit, dtype=np.float64), -np.pi, np.pi)
-    mid = robot.neutral()
-    q0 = mid + 0.3 * (lo - mid)
-    qf = mid + 0.3 * (hi - mid)
-    x0 = np.concatenate([q0, np.zeros(n)]) if x0 is None else x0
-    xf = np.concatenate([qf, np.zeros(n)]) if xf is None else xf
-    obj = objective_from_name(objective) if isinstance(objective, str) else objective
-    v = np.asarray(robot.model.velocityLimit, dtype=np.float64)
-    settings = dict(horizon=None if obj.needs_free_time else 2.0, steps=40, integrator="rk4",
-                    v_max=v if np.all(np.isfinite(v)) and np.all(v > 0) else None,
-                    q_min=np.asarray(robot.model.lowerPositionLimit), q_max=np.asarray(robot.model.upperPositionLimit))
-    settings.update(overrides)
-    return RestToRestProblem(robot=robot, x0=x0, xf=xf, objective=obj, **settings)
+
+def __getattr__(name: str) -> Any:
+    # Presets moved to mpc.presets; the old import paths keep working.
+    if name in ("seed_problem", "joint_space_problem", "SEED_X0", "SEED_XF", "SEED_U_MAX", "SEED_V_MAX",
+                "SEED_SETTINGS"):
+        from . import presets
+
+        return getattr(presets, name)
+    raise AttributeError(f"module 'mpc.problem' has no attribute '{name}'")

@@ -1,14 +1,12 @@
 """Seed 001 specifics: the arm's lumped parameters and the parameter-mismatch model.
 
-The lumped parameters of seed 001's Table 2.1 (DESIGN.md section 3):
+The lumped parameters of seed 001's Table 2.1 (docs/design.md, section 'The 2-DoF planar arm'):
 B(q) = [[b1 + b2 cos q2, b3 + b4 cos q2], [b3 + b4 cos q2, b5]],
 C(q, q̇) = c1 sin q2 [[q̇2, q̇1 + q̇2], [−q̇1, 0]] with c1 = −b4, and
 g(q) = [g1 cos q1 + g2 cos(q1 + q2), g2 cos(q1 + q2)].
 """
 
 from __future__ import annotations
-
-import copy
 
 import numpy as np
 import pinocchio as pin
@@ -66,8 +64,4 @@ def mismatched_arm(b1: float = 180.0, b2: float = 45.0, robot: Robot | None = No
     if armature[0] < 0:
         raise ProblemError(f"b1 = {b1} cannot be realised: joint 1's rotor inertia would be {armature[0]:.3g}")
     model.armature = armature
-    out = copy.copy(base)
-    out.model = model
-    out.__dict__.pop("data", None)  # the cached Data belongs to the old model
-    out.name = f"{base.name}_b1_{b1:g}_b2_{b2:g}"
-    return out
+    return base.with_model(model, f"{base.name}_b1_{b1:g}_b2_{b2:g}")

@@ -4,69 +4,48 @@
 disk) and solves many times, e.g. from a new start state in MPC, with warm starts.
 
 Default ('auto'): FATROP when the problem is stage-wise (fixed horizon), IPOPT when the
-horizon is free or the problem has a path constraint. Both are interior-point methods with the exact Hessian and take the
-same iterations on the seed problems; FATROP factorises the KKT system with a Riccati
-recursion over the stages instead of IPOPT's general sparse MUMPS, which made it about
-1.5-2x faster here (benchmarks/rest_to_rest.py). A free horizon couples every stage
+horizon is free or the problem has a path constraint. Both are interior-point methods
+with the exact Hessian and take the same iterations on the seed problems; FATROP
+factorises the KKT system with a Riccati recursion over the stages instead of IPOPT's
+general sparse MUMPS, which makes it the faster of the two there
+(benchmarks/rest_to_rest.py measures it). A free horizon couples every stage
 through T, which FATROP cannot express, so IPOPT takes those. SQP on proxqp is offered
 but was the least robust from cold starts on these nonconvex problems.
 
-Hessian ('auto'): exact, unless the dynamics are large (:data:`LARGE_DYNAMICS_INSTRUCTIONS`,
-e.g. a closed chain's reduced dynamics): then the Gauss-Newton Hessian, with the dynamics
-compiled once as one C function with its Jacobian (:func:`~mpc.codegen.compiled_function`)
-and IPOPT.
+Hessian ('auto'): exact, unless the dynamics are large: then the Gauss-Newton Hessian,
+with the dynamics compiled once as one C function with its Jacobian, and IPOPT
+(:mod:`mpc.policy` decides, for the RTI too).
 """
 
 from __future__ import annotations
 
 import logging
 import time
+from dataclasses import replace
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from toolkit.plant import replay
-
-from .codegen import compiled_function, compiled_nlpsol, compiler_available
+from .codegen import compiled_nlpsol, compiler_available
 from .exceptions import ProblemError, SolverError
 from .plan import Plan
-from .problem import RestToRestProblem
-from .transcription import GUESSES, MultipleShooting, continuous_dynamics, discrete_dynamics
+from .policy import (
+    HESSIANS,
+    LARGE_DYNAMICS_INSTRUCTIONS,
+    large_dynamics,
+    nlp_dynamics,
+    resolve_hessian,
+)
+from .problem import GUESSES, OptimalControlProblem
+from .transcription import MultipleShooting
+
+__all__ = ["HESSIANS", "LARGE_DYNAMICS_INSTRUCTIONS", "OCPSolver", "SOLVERS", "large_dynamics", "resolve_hessian",
+           "solve", "solver_options"]
 
 logger = logging.getLogger(__name__)
 
 SOLVERS = ("auto", "ipopt", "fatrop", "sqp")
-HESSIANS = ("auto", "exact", "gauss-newton")
-
-#: Dynamics ẋ = f(x, u) with more CasADi instructions than this get, under hessian='auto',
-#: the Gauss-Newton Hessian with f compiled once: the exact Hessian of RK4 ∘ f is then too
-#: large to compile and slow on the virtual machine. The arm's ABA has 92 instructions (its
-#: exact-Hessian NLP compiles, and FATROP on it beats Gauss-Newton 3.75x); UR5's ABA 1362 (its
-#: NLP is 21-44 MB of C; N = 40 x 2 RK4 tracking: exact IPOPT 10.7 s on the VM, Gauss-Newton
-#: 0.49 s); the 6-PGK's reduced dynamics 9 k (134 MB of C; 9.4 s on the VM, Gauss-Newton
-#: 0.18-0.31 s). Measured by benchmarks/hessian.py.
-LARGE_DYNAMICS_INSTRUCTIONS = 1000
-
-
-def large_dynamics(f: ca.Function) -> bool:
-    """Whether f is too large for exact-Hessian C code (or is already compiled: an External,
-    which has first derivatives at most)."""
-    return f.is_a("External") or f.n_instructions() > LARGE_DYNAMICS_INSTRUCTIONS
-
-
-def resolve_hessian(hessian: str, f: ca.Function) -> str:
-    """'exact' or 'gauss-newton' for ``hessian`` ('auto' decides by the size of f)."""
-    if hessian not in HESSIANS:
-        raise ProblemError(f"unknown hessian '{hessian}': choose one of {', '.join(HESSIANS)}")
-    if hessian == "exact" and f.is_a("External"):
-        raise ProblemError(f"hessian='exact' needs second derivatives of the dynamics; '{f.name()}' is an External "
-                           "(compiled) function without them: use hessian='gauss-newton'")
-    if hessian != "auto":
-        return hessian
-    return "gauss-newton" if large_dynamics(f) else "exact"
-
-
 def solver_options(solver: str, *, tol: float, max_iter: int, warm_start: bool, n_g: int,
                    equality: list[bool] | None = None) -> tuple[str, dict]:
     """CasADi plugin name and options for one of :data:`SOLVERS`; ``equality`` flags which of
@@ -116,7 +95,7 @@ def solver_options(solver: str, *, tol: float, max_iter: int, warm_start: bool, 
 
 
 class OCPSolver:
-    """A :class:`RestToRestProblem` transcribed by multiple shooting with a ready NLP solver.
+    """An :class:`~mpc.problem.OptimalControlProblem` transcribed by multiple shooting with a ready NLP solver.
 
     Args:
         problem: what to solve.
@@ -137,7 +116,7 @@ class OCPSolver:
 
     def __init__(
         self,
-        problem: RestToRestProblem,
+        problem: OptimalControlProblem,
         solver: str = "auto",
         *,
         compile: bool = True,
@@ -150,9 +129,8 @@ class OCPSolver:
         if solver not in SOLVERS:
             raise ProblemError(f"unknown solver '{solver}': choose one of {', '.join(SOLVERS)}")
         start = time.perf_counter()
-        f = problem.dynamics if problem.dynamics is not None else continuous_dynamics(problem.robot)
-        # FATROP computes its own exact Hessian: 'auto' gives it that.
-        self.hessian = hessian = resolve_hessian("exact" if solver == "fatrop" and hessian == "auto" else hessian, f)
+        f = problem.model.f
+        self.hessian = hessian = resolve_hessian(hessian, f, solver=solver)
         self.auto = solver == "auto"
         if solver == "auto":  # path constraints are appended after the stages: not FATROP's layout
             fatrop_ok = not (problem.free_time or problem.path_constraint is not None or hessian == "gauss-newton")
@@ -165,33 +143,20 @@ class OCPSolver:
         if solver == "fatrop" and problem.path_constraint is not None:
             raise ProblemError(f"fatrop needs a stage-wise problem: the {problem.path_constraint.name} are not laid "
                                "out stage by stage; use ipopt or sqp")
-        if solver == "fatrop" and hessian == "gauss-newton":
-            raise ProblemError("fatrop takes only the exact Hessian; use hessian='exact' or the ipopt or sqp solver")
         self.problem = problem
         self.solver_name = solver
         self.replay_substeps = replay_substeps
-        self.codegen: dict[str, Any] = {}
-        compile = compile and compiler_available()
-        if self._options["compile"] and not compile:
+        can_compile = compile and compiler_available()
+        if compile and not can_compile:
             logger.warning("no C compiler found: the NLP runs on CasADi's virtual machine")
-        # Gauss-Newton needs first derivatives of f only: compile f with its Jacobian, once.
-        self.dynamics = f
-        if hessian == "gauss-newton" and compile and not f.is_a("External"):
-            self.dynamics, info = compiled_function(f)
-            self.codegen = {"compiled": False, "dynamics": info}
+        self.dynamics, self.codegen, compile_nlp = nlp_dynamics(problem.model, hessian, can_compile)
         self.transcription = ms = MultipleShooting(problem, dynamics=self.dynamics)
         plugin, opts = solver_options(solver, tol=tol, max_iter=max_iter, warm_start=warm_start, n_g=ms.lbg.size,
                                       equality=(ms.lbg == ms.ubg).tolist())
         if hessian == "gauss-newton":
             opts["hess_lag"] = ms.gauss_newton_hessian()
-        if compile and hessian == "exact" and large_dynamics(f):
-            # Its C would be far above MAX_SOURCE_BYTES (the 6-PGK's: 134 MB, 26 s just to generate).
-            logger.info("exact Hessian of %d-instruction dynamics: the NLP runs on CasADi's virtual machine",
-                        f.n_instructions())  # (an External has no exact Hessian: refused above)
-            compile = False
-            self.codegen = {"compiled": False, "reason": "dynamics too large for the exact-Hessian C code"}
         try:
-            if compile and hessian == "exact":
+            if compile_nlp:
                 self._solver, self.codegen = compiled_nlpsol(f"ocp_{solver}", plugin, ms.nlp, opts)
             else:
                 self._solver = ca.nlpsol(f"ocp_{solver}", plugin, ms.nlp, opts)
@@ -199,7 +164,8 @@ class OCPSolver:
             raise SolverError(f"cannot create the {solver} solver: {exc}") from None
         self.build_time_s = time.perf_counter() - start
         self.default_cost_scale: float | None = None
-        self._replay: ca.Function | None = None
+        # Plans are replayed on the model's own f with fine RK4 (compiled if the NLP's is).
+        self._replay_model = replace(problem.model, f=self.dynamics)
 
     def cost_scale(self, w0: np.ndarray, p_unscaled: np.ndarray) -> float:
         """1 / J(initial guess): the objective IPOPT sees starts near 1."""
@@ -262,14 +228,7 @@ class OCPSolver:
             float(np.max(np.maximum(ms.lbw - w, 0.0))),
             float(np.max(np.maximum(w - ms.ubw, 0.0))),
         )
-        if replay_controls and pb.dynamics is not None:
-            if self._replay is None:  # fine RK4 on the problem's own dynamics (compiled if it is)
-                self._replay = discrete_dynamics(self.dynamics, "rk4", self.replay_substeps).mapaccum(pb.steps)
-            xr = np.vstack([x_init, np.array(self._replay(x_init, U.T, np.full((1, pb.steps), T / pb.steps))).T])
-        elif replay_controls:
-            xr = replay(pb.robot, x_init, U, T / pb.steps, substeps=self.replay_substeps)
-        else:
-            xr = X.copy()
+        xr = self._replay_model.replay(x_init, U, T / pb.steps, self.replay_substeps) if replay_controls else X.copy()
         success = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w)))
         status = stats.get("return_status", stats.get("unified_return_status", "unknown"))
         if isinstance(status, (int, np.integer)):  # fatrop reports an integer code
@@ -297,7 +256,7 @@ class OCPSolver:
             replay_terminal_error=float(np.linalg.norm(xr[-1] - x_target)),
             terminal_error=float(np.linalg.norm(X[-1] - x_target)),
             initial_guess="warm start" if warm_start is not None else initial_guess,
-            robot=pb.robot.name,
+            robot=pb.model.name,
             extra={"codegen": self.codegen, "cost_scale": scale, "hessian": self.hessian},
             w=w,
             lam_w=np.array(sol["lam_x"]).reshape(-1),
@@ -318,7 +277,7 @@ class OCPSolver:
         return plan
 
 
-def solve(problem: RestToRestProblem, solver: str = "auto", *, initial_guess: str = "interpolation",
+def solve(problem: OptimalControlProblem, solver: str = "auto", *, initial_guess: str = "interpolation",
           compile: bool = True, **options: Any) -> Plan:
     """Transcribe, build and solve ``problem`` once (see :class:`OCPSolver`)."""
     return OCPSolver(problem, solver, compile=compile, **options).solve(initial_guess=initial_guess)

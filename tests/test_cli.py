@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-
+import pytest
 
 PINMPC = str(Path(sys.executable).with_name("pinmpc"))
 
@@ -32,6 +32,7 @@ def test_dynamics_prints_and_writes_json(tmp_path):
     np.testing.assert_allclose(data["G"][1], 245.25 * np.cos(-9.0), atol=1e-9)
 
 
+@pytest.mark.slow
 def test_solve_rest_to_rest_writes_json_plot_html(tmp_path):
     out = tmp_path / "plan.json"
     r = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--integrator", "rk4", "--steps", "40",
@@ -46,6 +47,7 @@ def test_solve_rest_to_rest_writes_json_plot_html(tmp_path):
     assert (tmp_path / "p.png").stat().st_size > 10_000 and (tmp_path / "a.html").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_solve_warns_when_plan_does_not_replay():
     # Euler N=20 satisfies its own discrete dynamics but misses x_f on the real arm.
     r = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--integrator", "euler", "--steps", "20")
@@ -55,6 +57,7 @@ def test_solve_warns_when_plan_does_not_replay():
     assert ok.returncode == 0 and "from x_f" not in ok.stderr
 
 
+@pytest.mark.slow
 def test_solve_failure_exits_1():
     r = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--horizon", "0.05", "--steps", "10", "--solver", "ipopt")
     assert r.returncode == 1
@@ -66,6 +69,7 @@ def test_solve_bad_steps_exits_2():
     assert r.returncode == 2 and "must be >= 1" in r.stderr
 
 
+@pytest.mark.slow
 def test_mpc_cli_writes_json(tmp_path):
     out = tmp_path / "mpc.json"
     r = run_cli("mpc", "rest-to-rest", "--duration", "2", "--noise-var", "0.01", "--seed", "1", "--json", str(out),
@@ -80,3 +84,77 @@ def test_mpc_cli_writes_json(tmp_path):
 def test_mpc_cli_bad_noise_exits_2():
     r = run_cli("mpc", "rest-to-rest", "--noise-var", "-1")
     assert r.returncode == 2 and "--noise-var" in r.stderr
+
+
+# -- the application's conventions (in process) ------------------------------------------------
+def _code(argv, capsys=None):
+    from pinmpc.cli import main
+
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code)
+
+
+def test_verbose_and_version_work_before_and_after_the_subcommand(capsys):
+    from pinmpc import __version__
+
+    assert _code(["--version"]) == 0 and __version__ in capsys.readouterr().out
+    assert _code(["robots", "--version"]) == 0 and __version__ in capsys.readouterr().out
+    assert _code(["-v", "robots"]) == 0 and _code(["robots", "-v"]) == 0
+    capsys.readouterr()
+    assert _code(["dynamics", "planar_2dof", "--v", "1 0", "-v"]) == 0  # --v is a velocity, not --verbose
+    assert "v = [1. 0.]" in capsys.readouterr().out
+
+
+def test_every_trajectory_command_takes_json_plot_and_html():
+    from pinmpc.cli import build_parser
+
+    parser = build_parser()
+    for argv in (["simulate", "planar_2dof"], ["solve", "rest-to-rest"], ["mpc", "rest-to-rest"],
+                 ["track", "planar_2dof"], ["pgk6", "track"]):
+        args = parser.parse_args([*argv, "--json", "a.json", "--plot", "a.png", "--html", "a.html"])
+        assert (args.json, args.plot, args.html) == ("a.json", "a.png", "a.html")
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["mpc", "rest-to-rest", "--qp", "sparse"], "--qp does not apply"),
+    (["mpc", "rest-to-rest", "--robot", "ur5", "--seed-settings"], "--seed-settings does not apply"),
+    (["mpc", "pgk6-rest-to-rest", "--noise-std", "0.1"], "--noise-std does not apply"),
+    (["mpc", "rest-to-rest", "--simulator", "tree"], "--simulator does not apply"),
+    (["solve", "rest-to-rest", "--plot", "out.xyz"], "--plot out.xyz: expected a file ending in .png"),
+    (["simulate", "planar_2dof", "--fps", "0"], "--fps: must be a positive finite number"),
+    (["simulate", "planar_2dof", "--duration", "nan"], "--duration: must be a positive finite number"),
+    (["mpc", "rest-to-rest", "--seed", "-1"], "--seed: must be >= 0"),
+    (["track", "planar_2dof", "--mismatch-random"], "--mismatch-random needs a relative --mismatch F"),
+])
+def test_options_that_do_not_apply_or_are_out_of_range_exit_2_in_one_line(argv, needle, capsys):
+    assert _code(argv) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1
+
+
+def test_an_old_option_spelling_warns_once_and_means_the_same(tmp_path, capsys):
+    """--noise-var V is the old spelling of --noise-std sqrt(V)."""
+    import json
+
+    old, new = tmp_path / "old.json", tmp_path / "new.json"
+    common = ["mpc", "rest-to-rest", "--duration", "0.3", "--seed", "3", "--no-progress"]
+    assert _code([*common, "--noise-var", "0.04", "--json", str(old)]) == 0
+    err = capsys.readouterr().err
+    assert err.count("--noise-var is deprecated: use --noise-std") == 1
+    assert _code([*common, "--noise-std", "0.2", "--json", str(new)]) == 0
+    a, b = json.loads(old.read_text()), json.loads(new.read_text())
+    assert a["settings"]["noise_std"] == pytest.approx(0.2)
+    np.testing.assert_allclose(a["y"], b["y"], rtol=1e-12)
+
+
+def test_simulate_writes_json_and_plot(tmp_path):
+    import json
+
+    out, png = tmp_path / "free.json", tmp_path / "free.png"
+    assert _code(["simulate", "planar_2dof", "--q", "-5 -4", "--duration", "0.5", "--json", str(out),
+                  "--plot", str(png)]) == 0
+    data = json.loads(out.read_text())
+    assert len(data["t"]) == len(data["q"]) == 16 and data["energy_drift_J"] < 1e-3
+    assert png.read_bytes()[:4] == b"\x89PNG"

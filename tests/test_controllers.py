@@ -1,6 +1,5 @@
 """Computed-torque family (seed 000 eqs. 3, 6, 7), reference trajectories, closed-loop harness."""
 
-import argparse
 import json
 
 import numpy as np
@@ -134,7 +133,7 @@ def test_eq3_equals_eq7_with_perfect_model(name, request, rng):
     for _ in range(5):
         t = rng.uniform(0, 1.5)
         q, v = robot.random_configuration(rng), rng.uniform(-2, 2, robot.nv)
-        tau3, tau7 = ctc.make_step(t, q, v), ne.make_step(t, q, v)
+        tau3, tau7 = ctc.torque(t, q, v)[0], ne.torque(t, q, v)[0]
         np.testing.assert_allclose(tau3, tau7, rtol=1e-10, atol=1e-9)
 
 
@@ -150,14 +149,14 @@ def test_eq6_equals_eq3_when_C_is_zero_and_M_diagonal(make_robot, rng):
         # the case the seed describes: no velocity coupling, diagonal inertia
         np.testing.assert_allclose(M, np.diag(np.diag(M)), atol=1e-14)
         np.testing.assert_allclose(dynamics.coriolis_matrix(robot, q, v), 0.0, atol=1e-14)
-        np.testing.assert_allclose(low.make_step(t, q, v), ctc.make_step(t, q, v), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(low.torque(t, q, v)[0], ctc.torque(t, q, v)[0], rtol=1e-12, atol=1e-12)
 
 
 def test_eq6_differs_from_eq3_on_a_coupled_arm(planar):
     ref = planar_reference()
     q, v = np.array([-1.0, 0.9]), np.array([1.5, -2.0])
-    tau3 = ComputedTorque(planar, ref, 6.0).make_step(0.7, q, v)
-    tau6 = LowSpeed(planar, ref, 6.0).make_step(0.7, q, v)
+    tau3 = ComputedTorque(planar, ref, 6.0).torque(0.7, q, v)[0]
+    tau6 = LowSpeed(planar, ref, 6.0).torque(0.7, q, v)[0]
     assert np.max(np.abs(tau3 - tau6)) > 1.0  # N m: the dropped coupling is not negligible here
 
 
@@ -168,7 +167,7 @@ def test_pd_gravity_law_and_default_inertia(planar):
     q, v = np.array([-1.4, 0.2]), np.array([0.3, -0.1])
     s = ref.sample(0.4)
     expected = pd.inertia * (25.0 * (s.q - q) + 10.0 * (s.v - v)) + dynamics.gravity(planar, q)
-    np.testing.assert_allclose(pd.make_step(0.4, q, v), expected, rtol=1e-12)
+    np.testing.assert_allclose(pd.torque(0.4, q, v)[0], expected, rtol=1e-12)
 
 
 # ----------------------------------------------------------------------------- closed loop
@@ -232,15 +231,15 @@ def test_torque_limits_are_respected_and_reported(planar):
     assert 0 < res.saturation_fraction < 1
     np.testing.assert_allclose(np.abs(res.tau[res.saturated]), np.broadcast_to(limit, res.tau.shape)[res.saturated])
     # the unclipped law exceeds the bound exactly where the clip is reported
-    t, q, v = 0.0, res.q[0], res.v[0]
-    ctrl.make_step(t, q, v)
+    ctrl.reset()
+    ctrl.make_step(np.concatenate([res.q[0], res.v[0]]))  # at the controller's t = 0
     np.testing.assert_array_equal(ctrl.last_saturated, np.abs(ctrl.last_unclipped) > limit)
 
 
 def test_model_effort_limits(ur5):
     ctrl = make_controller("newton-euler", ur5, ur5_reference(), 10.0, torque_limit="model")
     np.testing.assert_allclose(ctrl.torque_limit, ur5.model.effortLimit)
-    tau = ctrl.make_step(0.0, ur5_reference().sample(0).q + 2.0, np.zeros(6))
+    tau = ctrl.make_step(np.concatenate([ur5_reference().sample(0).q + 2.0, np.zeros(6)]))
     assert np.all(np.abs(tau) <= ur5.model.effortLimit)
     assert ctrl.last_saturated.any()
 
@@ -285,6 +284,90 @@ def test_run_scenario_compares_all_controllers_with_the_same_noise(planar, tmp_p
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+# ----------------------------------------------------------------------------- one closed-loop vocabulary
+
+
+def test_controllers_keep_their_own_clock(planar):
+    ref = planar_reference()
+    ctrl = ComputedTorque(planar, ref, 8.0, dt=0.01)
+    rng = np.random.default_rng(1)
+    for k in range(3):
+        q, v = rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 2)
+        np.testing.assert_array_equal(ctrl.make_step(np.concatenate([q, v])), ctrl.torque(0.01 * k, q, v)[0])
+    assert ctrl.t == pytest.approx(0.03) and [r.t for r in ctrl.records] == pytest.approx([0.0, 0.01, 0.02])
+    ctrl.reset()
+    assert ctrl.t == 0.0 and ctrl.records == [] and ctrl.steps == 0
+    import toolkit.controllers
+
+    toolkit.controllers._warned.discard("make_step")  # it warns once per process
+    with pytest.warns(DeprecationWarning):  # the former make_step(t, q, v) still works
+        np.testing.assert_array_equal(ctrl.make_step(0.5, q, v), ctrl.torque(0.5, q, v)[0])
+
+
+def test_plants_controllers_and_models_follow_the_protocols(planar):
+    from mpc.controller import NMPC
+    from mpc.presets import seed_mpc_problem
+    from toolkit.control_laws import RobotDynamics
+    from toolkit.pgk6 import TreePlant, load_pgk6
+    from toolkit.pgk6.control import PlatformDynamics, make_platform_controller
+    from toolkit.plant import Plant
+    from toolkit.protocols import ControllerProtocol, DynamicsProtocol, PlantProtocol
+
+    pgk6 = load_pgk6()
+    assert isinstance(Plant(planar, 0.01), PlantProtocol) and isinstance(TreePlant(pgk6, 0.01), PlantProtocol)
+    ref = planar_reference()
+    for ctrl in [make_controller(n, planar, ref) for n in CONTROLLERS] + [NMPC(seed_mpc_problem(planar))]:
+        assert isinstance(ctrl, ControllerProtocol)
+    assert isinstance(RobotDynamics(planar), DynamicsProtocol) and isinstance(PlatformDynamics(pgk6), DynamicsProtocol)
+    platform = make_platform_controller("ctc", pgk6, PeriodicTrajectory(pgk6.home, 0.01, 0.5))
+    assert isinstance(platform, ComputedTorque) and platform.robot is pgk6
+
+
+def test_one_replay_serves_every_plant(planar):
+    from toolkit.loop import replay as replay_on
+    from toolkit.plant import Plant, replay
+
+    u = np.array([[300.0, 50.0], [-200.0, 10.0], [0.0, 0.0]])
+    x0 = np.array([-1.0, 0.5, 0.0, 0.0])
+    xs = replay_on(Plant(planar, 0.05, substeps=10), x0, u, [0.05, 0.02, 0.05])
+    np.testing.assert_array_equal(xs, replay(planar, x0, u, [0.05, 0.02, 0.05], substeps=10))
+    assert xs.shape == (4, 4) and not np.allclose(xs[1], xs[0])
+
+
+def test_one_closed_loop_serves_computed_torque_and_the_mpc_layer(planar):
+    from mpc.closed_loop import run_closed_loop
+    from toolkit.loop import run_loop
+    from toolkit.plant import Plant
+
+    ref = planar_reference()
+    scenario = Scenario(planar, duration=0.2, dt=4e-3, substeps=2, initial_error=0.05)
+    tracked = simulate_closed_loop(scenario, ComputedTorque(planar, ref, 8.0))
+    ctrl = ComputedTorque(planar, ref, 8.0, dt=4e-3)
+    x0 = np.concatenate(scenario.initial_state(ctrl))
+    res = run_closed_loop(ctrl, Plant(planar, 4e-3, substeps=2), x0, 0.2)
+    np.testing.assert_array_equal(res.x[:, :2], tracked.q)
+    np.testing.assert_array_equal(res.u, tracked.tau[:-1])
+    assert np.isnan(res.cost) and np.all(res.step_success) and len(res.step_solve_time_s) == 50
+    s = ref.sample(0.2)
+    assert res.final_error == pytest.approx(np.linalg.norm(res.x[-1] - np.concatenate([s.q, s.v])))
+    json.dumps(res.to_dict())
+    with pytest.raises(ParameterError, match="dt"):  # a 1 ms controller on a 4 ms plant
+        run_loop(ComputedTorque(planar, ref, 8.0), Plant(planar, 4e-3), x0, 10)
+
+
+def test_with_model_gives_a_fresh_robot(planar):
+    model = planar.model.copy()
+    model.inertias[2] = pin.Inertia(2.0 * model.inertias[2].mass, np.array(model.inertias[2].lever),
+                                    np.array(model.inertias[2].inertia))
+    q = np.array([0.3, -0.4])
+    before = dynamics.mass_matrix(planar, q)  # fills planar's cached Data
+    heavy = planar.with_model(model, "heavy")
+    assert heavy.name == "heavy" and heavy.model is model and heavy.data is not planar.data
+    assert heavy.urdf_path == planar.urdf_path
+    assert not np.allclose(dynamics.mass_matrix(heavy, q), before)
+    np.testing.assert_array_equal(dynamics.mass_matrix(planar, q), before)
+
+
 # ----------------------------------------------------------------------------- bad input
 
 
@@ -313,11 +396,15 @@ def test_bad_controller_inputs_raise_package_errors(planar):
         ComputedTorque(planar, "not a reference")
     ctrl = ComputedTorque(planar, ref)
     with pytest.raises(DimensionError):
-        ctrl.make_step(0.0, [0.0, 0.0, 0.0], [0.0, 0.0])
+        ctrl.make_step([0.0, 0.0, 0.0])
     with pytest.raises(DimensionError):
-        ctrl.make_step(0.0, [np.nan, 0.0], [0.0, 0.0])
+        ctrl.make_step([np.nan, 0.0, 0.0, 0.0])
+    with pytest.raises(DimensionError):
+        ctrl.torque(0.0, [0.0, 0.0, 0.0], [0.0, 0.0])
     with pytest.raises(ParameterError):
-        ctrl.make_step(float("inf"), [0.0, 0.0], [0.0, 0.0])
+        ctrl.torque(float("inf"), [0.0, 0.0], [0.0, 0.0])
+    with pytest.raises(ParameterError):
+        ComputedTorque(planar, ref, dt=0.0)
     with pytest.raises(ParameterError):
         Gains(kp=[1.0, 2.0], kv=[1.0, 0.0])
 
@@ -347,11 +434,18 @@ def test_bad_scenario_and_trajectory_inputs_raise_package_errors(planar):
 
 
 def _parser():
-    from toolkit.cli_control import register
+    from pinmpc.cli import build_parser
 
-    parser = argparse.ArgumentParser(prog="pinmpc")
-    register(parser.add_subparsers(dest="command", required=True))
-    return parser
+    return build_parser()
+
+
+def _exit_code(argv) -> int:
+    from pinmpc.cli import main
+
+    try:
+        return main(argv)
+    except SystemExit as exc:  # argparse's own refusals
+        return int(exc.code)
 
 
 def test_cli_track_writes_json_and_plot(tmp_path, capsys):
@@ -375,7 +469,7 @@ def test_cli_track_writes_json_and_plot(tmp_path, capsys):
     ["track", "planar_2dof", "--omega", "0"],
     ["track", "no_such_robot"],
 ])
-def test_cli_track_bad_input_raises_package_errors(argv):
-    args = _parser().parse_args(argv)
-    with pytest.raises(PinmpcError):
-        args.func(args)
+def test_cli_track_bad_input_exits_2_with_one_line(argv, capsys):
+    assert _exit_code(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "error" in err

@@ -1,6 +1,6 @@
-"""The cost of the dynamics formulations (seed 000 §2): operation counter, formulations, study."""
+"""The cost of the dynamics formulations (seed 000 §2), module by module of toolkit.cost_study:
+counting, chains, lagrange and formulations, study, plots."""
 
-import argparse
 import json
 
 import casadi as ca
@@ -22,10 +22,11 @@ from toolkit.cost_study import (
     seed_counts,
     uicker_kahn_function,
 )
+from toolkit.cost_study.formulations import dalembert_torque
 from toolkit.exceptions import ParameterError
 
 
-# ----------------------------------------------------------------------------- the counter
+# --- counting: the operation counter and the seed's cost table ------------------------
 
 
 def test_counter_counts_a_hand_made_expression_exactly():
@@ -56,7 +57,18 @@ def test_counter_expands_mx_and_rejects_other_objects():
         count_operations(ca.SX.sym("z") * 2)
 
 
-# ----------------------------------------------------------------------------- models and formulas
+def test_seed_formulas_at_hand_checked_points():
+    assert seed_counts("newton_euler", 6) == (792.0, 662.0)
+    # 128/3 + 512/3 + 739/3 + 160/3 = 513; 98/3 + 781/6 + 559/3 + 245/6 = 390
+    assert seed_counts("lagrange", 1) == pytest.approx((513.0, 390.0))
+    # 13/6 + 105/2 + 268/3 + 69 = 213; 4/3 + 44 + 146/3 + 45 = 139
+    assert seed_counts("dalembert", 1) == pytest.approx((213.0, 139.0))
+    with pytest.raises(ParameterError):
+        seed_counts("hamilton", 3)
+    assert set(SEED_FORMULAS) == {"lagrange", "dalembert", "newton_euler"}
+
+
+# --- chains ---------------------------------------------------------------------------
 
 
 def test_random_chain_is_seeded_and_nested():
@@ -71,26 +83,13 @@ def test_random_chain_is_seeded_and_nested():
         assert I.mass > 0 and np.all(np.linalg.eigvalsh(I.inertia) > 0)
 
 
-def test_seed_formulas_at_hand_checked_points():
-    assert seed_counts("newton_euler", 6) == (792.0, 662.0)
-    # 128/3 + 512/3 + 739/3 + 160/3 = 513; 98/3 + 781/6 + 559/3 + 245/6 = 390
-    assert seed_counts("lagrange", 1) == pytest.approx((513.0, 390.0))
-    # 13/6 + 105/2 + 268/3 + 69 = 213; 4/3 + 44 + 146/3 + 45 = 139
-    assert seed_counts("dalembert", 1) == pytest.approx((213.0, 139.0))
-    with pytest.raises(ParameterError):
-        seed_counts("hamilton", 3)
-    assert set(SEED_FORMULAS) == {"lagrange", "dalembert", "newton_euler"}
+def test_random_chain_bad_input():
+    for n in (0, -1, 2.5, True):
+        with pytest.raises(ParameterError):
+            random_chain(n)
 
 
-def test_fit_exponent_recovers_a_power_law():
-    ns = np.arange(4, 13)
-    assert fit_exponent(ns, 7.0 * ns**3.0) == pytest.approx(3.0)
-    assert fit_exponent(ns, 132 * ns) == pytest.approx(1.0)
-    with pytest.raises(ParameterError):
-        fit_exponent([3], [1.0])
-
-
-# ----------------------------------------------------------------------------- formulations agree
+# --- lagrange and formulations: every formulation gives the same torque ---------------
 
 
 def _states(model, rng, k=3):
@@ -145,13 +144,33 @@ def test_lagrange_rejects_unsupported_models(ur5_free_flyer):
         lagrange_function(random_chain(2), method="symbolic")
 
 
+def test_dalembert_torque_is_one_equation_for_numbers_and_graphs(rng):
+    model = random_chain(3, seed=5)
+    data = model.createData()
+    q, v, a = (rng.uniform(-1.0, 1.0, 3) for _ in range(3))
+    M = pin.crba(model, data, q)
+    C = pin.computeCoriolisMatrix(model, data, q, v)
+    G = pin.computeGeneralizedGravity(model, data, q)
+    np.testing.assert_allclose(dalembert_torque(M, C, G, v, a), pin.rnea(model, data, q, v, a), atol=1e-10)
+    np.testing.assert_allclose(np.asarray(dalembert_function(model)(q, v, a)).reshape(-1),
+                               dalembert_torque(M, C, G, v, a), atol=1e-10)
+
+
 def test_newton_euler_is_the_bridge_rnea():
     model = random_chain(3)
     f = newton_euler_function(model)
     assert f.is_a("SXFunction") and f.name_in() == ["q", "v", "a"]
 
 
-# ----------------------------------------------------------------------------- the study
+# --- study, result, timing and plots --------------------------------------------------
+
+
+def test_fit_exponent_recovers_a_power_law():
+    ns = np.arange(4, 13)
+    assert fit_exponent(ns, 7.0 * ns**3.0) == pytest.approx(3.0)
+    assert fit_exponent(ns, 132 * ns) == pytest.approx(1.0)
+    with pytest.raises(ParameterError):
+        fit_exponent([3], [1.0])
 
 
 def test_run_cost_study_small(tmp_path):
@@ -206,23 +225,19 @@ def test_run_cost_study_bad_input(kwargs):
         run_cost_study(timing=False, **kwargs)
 
 
-def test_random_chain_bad_input():
-    for n in (0, -1, 2.5, True):
-        with pytest.raises(ParameterError):
-            random_chain(n)
-
-
 def test_cli_cost_study(tmp_path, capsys):
-    from toolkit.cli_control import register
+    from pinmpc.cli import build_parser
 
-    parser = argparse.ArgumentParser(prog="pinmpc")
-    register(parser.add_subparsers(dest="command", required=True))
+    parser = build_parser()
     out = tmp_path / "cost.json"
     args = parser.parse_args(["cost-study", "--max-n", "3", "--no-timing", "--json", str(out)])
     assert args.func(args) == 0
     text = capsys.readouterr().out
     assert "fitted exponents" in text and "Newton-Euler / seed" in text
     assert json.loads(out.read_text())["max_n"] == 3
-    args = parser.parse_args(["cost-study", "--max-n", "0"])
+    with pytest.raises(SystemExit) as exc:
+        parser.parse_args(["cost-study", "--max-n", "0"])
+    assert exc.value.code == 2
+    args = parser.parse_args(["cost-study", "--max-n", "40"])
     with pytest.raises(ParameterError):
         args.func(args)

@@ -6,6 +6,8 @@ here is compared with the exact-Hessian solve of the same problem.
 
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -13,7 +15,7 @@ import pytest
 from mpc.codegen import compiled_function
 from mpc.exceptions import ProblemError
 from mpc.pgk6 import pgk6_problem
-from mpc.problem import joint_space_problem, seed_problem
+from mpc.presets import joint_space_problem, seed_problem
 from mpc.solvers import LARGE_DYNAMICS_INSTRUCTIONS, OCPSolver, resolve_hessian
 from mpc.transcription import MultipleShooting, continuous_dynamics
 from toolkit.pgk6 import load_pgk6
@@ -31,6 +33,7 @@ def _random_states(model, rng, count):
     return xs, [rng.uniform(-60.0, 60.0, 6) for _ in range(count)]
 
 
+@pytest.mark.slow
 def test_compiled_dynamics_equal_the_symbolic_ones_with_their_jacobian(pgk6):
     f = pgk6.state_derivative_function()
     fc, info = compiled_function(f)
@@ -82,6 +85,7 @@ def test_gauss_newton_reaches_the_exact_hessian_optimum_on_the_arm(solver, tol, 
     np.testing.assert_allclose(gn.x, exact.x, atol=x_tol)
 
 
+@pytest.mark.slow
 def test_pgk6_auto_is_gauss_newton_on_compiled_dynamics_with_the_exact_optimum(pgk6):
     pb = pgk6_problem("tracking", model=pgk6, steps=4, horizon=0.4)
     auto = OCPSolver(pb, replay_substeps=5)
@@ -112,10 +116,11 @@ def test_hessian_choice_and_its_errors(pgk6):
     assert OCPSolver(seed_problem("tracking", steps=5), hessian="gauss-newton", compile=False).solver_name == "ipopt"
 
 
+@pytest.mark.slow
 def test_cli_solve_pgk6_reports_the_hessian(tmp_path, capsys):
     import json
 
-    from mpc.cli import main
+    from pinmpc.cli import main
 
     out = tmp_path / "plan.json"
     assert main(["solve", "pgk6-rest-to-rest", "--steps", "4", "--horizon", "0.4", "--json", str(out)]) == 0
@@ -127,14 +132,15 @@ def test_cli_solve_pgk6_reports_the_hessian(tmp_path, capsys):
     assert exc.value.code == 2 and "invalid choice: 'nope'" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_external_dynamics_are_called_as_they_are(pgk6):
     """A problem whose f is already compiled (a casadi External): Gauss-Newton without a new
     compilation, the same optimum; the exact Hessian is refused with the reason."""
     from mpc.rti import RTIController
 
     pb = pgk6_problem("tracking", model=pgk6, steps=4, horizon=0.4)
-    fc, _ = compiled_function(pb.dynamics)
-    external = pb.with_(dynamics=fc)
+    fc, _ = compiled_function(pb.model.f)
+    external = pb.with_(model=dataclasses.replace(pb.model, f=fc))
     ocp = OCPSolver(external, replay_substeps=5)
     assert ocp.hessian == "gauss-newton" and "dynamics" not in ocp.codegen and ocp.dynamics is fc
     plan, ref = ocp.solve(), OCPSolver(pb, replay_substeps=5).solve()

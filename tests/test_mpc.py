@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 from mpc.closed_loop import run_closed_loop
-from mpc.controller import NMPC, riccati_terminal_weight, seed_mpc_problem
+from mpc.controller import NMPC
+from mpc.presets import seed_mpc_problem
+from mpc.terminal import riccati_terminal_weight
 from mpc.exceptions import ProblemError
 from mpc.seed import lumped_parameters, mismatched_arm
 from mpc.solvers import OCPSolver
@@ -51,6 +53,7 @@ def test_default_mpc_reaches_target(nominal_loop):
     assert np.all(np.abs(nominal_loop.u) <= 1000 + 1e-6)
 
 
+@pytest.mark.slow
 def test_mpc_under_mismatch_stays_near_target_while_open_loop_misses(planar_module):
     model = mismatched_arm()
     pb = seed_mpc_problem(model)
@@ -73,11 +76,12 @@ def test_noise_is_seeded_and_on_q_only(planar_module):
     assert np.all(ya[2:] == 0) and np.any(ya[:2] != 0)
 
 
+@pytest.mark.slow
 def test_failed_step_falls_back_to_previous_plan(planar_module):
     pb = seed_mpc_problem(planar_module)
     ctrl = NMPC(pb)
     y = pb.x0
-    u0 = ctrl.make_step(y)
+    ctrl.make_step(y)
     expected_next = ctrl.plan.u[1]
     ctrl.ocp = OCPSolver(pb, "ipopt", warm_start=True, max_iter=1)  # cannot converge in one iteration
     u1 = ctrl.make_step(Plant(planar_module, ctrl.dt).reset(y))
@@ -87,7 +91,19 @@ def test_failed_step_falls_back_to_previous_plan(planar_module):
 
 
 def test_nmpc_needs_fixed_horizon(planar_module):
-    from mpc.problem import seed_problem
+    from mpc.presets import seed_problem
 
     with pytest.raises(ProblemError, match="fixed prediction horizon"):
         NMPC(seed_problem("min-time", steps=10))
+
+
+def test_closed_loop_cost_works_with_every_objective(planar_module):
+    from mpc.objectives import Tracking
+
+    pb = seed_mpc_problem(planar_module, horizon=0.5, sampling=0.1).with_(objective=Tracking())
+    ctrl = NMPC(pb)
+    res = run_closed_loop(ctrl, Plant(planar_module, ctrl.dt), pb.x0, 0.5)
+    expected = ctrl.dt * np.sum(pb.stage_costs(res.x[:-1], res.u))
+    assert np.isfinite(res.cost) and res.cost == pytest.approx(expected) and res.cost > 0
+    assert set(res.to_dict()) >= {"t", "x", "y", "u", "cost", "final_error", "step_solve_time_s",
+                                  "median_step_time_s", "build_time_s", "settings"}

@@ -1,4 +1,4 @@
-"""The 6-PGK parallel robot (issue 5): model, kinematics, closed-chain dynamics, control.
+"""The 6-PGK parallel robot: model, kinematics, closed-chain dynamics, control.
 
 The reduced dynamics in platform coordinates must equal Pinocchio's own constraint
 dynamics on the 24-DoF tree (numeric ``pin.constraintDynamics`` with CONTACT_3D
@@ -7,12 +7,15 @@ constraints and the bridge's symbolic one), keep the loops closed, and conserve 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
+import tomllib
 
 import numpy as np
 import pinocchio as pin
 import pytest
+import tomli_w
 
 from toolkit.controllers import critically_damped_error
 from toolkit.exceptions import DimensionError, ParameterError, PinmpcError, RobotLoadError
@@ -43,10 +46,9 @@ def pgk6() -> PGK6:
 def states(pgk6):
     """Random feasible platform states (pose within ±0.1 m, ±10° of home) and forces."""
     rng = np.random.default_rng(2024)
-    view = pgk6.as_robot()
     out = []
     for _ in range(6):
-        qp = view.random_configuration(rng)
+        qp = pgk6.random_pose(rng)
         out.append((qp, rng.uniform(-0.6, 0.6, 6), rng.uniform(-20.0, 80.0, 6)))
     return out
 
@@ -102,8 +104,9 @@ def test_bad_geometry_and_mismatched_side_data_are_refused(tmp_path):
         load_geometry(bad)
     # A URDF whose side data says another rod length: the loops do not close.
     urdf, side = generate(None, tmp_path / "gen")
-    text = side.read_text().replace("xyz = [0.0, 0.0, -0.6]", "xyz = [0.0, 0.0, -0.65]")
-    side.write_text(text)
+    data = tomllib.loads(side.read_text())
+    data["loop"][0]["rod_tip_placement"]["xyz"] = [0.0, 0.0, -0.65]
+    side.write_text(tomli_w.dumps(data))
     with pytest.raises(RobotLoadError, match="rod_tip_frame 'leg1_rod_tip'.*disagree"):
         PGK6.load(urdf)
 
@@ -340,10 +343,10 @@ def test_newton_euler_form_equals_computed_torque(pgk6, states):
     np.testing.assert_allclose(ctc.gains.damping_ratio, 1.0)
     for k, (qp, dq, _) in enumerate(states):
         t = 0.3 * k
-        np.testing.assert_allclose(ne.make_step(t, qp, dq), ctc.make_step(t, qp, dq), atol=1e-9)
-        assert np.max(np.abs(low.make_step(t, qp, dq) - ctc.make_step(t, qp, dq))) > 1e-3
+        np.testing.assert_allclose(ne.torque(t, qp, dq)[0], ctc.torque(t, qp, dq)[0], atol=1e-9)
+        assert np.max(np.abs(low.torque(t, qp, dq)[0] - ctc.torque(t, qp, dq)[0])) > 1e-3
     limited = make_platform_controller("ctc", pgk6, ref, 10.0, torque_limit=20.0)
-    tau = limited.make_step(0.0, *states[0][:2])
+    tau = limited.make_step(np.concatenate(states[0][:2]))  # at the controller's t = 0
     assert np.all(np.abs(tau) <= 20.0) and limited.saturated_steps == 1
     with pytest.raises(ParameterError, match="unknown controller"):
         make_platform_controller("pid", pgk6, ref)
@@ -362,7 +365,7 @@ def test_geometry_copy_is_independent(tmp_path):
 
 # -- command line ----------------------------------------------------------------------------------
 def test_cli_ik_prints_the_sliders_and_refuses_bad_poses(pgk6, capsys, tmp_path):
-    from mpc.cli import main
+    from pinmpc.cli import main
 
     pose = pgk6.home + np.array([0.02, -0.01, 0.05, 0.0, 0.0, 0.0])
     out = tmp_path / "ik.json"
@@ -382,7 +385,7 @@ def test_cli_ik_prints_the_sliders_and_refuses_bad_poses(pgk6, capsys, tmp_path)
 
 
 def test_cli_track_writes_json_and_plot(capsys, tmp_path):
-    from mpc.cli import main
+    from pinmpc.cli import main
 
     out = tmp_path / "track.json"
     assert main(["pgk6", "track", "--controller", "newton-euler", "--mismatch", "--duration", "0.4", "--settle",
@@ -394,14 +397,16 @@ def test_cli_track_writes_json_and_plot(capsys, tmp_path):
     assert len(run["t"]) == len(run["q"]) == len(run["q_a"]) == 201
     assert run["metrics"]["loop_residual_m"] < 1e-12
     assert (tmp_path / "t.png").stat().st_size > 10_000
-    assert main(["pgk6", "track", "--dt", "-1"]) == 2
-    assert "--dt" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["pgk6", "track", "--dt", "-1"])
+    assert exc.value.code == 2 and "--dt" in capsys.readouterr().err
 
 
 # -- NMPC ------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_nmpc_min_time_rest_to_rest_respects_the_actuator_limits(pgk6, capsys, tmp_path):
     """`pinmpc solve pgk6-rest-to-rest`: RK4 multiple shooting on the symbolic reduced dynamics."""
-    from mpc.cli import main
+    from pinmpc.cli import main
     from mpc.pgk6 import pgk6_problem, replay_on_tree
 
     out = tmp_path / "plan.json"
@@ -436,8 +441,8 @@ def test_nmpc_problem_hooks_refuse_bad_input(pgk6):
     # Path constraint: the actuator positions of the nodes are IK of the platform pose.
     h = np.array(problem.path_constraint.function(problem.xf)).ravel()
     np.testing.assert_allclose(h[:6], pgk6.ik(problem.xf[:6]), atol=1e-12)
-    with pytest.raises(ProblemError, match="dynamics must be"):
-        problem.with_(dynamics=pgk6.forward_dynamics())
+    with pytest.raises(ProblemError, match="f must be a CasADi Function"):
+        problem.with_(model=dataclasses.replace(problem.model, f=pgk6.forward_dynamics()))
     with pytest.raises(ProblemError, match="x0 violates the actuator stroke"):
         problem.with_(x0=np.concatenate([pgk6.home, [0, 0, 3.0, 0, 0, 0]]))  # sliders faster than 2 m/s
     with pytest.raises(ProblemError, match="fatrop needs a stage-wise problem"):
@@ -462,6 +467,7 @@ def test_nmpc_problem_hooks_refuse_bad_input(pgk6):
                                    rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_nmpc_closed_loop_on_the_tree_simulator(pgk6):
     """Receding-horizon NMPC on the reduced dynamics, the plant the 24-DoF tree (constraint dynamics)."""
     from mpc.pgk6 import closed_loop_on_tree, mpc_problem
@@ -476,9 +482,10 @@ def test_nmpc_closed_loop_on_the_tree_simulator(pgk6):
     assert end < 0.5 * start  # half-way there after half the horizon
 
 
+@pytest.mark.slow
 def test_cli_mpc_pgk6_closed_loop_on_the_tree(tmp_path, capsys):
     """`pinmpc mpc pgk6-rest-to-rest`: the receding-horizon NMPC (or RTI) with the tree as the plant."""
-    from mpc.cli import main
+    from pinmpc.cli import main
 
     out = tmp_path / "loop.json"
     assert main(["mpc", "pgk6-rest-to-rest", "--duration", "0.2", "--no-progress", "--json", str(out),
@@ -494,6 +501,6 @@ def test_cli_mpc_pgk6_closed_loop_on_the_tree(tmp_path, capsys):
                  "--duration", "0.2", "--no-progress"]) == 0
     assert "platform mass +20 %" in capsys.readouterr().out
     assert main(["mpc", "pgk6-rest-to-rest", "--robot", "ur5"]) == 2
-    assert "not with pgk6-rest-to-rest" in capsys.readouterr().err
+    assert "defined for pgk6 only, not for 'ur5'" in capsys.readouterr().err
     assert main(["mpc", "rest-to-rest", "--simulator", "reduced"]) == 2
-    assert "pgk6-rest-to-rest's" in capsys.readouterr().err
+    assert "--simulator does not apply" in capsys.readouterr().err

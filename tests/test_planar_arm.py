@@ -1,8 +1,7 @@
-"""The planar arm reproduces seed 001's Table 2.1 (DESIGN.md section 3), and the
+"""The planar arm reproduces seed 001's Table 2.1 (docs/design.md, section "The 2-DoF planar arm"), and the
 dynamics invariants hold on it."""
 
 import numpy as np
-import pytest
 
 from toolkit import dynamics
 from toolkit.integrators import simulate

@@ -1,5 +1,5 @@
-"""Real-time iteration NMPC (issue 4): agreement with the full NLP, warm start, QP
-failure handling, the compiled-function cache, closed loop and CLI.
+"""Real-time iteration NMPC: agreement with the full NLP, warm start, QP failure
+handling, the compiled-function cache, the QP protocol, closed loop and CLI.
 
 The controllers share one compiled object per problem (module-scope fixtures, the user
 cache); only the cache test compiles into a temporary ``PINMPC_CACHE_DIR``.
@@ -12,15 +12,18 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from mpc import pgk6
 from mpc.closed_loop import run_closed_loop
-from mpc.controller import NMPC, seed_mpc_problem
+from mpc.controller import NMPC
+from mpc.presets import seed_mpc_problem
 from mpc.exceptions import ProblemError
+from mpc.model import DynamicModel
 from mpc.objectives import Objective
-from mpc.problem import RestToRestProblem, seed_problem
+from mpc.presets import seed_problem
 from mpc.rti import CONDENSED_OUTPUTS, NumpyCondenser, RTIController, condensing_function, stage_function
 from mpc.seed import mismatched_arm
 from mpc.solvers import OCPSolver
-from mpc.transcription import MultipleShooting, continuous_dynamics
+from mpc.transcription import MultipleShooting
 from toolkit.plant import Plant
 from toolkit.robot import load_robot
 
@@ -82,9 +85,9 @@ def test_exact_hessian_converges_to_the_same_point_in_fewer_sqp_iterations(probl
 def test_a_problem_with_its_own_dynamics_is_differentiated_by_ad(problem, nlp_solution):
     """ẋ = f(x, u) given as a CasADi Function (as a closed-chain robot brings): here the
     arm's ABA itself, so the RTI must reach the same NLP solution (VM, no compilation)."""
-    if "dynamics" not in RestToRestProblem.__dataclass_fields__:
-        pytest.skip("RestToRestProblem has no 'dynamics' field in this checkout")
-    own = RTIController(problem.with_(dynamics=continuous_dynamics(problem.robot)), compile=False)
+    m = problem.model
+    own_model = DynamicModel(name="own", f=m.f, u_max=m.u_max, v_max=m.v_max)  # no RNEA derivatives given
+    own = RTIController(problem.with_(model=own_model), compile=False)
     assert own.iterate(X_TEST, max_iter=50, tol=1e-10)["converged"]
     np.testing.assert_allclose(own.plan[0], nlp_solution.x, atol=1e-6)
 
@@ -117,7 +120,7 @@ def test_closed_loop_reaches_target_and_matches_full_nlp_mpc(rti_loop, problem, 
                                rti_loop.step_solve_time_s, rtol=1e-9)
     nmpc = NMPC(problem, "ipopt", compile=False)
     ref = run_closed_loop(nmpc, Plant(arm, nmpc.dt), problem.x0, 10.0)
-    assert ref.cost == pytest.approx(rti_loop.cost, rel=1e-3)  # issue 4 asks 2 %; 1e-5 was measured
+    assert ref.cost == pytest.approx(rti_loop.cost, rel=1e-3)  # the goal is 2 %: far inside it
 
 
 def test_sparse_and_condensed_qp_give_the_same_controls(problem, rti, arm, rti_loop):
@@ -237,7 +240,7 @@ def test_bad_problems_and_states_are_named(arm, rti):
 
 
 def test_cli_rti_writes_phase_times(tmp_path, rti):
-    from mpc.cli import main
+    from pinmpc.cli import main
 
     out = tmp_path / "rti.json"
     assert main(["mpc", "rest-to-rest", "--solver", "rti", "--duration", "1", "--no-progress",
@@ -246,8 +249,68 @@ def test_cli_rti_writes_phase_times(tmp_path, rti):
     assert len(data["feedback_time_s"]) == len(data["preparation_time_s"]) == len(data["step_solve_time_s"]) == 10
     assert data["settings"]["solver"] == "rti (condensed)"
     assert main(["mpc", "rest-to-rest", "--solver", "rti", "--robot", "ur5", "--mismatch"]) == 2
-    assert main(["mpc", "rest-to-rest", "--solver", "rti", "--sampling", "0"]) == 2
+    with pytest.raises(SystemExit) as exc:  # argparse refuses it: one line, exit 2
+        main(["mpc", "rest-to-rest", "--solver", "rti", "--sampling", "0"])
+    assert exc.value.code == 2
 
+
+
+# ---------------------------------------------------------------------------------
+# The QP protocol (mpc.rti.qp): both forms driven directly, as the controller does
+# ---------------------------------------------------------------------------------
+D0 = np.array([0.01, -0.02, 0.05, 0.0])  # a measured offset from the predicted x0 (rad, rad/s)
+
+
+def _protocol_qp(cls, pb, funs, x=X_TEST):
+    w = pb.initial_guess("interpolation", x)
+    w[: pb.nx] = x  # the iterate starts at the measurement (as RTIController.iterate)
+    qp = cls(pb, funs, w, np.zeros(pb.nx * pb.steps), hessian="gauss-newton", regularization=0.0,
+             warm_start=True, eps_abs=1e-10, max_iter=1000)
+    qp.linearise()
+    qp.load()
+    assert qp.solve(False)  # at the predicted state
+    return qp, w
+
+
+@pytest.mark.parametrize("terminal, offset", [("cost", 0.0), ("equality", 1.0)])
+def test_both_qp_forms_take_the_same_step_through_the_protocol(problem, terminal, offset):
+    """From X_TEST (torque bounds active) with a terminal cost; nearer the target with a
+    terminal equality (from X_TEST it cannot be met within the torque bounds)."""
+    from mpc.rti import QP_FORMS, CondensedQP, SparseQP, compiled_rti_functions
+
+    assert QP_FORMS == (CondensedQP.form, SparseQP.form)
+    pb = problem.with_(terminal=terminal)
+    funs, _ = compiled_rti_functions(pb, compile=False)
+    x = X_TEST + offset * (pb.xf - X_TEST) * 0.9
+    steps = {}
+    for cls in (CondensedQP, SparseQP):
+        qp, w = _protocol_qp(cls, pb, funs, x)
+        qp.embed(D0)
+        assert qp.solve(True), qp.status
+        qp.commit(D0, affine=False)
+        np.testing.assert_allclose(w[: pb.nx], x + D0, atol=1e-9)  # Δx₀ = δ0
+        steps[cls.form] = w
+    np.testing.assert_allclose(steps["condensed"], steps["sparse"], atol=1e-7)
+
+
+def test_affine_map_is_the_qp_solution_at_the_measured_offset(problem):
+    from mpc.rti import CondensedQP, SparseQP, compiled_rti_functions
+
+    funs, _ = compiled_rti_functions(problem, compile=False)
+    qp, w = _protocol_qp(CondensedQP, problem, funs)
+    assert qp.supports_affine and qp.prepare_affine(qp.results.z)
+    assert np.any(np.abs(qp.results.z) > 1e-6)  # some bound active: the map is on a non-empty set
+    u_affine = qp.affine_feedback(D0).copy()
+    qp.embed(D0)
+    assert qp.solve(True)
+    np.testing.assert_allclose(u_affine, w[problem.nx: problem.nx + problem.nu] + qp.results.x[qp.u0_step],
+                               atol=1e-8)
+    sparse, _ = _protocol_qp(SparseQP, problem, funs)
+    assert not sparse.supports_affine and not sparse.prepare_affine(sparse.results.z)
+
+
+def test_auto_hessian_is_the_gauss_newton_hessian_for_the_rti(problem):
+    assert RTIController(problem, hessian="auto", compile=False).hessian == "gauss-newton"
 
 # ---------------------------------------------------------------------------------
 # The 6-PGK parallel robot: reduced dynamics and a path constraint (stroke / speed / rod)
@@ -260,7 +323,6 @@ PGK6_SPEED = 0.3
 
 @pytest.fixture(scope="module")
 def pgk6_mpc():
-    pgk6 = pytest.importorskip("mpc.pgk6")
     return pgk6.mpc_problem(velocity_limit=PGK6_SPEED, terminal="cost", terminal_weight=100.0)  # N = 10, 0.05 s
 
 
@@ -278,6 +340,7 @@ def _slider_speeds(problem, X):
 
 
 @pytest.mark.parametrize("qp", ["condensed", "sparse"])
+@pytest.mark.slow
 def test_rti_with_a_path_constraint_converges_to_the_full_nlp_solution(pgk6_mpc, pgk6_nlp, qp):
     ctrl = RTIController(pgk6_mpc, qp=qp, compile=False)  # the VM: the pgk6 C source takes minutes to compile
     assert ctrl._n_pc == 10 * 18  # 18 bounded components (strokes, speeds, rods) on nodes 1..N
@@ -303,10 +366,11 @@ def pgk6_loops(pgk6_mpc):
     runs = {}
     for qp in ("condensed", "sparse"):
         ctrl = RTIController(pgk6_mpc, qp=qp)  # compiled: the RTI code calls the dynamics' own C
-        runs[qp] = (ctrl, run_closed_loop(ctrl, ReducedPlant(pgk6_mpc.robot.parallel, ctrl.dt), pgk6_mpc.x0, 2.0))
+        runs[qp] = (ctrl, run_closed_loop(ctrl, ReducedPlant(pgk6_mpc.model.source, ctrl.dt), pgk6_mpc.x0, 2.0))
     return runs
 
 
+@pytest.mark.slow
 def test_rti_closed_loop_on_pgk6_respects_the_stroke_and_speed_limits(pgk6_mpc, pgk6_loops):
     pc = pgk6_mpc.path_constraint
     ctrl, res = pgk6_loops["condensed"]
@@ -322,6 +386,7 @@ def test_rti_closed_loop_on_pgk6_respects_the_stroke_and_speed_limits(pgk6_mpc, 
     np.testing.assert_allclose(sparse.u, res.u, atol=1e-3)  # N, of 60 N bounds
 
 
+@pytest.mark.slow
 def test_compiled_rti_calls_the_compiled_dynamics_and_matches_the_vm(pgk6_mpc):
     """Large custom dynamics: f and its Jacobian are one shared object (the NLP solver's), the
     RTI code links to it instead of inlining f into every RK4 stage's sensitivity."""
@@ -337,20 +402,22 @@ def test_compiled_rti_calls_the_compiled_dynamics_and_matches_the_vm(pgk6_mpc):
     assert again["cached"] and again["path"] == cg["path"]
 
 
+@pytest.mark.slow
 def test_path_constraint_with_the_exact_hessian_is_refused(pgk6_mpc):
     with pytest.raises(ProblemError, match="path_constraint"):
         RTIController(pgk6_mpc, hessian="exact", compile=False)
 
 
+@pytest.mark.slow
 def test_numpy_condensing_with_path_rows_and_terminal_equality(pgk6_mpc, monkeypatch):
     """The NumPy condenser (large problems) with the path rows inserted and a terminal
     equality (speed bound 0.8 m/s: active, still feasible in 0.5 s) reaches the same
     point as the generated condensing."""
-    import mpc.rti as rti_module
+    import mpc.rti.condensing as rti_module  # where the threshold is read
 
     pb = pgk6_mpc.with_(terminal="equality",
-                        path_constraint=pytest.importorskip("mpc.pgk6").actuator_constraint(
-                            pgk6_mpc.robot.parallel, velocity_limit=0.8))
+                        path_constraint=pgk6.actuator_constraint(
+                            pgk6_mpc.model.source, velocity_limit=0.8))
     monkeypatch.setattr(rti_module, "NUMPY_CONDENSING_OPS", 10**9)
     generated = RTIController(pb, compile=False)
     monkeypatch.setattr(rti_module, "NUMPY_CONDENSING_OPS", 0)

@@ -1,15 +1,15 @@
 """Multiple-shooting transcription, integrators and solvers on small hand-checkable cases."""
 
-import casadi as ca
 import numpy as np
 import pytest
 
 from mpc.exceptions import ProblemError
 from toolkit.exceptions import PinmpcError
-from mpc.objectives import LQR, MinTime, Tracking
-from mpc.problem import RestToRestProblem, joint_space_problem, seed_problem
+from mpc.objectives import LQR, Tracking
+from mpc.model import robot_model
+from mpc.problem import OptimalControlProblem, RestToRestProblem, joint_space_problem, seed_problem
 from mpc.solvers import OCPSolver, solve
-from mpc.transcription import MultipleShooting, discrete_dynamics
+from mpc.transcription import MultipleShooting
 from toolkit.integrators import euler_step, rk4_step
 
 
@@ -92,6 +92,7 @@ def test_euler_plan_misses_target_on_replay():
     assert plan.replay_terminal_error > 1e-2  # Euler's discretisation error, reported honestly
 
 
+@pytest.mark.slow
 def test_min_time_uses_velocity_bound():
     plan = solve(seed_problem("min-time", steps=40, integrator="rk4"))
     assert plan.success
@@ -130,10 +131,27 @@ def test_solver_failure_is_reported(planar):
     ],
 )
 def test_bad_problems_raise(planar, kwargs, needle):
-    base = dict(robot=planar, x0=[-5, -4, 0, 0], xf=[np.pi / 2, 0, 0, 0], objective=Tracking(), u_max=1000.0)
+    limits = {k: kwargs.pop(k) for k in list(kwargs) if k in ("u_max", "v_max", "q_min", "q_max")}
+    base = dict(x0=[-5, -4, 0, 0], xf=[np.pi / 2, 0, 0, 0], objective=Tracking())
     base.update(kwargs)
     with pytest.raises(PinmpcError, match=needle):
-        RestToRestProblem(**base)
+        OptimalControlProblem(model=robot_model(planar, **{"u_max": 1000.0, **limits}), **base)
+
+
+def test_the_old_problem_spelling_still_builds_the_same_problem(planar):
+    with pytest.warns(DeprecationWarning, match="RestToRestProblem"):
+        old = RestToRestProblem(robot=planar, x0=[-5, -4, 0, 0], xf=[np.pi / 2, 0, 0, 0], objective=Tracking(),
+                                u_max=1000.0, v_max=3.0)
+    assert isinstance(old, OptimalControlProblem) and old.model.robot is planar
+    np.testing.assert_array_equal(old.u_max, [1000.0, 1000.0])
+    np.testing.assert_array_equal(old.v_max, [3.0, 3.0])
+    # The presets' old import paths keep working.
+    import mpc.controller
+    import mpc.presets
+    import mpc.problem
+
+    assert mpc.problem.seed_problem is mpc.presets.seed_problem
+    assert mpc.controller.seed_mpc_problem is mpc.presets.seed_mpc_problem
 
 
 def test_unknown_objective_and_free_time_rules(planar):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import base64
 import json
-import os
 import re
 import shutil
 import subprocess
@@ -18,7 +17,7 @@ from PIL import Image
 
 from toolkit.exceptions import DimensionError, ParameterError, PinmpcError
 from toolkit.robot import load_urdf
-from toolkit.visualization import READY_MARKER, animate, visual_model
+from toolkit.visualization import READY_MARKER, Viewer, animate, visual_model
 
 ORANGE = (0.90, 0.50, 0.15)  # planar_2dof's second link (urdf/planar_2dof.urdf)
 
@@ -173,19 +172,13 @@ def test_bad_fps(planar, tmp_path, fps):
 
 @pytest.fixture(scope="session")
 def chromium():
-    """Path of a Chromium binary; installed with apt-get when missing and running as root."""
-    exe = shutil.which("chromium")
-    if exe is None and os.geteuid() == 0 and shutil.which("apt-get"):
-        env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-        proc = subprocess.run(
-            ["apt-get", "install", "-y", "chromium"], capture_output=True, text=True, env=env, timeout=900
-        )
-        exe = shutil.which("chromium")
-        if exe is None:
-            pytest.skip(f"could not install chromium with apt-get: {proc.stderr[-500:]}")
-    if exe is None:
-        pytest.skip("chromium is not installed and this user cannot apt-get install it")
-    return exe
+    """Path of a Chromium binary, or skip: tests never install system packages
+    (``make chromium`` does)."""
+    for name in ("chromium", "chromium-browser"):
+        exe = shutil.which(name)
+        if exe is not None:
+            return exe
+    pytest.skip("chromium is not installed (`make chromium` installs Debian's package)")
 
 
 def render(chromium: str, page: Path, png: Path, budget_ms: int = 2500) -> list[str]:
@@ -243,6 +236,8 @@ def without_robot(page: Path, out: Path) -> Path:
     return out
 
 
+@pytest.mark.browser
+@pytest.mark.slow
 def test_planar_page_renders_and_moves(chromium, planar_html, tmp_path):
     early, late = tmp_path / "early.png", tmp_path / "late.png"
     assert page_errors(render(chromium, planar_html, early, 2250)) == []
@@ -255,6 +250,8 @@ def test_planar_page_renders_and_moves(chromium, planar_html, tmp_path):
     assert moved > 0.002, f"the arm did not move between the screenshots ({moved:.4%} of pixels changed)"
 
 
+@pytest.mark.browser
+@pytest.mark.slow
 def test_ur5_page_renders_meshes(chromium, ur5_html, tmp_path):
     png, bare = tmp_path / "ur5.png", tmp_path / "bare.png"
     assert page_errors(render(chromium, ur5_html, png, 3000)) == []
@@ -268,6 +265,8 @@ def test_ur5_page_renders_meshes(chromium, ur5_html, tmp_path):
     assert greyish > 0.6, f"only {greyish:.0%} of the robot's pixels have the UR5's grey colours"
 
 
+@pytest.mark.browser
+@pytest.mark.slow
 def test_checker_catches_broken_pages(chromium, planar_html, tmp_path):
     """The browser checks can fail: bad script, a corrupt command, an empty scene."""
     good = planar_html.read_text(encoding="utf-8")
@@ -294,8 +293,6 @@ def test_blank_image_is_detected():
 
 
 def test_live_viewer(planar):
-    pytest.importorskip("zmq")
-    from toolkit.visualization import Viewer
 
     viewer = Viewer(planar)
     try:

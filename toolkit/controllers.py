@@ -1,11 +1,13 @@
 r"""The computed-torque family of seed 000 (equations 3, 6, 7) and PD + gravity, one interface.
 
-Every controller holds its own model (a :class:`~toolkit.robot.Robot`, which may differ
-from the plant's: model mismatch) and the reference it tracks, and is stepped like a
-do-mpc controller::
+Every controller holds its own model (a :class:`~toolkit.robot.Robot`, or any
+:class:`~toolkit.protocols.DynamicsProtocol` such as the 6-PGK's platform dynamics; it
+may differ from the plant's: model mismatch), the reference it tracks and its own clock,
+and is stepped like a do-mpc controller (:class:`~toolkit.protocols.ControllerProtocol`)::
 
-    ctrl = ComputedTorque(robot, reference, gains=10.0)   # ω = 10 rad/s on every joint
-    tau = ctrl.make_step(t, q, v)                          # N m (N for prismatic joints)
+    ctrl = ComputedTorque(robot, reference, gains=10.0, dt=1e-3)  # ω = 10 rad/s on every joint
+    tau = ctrl.make_step(y)          # y = (q, q̇) measured at the controller's time t; t += dt
+    tau, clipped = ctrl.torque(t, q, v)   # the law at any (t, q, q̇), no bookkeeping
 
 With e = q_d − q, ė = q̇_d − q̇ and the commanded acceleration
 a* = q̈_d + K_v ė + K_p e (K_p, K_v diagonal, per joint):
@@ -19,6 +21,9 @@ LowSpeed            τ = diag(M(q)) a* + G(q)   (C dropped,        equation 6
 NewtonEuler         τ = RNEA(q, q̇, a*)                            equation 7
 PDGravity           τ = m̄ ∘ (K_p e + K_v ė) + G(q)                baseline
 ==================  ============================================  ==============
+
+Each law is written once, in :mod:`toolkit.control_laws`, and its generalised force goes
+through the model's actuation map (the identity for a serial arm).
 
 With a perfect model, computed torque (and its Newton-Euler form, the same torque by a
 different algorithm) gives the decoupled error dynamics ë + K_v ė + K_p e = 0
@@ -36,6 +41,7 @@ clipped joints are reported (``last_saturated``, ``saturated_steps``).
 from __future__ import annotations
 
 import logging
+import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -43,11 +49,13 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from . import dynamics
+from . import control_laws
+from .control_laws import as_dynamics
 from .exceptions import DimensionError, ParameterError
+from .protocols import DynamicsProtocol
 from .robot import Robot
 from .trajectories import Reference, ReferenceSample
-from .validation import as_finite, as_vector
+from .validation import as_finite, as_positive, as_vector
 
 logger = logging.getLogger(__name__)
 
@@ -60,11 +68,15 @@ __all__ = [
     "NewtonEuler",
     "PDGravity",
     "TorqueLimit",
+    "TorqueStep",
     "critically_damped_error",
     "make_controller",
 ]
 
 TorqueLimit = float | Sequence[float] | np.ndarray | str | None
+
+#: A controller's model: a serial robot, or any DynamicsProtocol (e.g. the 6-PGK's platform).
+ControllerModel = Robot | DynamicsProtocol
 
 
 def _positive_vector(value: Any, n: int, name: str) -> np.ndarray:
@@ -134,66 +146,97 @@ def critically_damped_error(
     return (e0 + (edot0 + omega * e0) * tt) * np.exp(-omega * tt)
 
 
-def _torque_limit(robot: Robot, limit: TorqueLimit) -> np.ndarray | None:
+def _torque_limit(model: DynamicsProtocol, limit: TorqueLimit) -> np.ndarray | None:
     if limit is None:
         return None
     if isinstance(limit, str):
         if limit != "model":
-            raise ParameterError(f"torque_limit must be a number, {robot.nv} numbers, 'model' or None, got '{limit}'")
-        effort = np.asarray(robot.model.effortLimit, dtype=np.float64)
-        if effort.shape != (robot.nv,) or not np.all(np.isfinite(effort)) or np.any(effort <= 0):
-            raise ParameterError(f"robot '{robot.name}' has no usable effort limits in its model: {effort}")
-        return effort.copy()
-    return _positive_vector(limit, robot.nv, "torque_limit")
+            raise ParameterError(f"torque_limit must be a number, {model.nv} numbers, 'model' or None, got '{limit}'")
+        bound = model.actuator_limit
+        if bound is None:
+            raise ParameterError(f"robot '{model.name}' has no usable effort limits in its model")
+        return np.asarray(bound, dtype=np.float64).copy()
+    return _positive_vector(limit, model.nv, "torque_limit")
+
+
+@dataclass(frozen=True)
+class TorqueStep:
+    """One sampling instant of a computed-torque controller.
+
+    Attributes:
+        t: the controller's time (s).
+        saturated: (n,) bool, the joints (actuators) clipped at ±τ_max.
+    """
+
+    t: float
+    saturated: np.ndarray
+
+
+_warned: set[str] = set()
 
 
 class Controller(ABC):
-    """A joint-space tracking controller on its own model.
+    """A joint-space tracking controller on its own model, with its own clock.
 
     Args:
-        robot: the controller's model (may differ from the plant).
-        reference: the desired motion (``reference.dim == robot.nq``).
+        robot: the controller's model (may differ from the plant): a
+            :class:`~toolkit.robot.Robot` (nq = nv) or any
+            :class:`~toolkit.protocols.DynamicsProtocol`.
+        reference: the desired motion (``reference.dim`` = the model's n).
         gains: :class:`Gains`, or ω (rad/s, scalar or per joint) for critically damped
             gains K_p = ω², K_v = 2ω.
-        torque_limit: None (no limit), a positive bound (N m) for every joint or per joint,
-            or ``"model"`` for the model's effort limits.
+        torque_limit: None (no limit), a positive bound (N m, or N) for every actuator or
+            per actuator, or ``"model"`` for the model's actuator limits.
+        dt: sampling period (s): :meth:`make_step` advances the controller's time by dt.
 
     Attributes:
+        dynamics: the model as a :class:`~toolkit.protocols.DynamicsProtocol`.
+        t: the controller's time (s) at the next :meth:`make_step`.
+        records: one :class:`TorqueStep` per :meth:`make_step` since :meth:`reset`.
         steps: calls of :meth:`make_step` since construction or :meth:`reset`.
         saturated_steps: how many of them clipped at least one joint.
-        last_saturated: (nv,) bool, which joints the last step clipped.
-        last_unclipped: (nv,) the law's torque before clipping at the last step.
+        last_saturated: (n,) bool, which joints the last step clipped.
+        last_unclipped: (n,) the law's torque before clipping at the last step.
     """
 
     name: ClassVar[str] = "controller"
 
-    def __init__(self, robot: Robot, reference: Reference, gains: Gains | float | Sequence[float] | np.ndarray = 10.0,
-                 *, torque_limit: TorqueLimit = None) -> None:
-        if not isinstance(robot, Robot):
-            raise ParameterError(f"robot must be a toolkit Robot, got {type(robot).__name__}")
+    def __init__(self, robot: ControllerModel, reference: Reference,
+                 gains: Gains | float | Sequence[float] | np.ndarray = 10.0, *, torque_limit: TorqueLimit = None,
+                 dt: float = 1e-3) -> None:
+        self.dynamics = as_dynamics(robot)
+        n = self.dynamics.nv
         if not isinstance(reference, Reference):
             raise ParameterError(f"reference must have .dim and .sample(t), got {type(reference).__name__}")
-        if robot.nq != robot.nv:
-            raise ParameterError(
-                f"robot '{robot.name}' has nq = {robot.nq} != nv = {robot.nv}: the joint-space controllers "
-                "need a vector configuration (no free flyer, no spherical joints)"
-            )
-        if reference.dim != robot.nq:
-            raise DimensionError(f"reference has {reference.dim} joints, robot '{robot.name}' has nq = {robot.nq}")
-        self.robot = robot
+        if reference.dim != n:
+            raise DimensionError(f"reference has {reference.dim} joints, robot '{self.dynamics.name}' has nq = {n}")
         self.reference = reference
-        self.gains = gains if isinstance(gains, Gains) else Gains.critically_damped(gains, robot.nv)
-        if self.gains.dim != robot.nv:
-            raise DimensionError(f"gains have {self.gains.dim} joints, robot '{robot.name}' has nv = {robot.nv}")
-        self.torque_limit = _torque_limit(robot, torque_limit)
+        self.gains = gains if isinstance(gains, Gains) else Gains.critically_damped(gains, n)
+        if self.gains.dim != n:
+            raise DimensionError(f"gains have {self.gains.dim} joints, robot '{self.dynamics.name}' has nv = {n}")
+        self.torque_limit = _torque_limit(self.dynamics, torque_limit)
+        self.dt = as_positive(dt, "dt")
         self.reset()
 
+    @property
+    def robot(self) -> Any:
+        """What the model describes (a Robot, or e.g. the 6-PGK)."""
+        return self.dynamics.source
+
+    @property
+    def model_name(self) -> str:
+        """The model's name (shows a mismatch in results)."""
+        return self.dynamics.name
+
     def reset(self) -> None:
-        """Forget the saturation statistics."""
+        """Back to t = 0; forget the records and the saturation statistics."""
+        n = self.dynamics.nv
+        self.t = 0.0
+        self.records: list[TorqueStep] = []
         self.steps = 0
         self.saturated_steps = 0
-        self.last_saturated = np.zeros(self.robot.nv, dtype=bool)
-        self.last_unclipped = np.zeros(self.robot.nv)
+        self.last_saturated = np.zeros(n, dtype=bool)
+        self.last_unclipped = np.zeros(n)
 
     # -- the pieces every law uses
 
@@ -208,12 +251,13 @@ class Controller(ABC):
 
     @abstractmethod
     def law(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """The control law's torque before any limit (N m), (nv,)."""
+        """The control law's actuator command before any limit (N m or N), (n,)."""
 
     # -- the interface
 
     def _checked(self, t: float, q: Any, v: Any) -> tuple[float, np.ndarray, np.ndarray]:
-        return as_finite(t, "t (s)"), as_vector(q, self.robot.nq, "q"), as_vector(v, self.robot.nv, "v")
+        n = self.dynamics.nv
+        return as_finite(t, "t (s)"), as_vector(q, n, "q"), as_vector(v, n, "v")
 
     def _limit(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.torque_limit is None:
@@ -221,18 +265,40 @@ class Controller(ABC):
         return np.clip(tau, -self.torque_limit, self.torque_limit), np.abs(tau) > self.torque_limit
 
     def torque(self, t: float, q: Any, v: Any) -> tuple[np.ndarray, np.ndarray]:
-        """(τ within the limits (N m), bool mask of the clipped joints); no bookkeeping."""
+        """(τ within the limits (N m), bool mask of the clipped joints) at time t (s) and
+        state (q, q̇); no clock, no bookkeeping."""
         t, q, v = self._checked(t, q, v)
         return self._limit(np.asarray(self.law(t, q, v), dtype=np.float64).reshape(-1))
 
-    def make_step(self, t: float, q: Any, v: Any) -> np.ndarray:
-        """Joint torque τ (N m) for the measured state (q, v) at time t (s), limits applied."""
+    def _step_at(self, t: float, q: Any, v: Any) -> np.ndarray:
         t, q, v = self._checked(t, q, v)
         self.last_unclipped = np.asarray(self.law(t, q, v), dtype=np.float64).reshape(-1)
         tau, self.last_saturated = self._limit(self.last_unclipped)
         self.steps += 1
         if self.last_saturated.any():
             self.saturated_steps += 1
+        self.records.append(TorqueStep(t, self.last_saturated))
+        return tau
+
+    def make_step(self, y: Any, *legacy: Any) -> np.ndarray:
+        """Torque τ (N m), limits applied, for the measured state y = (q, q̇) (2n,) at the
+        controller's time t (s); then t += dt.
+
+        The former spelling ``make_step(t, q, v)`` (time given, clock untouched) still works
+        and warns once.
+        """
+        if legacy:
+            if len(legacy) != 2:
+                raise ParameterError("make_step takes the measurement y = (q, v), or (t, q, v)")
+            if "make_step" not in _warned:
+                _warned.add("make_step")
+                warnings.warn("Controller.make_step(t, q, v) is deprecated: use make_step(y) with the "
+                              "controller's own clock, or torque(t, q, v)", DeprecationWarning, stacklevel=2)
+            return self._step_at(y, *legacy)
+        n = self.dynamics.nv
+        y = as_vector(y, 2 * n, "y")
+        tau = self._step_at(self.t, y[:n], y[n:])
+        self.t += self.dt
         return tau
 
     @property
@@ -241,64 +307,65 @@ class Controller(ABC):
         return self.saturated_steps / self.steps if self.steps else 0.0
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(robot={self.robot.name!r}, omega={self.gains.natural_frequency.tolist()})"
+        return f"{type(self).__name__}(robot={self.dynamics.name!r}, omega={self.gains.natural_frequency.tolist()})"
 
 
 class ComputedTorque(Controller):
-    """Seed equation 3: τ = M(q)(q̈_d + K_v ė + K_p e) + C(q, q̇) q̇ + G(q)."""
+    """Seed equation 3: τ = M(q)(q̈_d + K_v ė + K_p e) + C(q, q̇) q̇ + G(q)
+    (:func:`toolkit.control_laws.computed_torque`)."""
 
     name = "ctc"
 
     def law(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         ref, e, edot = self.tracking_error(t, q, v)
-        a = self.commanded_acceleration(ref, e, edot)
-        M = dynamics.mass_matrix(self.robot, q)
-        C = dynamics.coriolis_matrix(self.robot, q, v)
-        return M @ a + C @ v + dynamics.gravity(self.robot, q)
+        return control_laws.computed_torque(self.dynamics, q, v, self.commanded_acceleration(ref, e, edot))
 
 
 class LowSpeed(Controller):
-    """Seed equation 6: C dropped and M replaced by its diagonal, τ = diag(M(q)) a* + G(q)."""
+    """Seed equation 6: C dropped and M replaced by its diagonal, τ = diag(M(q)) a* + G(q)
+    (:func:`toolkit.control_laws.low_speed`)."""
 
     name = "low-speed"
 
     def law(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         ref, e, edot = self.tracking_error(t, q, v)
-        a = self.commanded_acceleration(ref, e, edot)
-        return np.diag(dynamics.mass_matrix(self.robot, q)) * a + dynamics.gravity(self.robot, q)
+        return control_laws.low_speed(self.dynamics, q, self.commanded_acceleration(ref, e, edot))
 
 
 class NewtonEuler(Controller):
-    """Seed equation 7: τ = RNEA(q, q̇, q̈_d + K_v ė + K_p e), one O(n) recursion."""
+    """Seed equation 7: τ = RNEA(q, q̇, q̈_d + K_v ė + K_p e), one O(n) recursion
+    (:func:`toolkit.control_laws.newton_euler`)."""
 
     name = "newton-euler"
 
     def law(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         ref, e, edot = self.tracking_error(t, q, v)
-        return dynamics.inverse_dynamics(self.robot, q, v, self.commanded_acceleration(ref, e, edot))
+        return control_laws.newton_euler(self.dynamics, q, v, self.commanded_acceleration(ref, e, edot))
 
 
 class PDGravity(Controller):
-    """PD plus gravity compensation: τ = m̄ ∘ (K_p e + K_v ė) + G(q).
+    """PD plus gravity compensation: τ = m̄ ∘ (K_p e + K_v ė) + G(q)
+    (:func:`toolkit.control_laws.pd_gravity`).
 
     Args:
-        inertia: m̄ (kg m²), scalar or (nv,), the inertia that turns the acceleration gains
+        inertia: m̄ (kg m²), scalar or (n,), the inertia that turns the acceleration gains
             into torque gains; default: diag M(q_d(0)) of the controller's model.
         (the others as :class:`Controller`)
     """
 
     name = "pd-gravity"
 
-    def __init__(self, robot: Robot, reference: Reference, gains: Gains | float | Sequence[float] | np.ndarray = 10.0,
-                 *, torque_limit: TorqueLimit = None, inertia: float | Sequence[float] | np.ndarray | None = None) -> None:
-        super().__init__(robot, reference, gains, torque_limit=torque_limit)
+    def __init__(self, robot: ControllerModel, reference: Reference,
+                 gains: Gains | float | Sequence[float] | np.ndarray = 10.0, *, torque_limit: TorqueLimit = None,
+                 dt: float = 1e-3, inertia: float | Sequence[float] | np.ndarray | None = None) -> None:
+        super().__init__(robot, reference, gains, torque_limit=torque_limit, dt=dt)
         if inertia is None:
-            inertia = np.diag(dynamics.mass_matrix(robot, reference.sample(0.0).q)).copy()
-        self.inertia = _positive_vector(inertia, robot.nv, "inertia")
+            inertia = np.diag(self.dynamics.mass_matrix(reference.sample(0.0).q)).copy()
+        self.inertia = _positive_vector(inertia, self.dynamics.nv, "inertia")
 
     def law(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         _, e, edot = self.tracking_error(t, q, v)
-        return self.inertia * (self.gains.kp * e + self.gains.kv * edot) + dynamics.gravity(self.robot, q)
+        return control_laws.pd_gravity(self.dynamics, q, e, edot, self.gains.kp, self.gains.kv, self.inertia)
 
 
 #: Controllers by their CLI name.
@@ -307,14 +374,15 @@ CONTROLLERS: dict[str, type[Controller]] = {
 }
 
 
-def make_controller(name: str, robot: Robot, reference: Reference,
+def make_controller(name: str, robot: ControllerModel, reference: Reference,
                     gains: Gains | float | Sequence[float] | np.ndarray = 10.0, *,
-                    torque_limit: TorqueLimit = None, table: dict[str, type[Controller]] | None = None) -> Controller:
+                    torque_limit: TorqueLimit = None, table: dict[str, type[Controller]] | None = None,
+                    dt: float = 1e-3) -> Controller:
     """The controller called ``name`` ('ctc', 'low-speed', 'newton-euler', 'pd-gravity'), looked up
-    in ``table`` (default :data:`CONTROLLERS`)."""
+    in ``table`` (default :data:`CONTROLLERS`), sampled every ``dt`` seconds."""
     table = CONTROLLERS if table is None else table
     try:
         cls = table[name]
     except KeyError:
         raise ParameterError(f"unknown controller '{name}': choose one of {sorted(table)}") from None
-    return cls(robot, reference, gains, torque_limit=torque_limit)
+    return cls(robot, reference, gains, torque_limit=torque_limit, dt=dt)

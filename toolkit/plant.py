@@ -1,21 +1,24 @@
 """The simulated robot: the plant of a closed loop, and the replay of open-loop controls.
 
-:class:`Plant` has do-mpc's simulator shape: ``y = plant.make_step(u)`` applies the
-torque ``u`` (held over one sampling period) to the true dynamics, integrated with
-``substeps`` RK4 steps of Pinocchio's ABA (optionally with friction and an external
-wrench), and returns the measurement y = x + noise.
+:class:`Plant` implements :class:`~toolkit.protocols.PlantProtocol` (do-mpc's simulator
+shape): ``y = plant.make_step(u)`` applies the torque ``u`` (held over one sampling
+period) to the true dynamics ẋ = (q̇, ABA(q, q̇, u − τ_f + Jᵀh)), integrated with
+``substeps`` RK4 steps (or the adaptive DOP853 of :func:`toolkit.integrators.simulate`)
+of Pinocchio's ABA (optionally with friction and an external wrench), and returns the
+measurement y = x + noise.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from . import dynamics
 from .exceptions import ParameterError
-from .integrators import rk4_step
+from .integrators import rk4_step, simulate
+from .loop import replay as replay_on
 from .robot import Robot
 from .validation import as_vector
 
@@ -32,6 +35,8 @@ class Plant:
         noise_std: standard deviation of Gaussian noise added to the measured state,
             scalar or per state component (rad, rad/s); None = exact measurements.
         seed: seed of the noise generator (reproducible runs).
+        integrator: "rk4" (``substeps`` fixed steps per period) or "adaptive" (DOP853 with
+            tolerances ``rtol``, ``atol``).
     """
 
     robot: Robot
@@ -41,12 +46,17 @@ class Plant:
     wrench: dynamics.ExternalWrench | Sequence[dynamics.ExternalWrench] | None = None
     noise_std: float | Sequence[float] | np.ndarray | None = None
     seed: int | None = None
+    integrator: str = "rk4"
+    rtol: float = 1e-10
+    atol: float = 1e-10
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise ParameterError(f"Plant.dt must be a positive sampling period, got {self.dt}")
         if int(self.substeps) < 1:
             raise ParameterError(f"Plant.substeps must be >= 1, got {self.substeps}")
+        if self.integrator not in ("rk4", "adaptive"):
+            raise ParameterError(f"Plant.integrator must be 'rk4' or 'adaptive', got '{self.integrator}'")
         nx = 2 * self.robot.nv
         if self.noise_std is not None:
             std = np.broadcast_to(np.asarray(self.noise_std, dtype=np.float64), (nx,)).copy()
@@ -71,28 +81,28 @@ class Plant:
     def make_step(self, u: np.ndarray) -> np.ndarray:
         """Apply ``u`` (N m) for one period; returns the measurement of the new state."""
         u = as_vector(u, self.robot.nv, "u")
-        h = self.dt / self.substeps
-        x = self.x
-        for _ in range(int(self.substeps)):
-            x = rk4_step(self.derivative, x, u, h)
+        if self.integrator == "adaptive":
+            x = simulate(lambda _t, xx: self.derivative(xx, u), self.x, self.dt, rtol=self.rtol, atol=self.atol).x[-1]
+        else:
+            h = self.dt / self.substeps
+            x = self.x
+            for _ in range(int(self.substeps)):
+                x = rk4_step(self.derivative, x, u, h)
         self.x = x
         self.t += self.dt
         return self.measure()
 
     def measure(self) -> np.ndarray:
+        """y = x + noise (the exact state without ``noise_std``)."""
         if self._std is None:
             return self.x.copy()
         return self.x + self._rng.normal(0.0, self._std)
 
 
 def replay(robot: Robot, x0: np.ndarray, u: np.ndarray, dt: float | np.ndarray, substeps: int = 50,
-           **disturbances) -> np.ndarray:
-    """States (N+1, nx) reached by applying piecewise-constant controls u (N, nu) from x0."""
-    u = np.atleast_2d(np.asarray(u, dtype=np.float64))
-    dts = np.broadcast_to(np.asarray(dt, dtype=np.float64), (u.shape[0],))
-    plant = Plant(robot, float(dts[0]) if len(dts) else 1.0, substeps=substeps, **disturbances)
-    xs = [plant.reset(x0)]
-    for k in range(u.shape[0]):
-        plant.dt = float(dts[k])
-        xs.append(plant.make_step(u[k]))
-    return np.array(xs)
+           **disturbances: Any) -> np.ndarray:
+    """States (N+1, nx) reached by applying piecewise-constant controls u (N, nu), each held
+    dt (s, scalar or (N,)), to ``robot`` from x0: :func:`toolkit.loop.replay` on a
+    :class:`Plant` (``disturbances``: its friction, wrench)."""
+    first = float(np.ravel(np.asarray(dt, dtype=np.float64))[0]) if np.size(dt) else 1.0
+    return replay_on(Plant(robot, first, substeps=substeps, **disturbances), x0, u, dt)

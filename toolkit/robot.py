@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import importlib.metadata
 import logging
-import tomllib
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -20,6 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from .exceptions import InvalidURDFError, RobotLoadError, UnknownRobotError
+from .side_data import apply_side_data, read_side_data
 
 if TYPE_CHECKING:
     from .symbolic import SymbolicDynamics
@@ -124,6 +124,14 @@ class Robot:
         """The robot's own Data, reused by the numeric dynamics (not thread-safe)."""
         return self.model.createData()
 
+    def with_model(self, model: pin.Model, name: str | None = None) -> "Robot":
+        """A fresh robot of the same origin (URDF, meshes, side data) on another Pinocchio
+        ``model``, e.g. one with changed inertial parameters (a mismatched controller
+        model); its cached Data and symbolic functions belong to the new model."""
+        if not isinstance(model, pin.Model):
+            raise RobotLoadError(f"model must be a pinocchio.Model, got {type(model).__name__}")
+        return replace(self, model=model, name=self.name if name is None else name)
+
     @property
     def symbolic(self) -> "SymbolicDynamics":
         """CasADi functions of this model generated through the bridge (cached per model)."""
@@ -226,32 +234,6 @@ def check_urdf(path: Path) -> None:
             )
 
 
-def _read_side_data(urdf_path: Path) -> dict:
-    side = urdf_path.with_suffix(".toml")
-    if not side.is_file():
-        return {}
-    try:
-        return tomllib.loads(side.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise RobotLoadError(f"{side}: {exc}") from None
-
-
-def _apply_side_data(model: pin.Model, side: dict, source: Path) -> None:
-    for joint, value in side.get("armature", {}).items():
-        if not model.existJointName(joint):
-            raise RobotLoadError(f"{source.with_suffix('.toml')}: armature for unknown joint '{joint}'")
-        jid = model.getJointId(joint)
-        iv, nvj = model.idx_vs[jid], model.nvs[jid]
-        arm = np.array(model.armature)
-        arm[iv : iv + nvj] = float(value)
-        model.armature = arm
-    if "gravity" in side:
-        g = np.asarray(side["gravity"], dtype=np.float64)
-        if g.shape != (3,):
-            raise RobotLoadError(f"{source.with_suffix('.toml')}: gravity must be 3 numbers")
-        model.gravity = pin.Motion(g, np.zeros(3))
-
-
 def load_urdf(
     path: str | Path,
     *,
@@ -263,7 +245,7 @@ def load_urdf(
     """Load any URDF file (checked first); a ``.toml`` beside it supplies side data."""
     path = Path(path).expanduser().resolve()
     check_urdf(path)
-    side = _read_side_data(path)
+    side = read_side_data(path)
     try:
         if free_flyer:
             model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
@@ -271,7 +253,7 @@ def load_urdf(
             model = pin.buildModelFromUrdf(str(path))
     except Exception as exc:  # Pinocchio raises ValueError/RuntimeError from C++
         raise InvalidURDFError(f"{path}: Pinocchio could not build a model: {exc}") from None
-    _apply_side_data(model, side, path)
+    apply_side_data(model, side, path)
     ee = end_effector or side.get("end_effector")
     if ee is not None and not model.existFrame(ee):
         raise RobotLoadError(f"{path}: end-effector frame '{ee}' does not exist")

@@ -1,16 +1,17 @@
-r"""Closed-loop simulation: a controller on a plant given by toolkit's forward dynamics.
+r"""Closed-loop tracking experiments: a computed-torque controller on a simulated robot.
 
-The plant integrates ẋ = (q̇, q̈), q̈ = ABA(q, q̇, τ − τ_f(q̇) + Jᵀh) (toolkit.dynamics,
-Pinocchio) with the plant's own :class:`~toolkit.robot.Robot`, friction and contact
-wrench; the controller sees measured states (optional Gaussian noise of explicitly
-named standard deviations, seeded) and uses its own model, which may differ from the
-plant's (:func:`mismatched_robot`).
+The plant (:class:`toolkit.plant.Plant`) integrates ẋ = (q̇, q̈),
+q̈ = ABA(q, q̇, τ − τ_f(q̇) + Jᵀh) (toolkit.dynamics, Pinocchio) with the plant's own
+:class:`~toolkit.robot.Robot`, friction and contact wrench; the controller sees measured
+states (optional Gaussian noise of explicitly named standard deviations, seeded) and uses
+its own model, which may differ from the plant's (:func:`mismatched_robot`).
 
 Two control timings:
 
 * zero-order hold (default): the controller runs every ``dt`` seconds and its torque is
   held while the plant integrates over the period (``substeps`` RK4 steps, or the
-  adaptive DOP853 of :func:`toolkit.integrators.simulate`);
+  adaptive DOP853 of :func:`toolkit.integrators.simulate`): the closed loop of
+  :func:`toolkit.loop.run_loop`;
 * continuous: τ = controller(t, q, q̇) inside the right-hand side (no noise), so that the
   closed loop is the ODE the theory speaks of (the error-dynamics check).
 
@@ -19,7 +20,6 @@ Units: SI (s, rad, rad/s, N m).
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,6 +34,7 @@ from .controllers import Controller
 from .dynamics import ExternalWrench, JointFriction
 from .exceptions import DimensionError, ParameterError
 from .integrators import rk4_step, simulate
+from .loop import LoopTrace, run_loop
 from .plant import Plant
 from .robot import Robot
 from .validation import as_vector
@@ -46,6 +47,7 @@ __all__ = [
     "mismatched_robot",
     "plot_results",
     "run_scenario",
+    "scenario_plant",
     "simulate_closed_loop",
     "summary_table",
 ]
@@ -81,7 +83,7 @@ def mismatched_robot(robot: Robot, scale: float, *, rng: np.random.Generator | N
         factors = np.full(model.nv, 1.0 + scale) if rng is None else rng.uniform(1 - abs(scale), 1 + abs(scale), model.nv)
         model.armature = arm * factors
     label = f"{robot.name} (model x{1 + scale:g})" if rng is None else f"{robot.name} (model ±{abs(scale):g})"
-    return dataclasses.replace(robot, name=label, model=model)
+    return robot.with_model(model, label)
 
 
 @dataclass
@@ -201,6 +203,26 @@ class SimulationResult:
     error: np.ndarray
     saturated: np.ndarray
 
+    @classmethod
+    def from_run(cls, controller: Controller, t: np.ndarray, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
+                 saturated: np.ndarray) -> "SimulationResult":
+        """The result of ``controller``'s run: the reference sampled on ``t`` (s) and the
+        error q_ref − q."""
+        refs = [controller.reference.sample(float(tk)) for tk in t]
+        q_ref = np.array([r.q for r in refs])
+        return cls(controller=controller.name, model=controller.model_name, t=np.asarray(t), q=np.array(q),
+                   v=np.array(v), tau=np.asarray(tau), q_ref=q_ref, v_ref=np.array([r.v for r in refs]),
+                   error=q_ref - q, saturated=np.asarray(saturated, dtype=bool))
+
+    @classmethod
+    def from_trace(cls, controller: Controller, trace: LoopTrace, *, measured: bool = False) -> "SimulationResult":
+        """The result of a :func:`~toolkit.loop.run_loop` with ``final_input`` (an input
+        at every sample); q, v are the true states, or the measured ones with ``measured``."""
+        n = controller.dynamics.nv
+        states = trace.y if measured else trace.x
+        saturated = np.array([r.saturated for r in controller.records]).reshape(len(trace.u), n)
+        return cls.from_run(controller, trace.t, states[:, :n], states[:, n:], trace.u, saturated)
+
     @property
     def error_rate(self) -> np.ndarray:
         """ė = q̇_ref − q̇ (rad/s), (N, n)."""
@@ -258,83 +280,63 @@ def _plant_rhs(scenario: Scenario):
     return f
 
 
+def scenario_plant(scenario: Scenario) -> Plant:
+    """The sampled plant of a zero-order-hold scenario (its integrator, disturbances, noise)."""
+    n = scenario.plant.nv
+    std = np.concatenate([np.full(n, scenario.noise_std_q), np.full(n, scenario.noise_std_v)])
+    return Plant(scenario.plant, scenario.dt, substeps=scenario.substeps, friction=scenario.friction,
+                 wrench=scenario.wrench, noise_std=std if np.any(std > 0) else None, seed=scenario.seed,
+                 integrator=scenario.integrator, rtol=scenario.rtol, atol=scenario.atol)
+
+
 def simulate_closed_loop(scenario: Scenario, controller: Controller) -> SimulationResult:
-    """Run ``controller`` on ``scenario`` and record every dt (s)."""
+    """Run ``controller`` on ``scenario`` and record every dt (s).
+
+    The scenario's control period becomes the controller's sampling period
+    (``controller.dt = scenario.dt``).
+    """
     if not isinstance(controller, Controller):
         raise ParameterError(f"controller must be a toolkit Controller, got {type(controller).__name__}")
-    plant = scenario.plant
-    n = plant.nv
-    if controller.robot.nv != n or controller.reference.dim != n:
-        raise DimensionError(f"controller '{controller.name}' has nv = {controller.robot.nv}, plant has {n}")
-    controller.reset()
-    f = _plant_rhs(scenario)
+    n = scenario.plant.nv
+    if controller.dynamics.nv != n or controller.reference.dim != n:
+        raise DimensionError(f"controller '{controller.name}' has nv = {controller.dynamics.nv}, plant has {n}")
+    controller.dt = scenario.dt
     q0, v0 = scenario.initial_state(controller)
     x = np.concatenate([q0, v0])
     N = scenario.steps
-    dt = scenario.dt
-    h = dt / scenario.substeps
-    t_grid = dt * np.arange(N + 1)
+    if scenario.zero_order_hold:
+        trace = run_loop(controller, scenario_plant(scenario), x, N, final_input=True)
+        return SimulationResult.from_trace(controller, trace)
+    controller.reset()
+    f = _plant_rhs(scenario)
+    t_grid = scenario.dt * np.arange(N + 1)
     X = np.empty((N + 1, 2 * n))
+
+    def closed(t: float, xx: np.ndarray) -> np.ndarray:
+        return f(xx, controller.torque(t, xx[:n], xx[n:])[0])
+
+    if scenario.integrator == "rk4":
+        # RK4 on the autonomous augmented state (x, t), ṫ = 1 (exact for t).
+        def augmented(xa: np.ndarray, _u: Any) -> np.ndarray:
+            return np.append(closed(xa[-1], xa[:-1]), 1.0)
+
+        h = scenario.dt / scenario.substeps
+        X[0] = x
+        xa = np.append(x, 0.0)
+        for k in range(N):
+            for _ in range(scenario.substeps):
+                xa = rk4_step(augmented, xa, None, h)
+            xa[-1] = t_grid[k + 1]
+            X[k + 1] = xa[:-1]
+    else:
+        X[:] = simulate(closed, x, t_grid[-1], t_eval=t_grid, rtol=scenario.rtol, atol=scenario.atol).x
     TAU = np.empty((N + 1, n))
     SAT = np.zeros((N + 1, n), dtype=bool)
-
-    if scenario.zero_order_hold:
-        std = np.concatenate([np.full(n, scenario.noise_std_q), np.full(n, scenario.noise_std_v)])
-        sim = Plant(plant, dt, substeps=scenario.substeps, friction=scenario.friction, wrench=scenario.wrench,
-                    noise_std=std if np.any(std > 0) else None, seed=scenario.seed)
-        y = sim.reset(x)
-        for k in range(N + 1):
-            X[k] = sim.x
-            tau = controller.make_step(t_grid[k], y[:n], y[n:])
-            TAU[k], SAT[k] = tau, controller.last_saturated
-            if k == N:
-                break
-            if scenario.integrator == "rk4":
-                y = sim.make_step(tau)
-            else:
-                sim.x = simulate(lambda _t, xx, tau=tau: f(xx, tau), sim.x, dt, rtol=scenario.rtol, atol=scenario.atol).x[-1]
-                y = sim.measure()
-            if not np.all(np.isfinite(sim.x)):
-                raise ParameterError(f"the closed loop of '{controller.name}' diverged at t = {t_grid[k + 1]:.4g} s")
-    else:
-        def closed(t: float, xx: np.ndarray) -> np.ndarray:
-            return f(xx, controller.torque(t, xx[:n], xx[n:])[0])
-
-        if scenario.integrator == "rk4":
-            # RK4 on the autonomous augmented state (x, t), ṫ = 1 (exact for t).
-            def augmented(xa: np.ndarray, _u: Any) -> np.ndarray:
-                return np.append(closed(xa[-1], xa[:-1]), 1.0)
-
-            X[0] = x
-            xa = np.append(x, 0.0)
-            for k in range(N):
-                for _ in range(scenario.substeps):
-                    xa = rk4_step(augmented, xa, None, h)
-                xa[-1] = t_grid[k + 1]
-                X[k + 1] = xa[:-1]
-        else:
-            X[:] = simulate(closed, x, t_grid[-1], t_eval=t_grid, rtol=scenario.rtol, atol=scenario.atol).x
-        for k in range(N + 1):
-            TAU[k], SAT[k] = controller.torque(t_grid[k], X[k, :n], X[k, n:])
-        controller.steps = N + 1
-        controller.saturated_steps = int(np.sum(np.any(SAT, axis=1)))
-
-    refs = [controller.reference.sample(float(t)) for t in t_grid]
-    q_ref = np.array([r.q for r in refs])
-    v_ref = np.array([r.v for r in refs])
-    q = X[:, :n]
-    return SimulationResult(
-        controller=controller.name,
-        model=controller.robot.name,
-        t=t_grid,
-        q=q.copy(),
-        v=X[:, n:].copy(),
-        tau=TAU,
-        q_ref=q_ref,
-        v_ref=v_ref,
-        error=q_ref - q,
-        saturated=SAT,
-    )
+    for k in range(N + 1):
+        TAU[k], SAT[k] = controller.torque(t_grid[k], X[k, :n], X[k, n:])
+    controller.steps = N + 1
+    controller.saturated_steps = int(np.sum(np.any(SAT, axis=1)))
+    return SimulationResult.from_run(controller, t_grid, X[:, :n], X[:, n:], TAU, SAT)
 
 
 def run_scenario(scenario: Scenario, controllers: Sequence[Controller]) -> dict[str, SimulationResult]:

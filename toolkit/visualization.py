@@ -28,16 +28,14 @@ import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
 from .exceptions import DimensionError, ParameterError, PinmpcError
+from .robot import Robot
 from .validation import as_matrix, as_vector
-
-if TYPE_CHECKING:
-    from .robot import Robot
 
 logger = logging.getLogger(__name__)
 
@@ -49,7 +47,7 @@ _CAMERA_FOV_DEG = 75.0
 READY_MARKER = "pinmpc-animation: ready"
 
 
-def visual_model(robot: "Robot") -> pin.GeometryModel:
+def visual_model(robot: Robot) -> pin.GeometryModel:
     """The robot's VISUAL geometry, ``package://`` meshes resolved through ``robot.package_dirs``.
 
     Raises:
@@ -68,7 +66,7 @@ def visual_model(robot: "Robot") -> pin.GeometryModel:
         ) from None
 
 
-def _trajectory(robot: "Robot", t: Any, q: Any) -> tuple[np.ndarray, np.ndarray]:
+def _trajectory(robot: Robot, t: Any, q: Any) -> tuple[np.ndarray, np.ndarray]:
     """Check a timed motion: t (N,) strictly increasing seconds, q (N, nq)."""
     try:
         times = np.asarray(t, dtype=np.float64)
@@ -88,7 +86,7 @@ def _trajectory(robot: "Robot", t: Any, q: Any) -> tuple[np.ndarray, np.ndarray]
     return times, configs
 
 
-def _resample(robot: "Robot", t: np.ndarray, q: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+def _resample(robot: Robot, t: np.ndarray, q: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
     """Samples at ``fps`` over [t0, tN], interpolated on the configuration manifold."""
     n = int(math.floor((t[-1] - t[0]) * fps + 1e-9)) + 1
     times = t[0] + np.arange(n) / fps
@@ -129,7 +127,7 @@ def _import_meshcat() -> Any:
     return meshcat
 
 
-def _meshcat_visualizer(robot: "Robot", geometry: pin.GeometryModel) -> Any:
+def _meshcat_visualizer(robot: Robot, geometry: pin.GeometryModel) -> Any:
     _import_meshcat()
     from pinocchio.visualize import MeshcatVisualizer
 
@@ -145,7 +143,7 @@ class Viewer:
         zmq_url: URL of a running ``meshcat-server``; default: start one.
     """
 
-    def __init__(self, robot: "Robot", *, open: bool = False, zmq_url: str | None = None) -> None:
+    def __init__(self, robot: Robot, *, open: bool = False, zmq_url: str | None = None) -> None:
         meshcat = _import_meshcat()
         self.robot = robot
         self._viz = _meshcat_visualizer(robot, visual_model(robot))
@@ -198,7 +196,7 @@ class _Recorder:
         self.commands.append(command.lower())
 
 
-def _bounds(robot: "Robot", geometry: pin.GeometryModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _bounds(robot: Robot, geometry: pin.GeometryModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Corners (m) of an axis-aligned box holding the visuals over the whole motion."""
     corners = []  # local AABB corners of each visual (coal's meshes are already scaled)
     for obj in geometry.geometryObjects:
@@ -260,7 +258,7 @@ def _frame_commands(lo: np.ndarray, hi: np.ndarray) -> list[dict[str, Any]]:
 
 
 def _animation_command(
-    viz: Any, robot: "Robot", times: np.ndarray, q: np.ndarray, loop: bool
+    viz: Any, robot: Robot, times: np.ndarray, q: np.ndarray, loop: bool
 ) -> dict[str, Any]:
     """A MeshCat ``set_animation`` of every moving visual: position and quaternion tracks."""
     from meshcat.animation import Animation, AnimationClip, AnimationTrack
@@ -329,7 +327,7 @@ console.log("{READY_MARKER} " + pinmpcCommands.length + " commands");
 
 
 def animate(
-    robot: "Robot",
+    robot: Robot,
     t: Any,
     q: Any,
     path: str | Path,

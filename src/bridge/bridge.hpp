@@ -1,5 +1,5 @@
 // Pinocchio's templated algorithms instantiated with casadi::SX, returned as
-// serialized casadi::Function objects (DESIGN.md section 4).
+// serialized casadi::Function objects (docs/design.md, section "The CasADi-Pinocchio bridge").
 #pragma once
 
 #include <string>

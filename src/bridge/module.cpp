@@ -1,5 +1,6 @@
 // Python module toolkit._bridge: strings in, serialized casadi Functions out.
-// No CasADi or Pinocchio object crosses the boundary (DESIGN.md section 4).
+// No CasADi or Pinocchio object crosses the boundary (docs/design.md, section
+// "The CasADi-Pinocchio bridge").
 #include <nanobind/nanobind.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/tuple.h>

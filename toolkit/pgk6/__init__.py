@@ -2,6 +2,12 @@
 kinematics, closed-chain dynamics in platform and actuator coordinates, and the seed's
 computed-torque controllers in platform coordinates.
 
+Modules: :mod:`.geometry` (design parameters, their TOML file), :mod:`.schema` (the files'
+schemas), :mod:`.urdf` (URDF and side-data generator), :mod:`.legs` (the tree's
+structure), :mod:`.kinematics` (IK, φ, S, J_a), :mod:`.forward_kinematics` (Newton FK),
+:mod:`.loops` (loop closures, tree constraint dynamics), :mod:`.reduced_dynamics`
+(M_p, h_p, dynamics in q_p), :mod:`.model` (:class:`PGK6`, :func:`load_pgk6`).
+
 ::
 
     from toolkit.pgk6 import load_pgk6
@@ -12,21 +18,21 @@ computed-torque controllers in platform coordinates.
     plant = TreePlant(robot, dt=1e-3)        # 24-DoF tree under Pinocchio's constraint dynamics
 
 Regenerate the bundled robot from ``urdf/pgk6_geometry.toml`` with
-``python -m toolkit.pgk6 --generate``.
+``pinmpc pgk6 generate``.
 """
 
-from .geometry import PLATFORM_JOINTS, Geometry, generate, load_geometry, robot_geometry, rotation_ypr
+from .geometry import PLATFORM_JOINTS, Geometry, load_geometry, robot_geometry, rotation_ypr
 from .model import (
     PGK6,
     ActuatorDynamics,
     FKResult,
     Leg,
-    PlatformRobot,
     SingularityWarning,
     WorkspaceError,
     load_pgk6,
 )
 from .plant import ReducedPlant, TreePlant
+from .urdf import generate
 
 __all__ = [
     "PGK6",
@@ -35,7 +41,6 @@ __all__ = [
     "FKResult",
     "Geometry",
     "Leg",
-    "PlatformRobot",
     "ReducedPlant",
     "SingularityWarning",
     "TreePlant",

@@ -1,23 +1,24 @@
 r"""The seed's computed-torque family on the 6-PGK robot, in platform coordinates.
 
-The laws of :mod:`toolkit.controllers` (seed equations 3, 6, 7), written for the
-closed-chain dynamics M_p(q_p) q̈_p + h_p(q_p, q̇_p) = J_aᵀ τ_a. With e = q_p,d − q_p and
-a* = q̈_p,d + K_v ė + K_p e (critically damped: K_p = ω², K_v = 2ω):
+The laws of :mod:`toolkit.control_laws` (seed equations 3, 6, 7) need of a model only
+:class:`~toolkit.protocols.DynamicsProtocol`; :class:`PlatformDynamics` provides it for the
+closed-chain dynamics M_p(q_p) q̈_p + h_p(q_p, q̇_p) = J_aᵀ τ_a, so that with
+e = q_p,d − q_p and a* = q̈_p,d + K_v ė + K_p e (critically damped: K_p = ω², K_v = 2ω):
 
-=========================  ==================================================  ========
-class                      actuator forces τ_a (N)                             seed
-=========================  ==================================================  ========
-PlatformComputedTorque     J_a⁻ᵀ (M_p a* + C_p q̇_p + G_p)                      eq. 3
-PlatformLowSpeed           J_a⁻ᵀ (diag(M_p) a* + G_p)                          eq. 6
-PlatformNewtonEuler        J_a⁻ᵀ Sᵀ RNEA(φ(q_p), S q̇_p, S a* + Ṡ q̇_p)          eq. 7
-=========================  ==================================================  ========
+=============  ==================================================  ========
+controller     actuator forces τ_a (N)                             seed
+=============  ==================================================  ========
+ctc            J_a⁻ᵀ (M_p a* + C_p q̇_p + G_p)                      eq. 3
+low-speed      J_a⁻ᵀ (diag(M_p) a* + G_p)                          eq. 6
+newton-euler   J_a⁻ᵀ Sᵀ RNEA(φ(q_p), S q̇_p, S a* + Ṡ q̇_p)          eq. 7
+=============  ==================================================  ========
 
-They subclass toolkit's controllers (same gains, references, force limits and
-bookkeeping; ``make_step(t, q_p, q̇_p) -> τ_a``) on the reduced-coordinate view
-:class:`~toolkit.pgk6.model.PlatformRobot`. The plant is either the reduced dynamics
-(RK4 on x = (q_p, q̇_p), exact closure by construction) or the 24-DoF tree under
-Pinocchio's constraint dynamics (Baumgarte-stabilised): :mod:`toolkit.pgk6.plant`,
-:func:`simulate_tracking`.
+:func:`make_platform_controller` builds them (toolkit's :class:`~toolkit.controllers.ComputedTorque`,
+:class:`~toolkit.controllers.LowSpeed`, :class:`~toolkit.controllers.NewtonEuler` on a
+:class:`PlatformDynamics`; ``make_step(y) -> τ_a`` with y = (q_p, q̇_p)). The plant is either
+the reduced dynamics (RK4 on x = (q_p, q̇_p), exact closure by construction) or the 24-DoF
+tree under Pinocchio's constraint dynamics (Baumgarte-stabilised): :mod:`toolkit.pgk6.plant`,
+:func:`simulate_tracking` (the closed loop of :func:`toolkit.loop.run_loop`).
 
 Units: SI (m, rad, s, N).
 """
@@ -32,21 +33,20 @@ from typing import Any
 
 import numpy as np
 
-from ..controllers import ComputedTorque, Controller, Gains, LowSpeed, NewtonEuler, make_controller
+from .. import dynamics
+from ..controllers import ComputedTorque, Controller, Gains, LowSpeed, NewtonEuler, TorqueLimit, make_controller
 from ..exceptions import ParameterError
+from ..loop import run_loop
 from ..simulation import SimulationResult, save_figure
 from ..trajectories import PeriodicTrajectory, Reference
 from ..validation import as_vector
-from .model import PGK6, PlatformRobot
-from .plant import ReducedPlant, TreePlant
+from . import PGK6, ReducedPlant, TreePlant
 
 logger = logging.getLogger(__name__)
 
 __all__ = [
     "PLATFORM_CONTROLLERS",
-    "PlatformComputedTorque",
-    "PlatformLowSpeed",
-    "PlatformNewtonEuler",
+    "PlatformDynamics",
     "TrackingRun",
     "circle_tilt_reference",
     "make_platform_controller",
@@ -56,71 +56,94 @@ __all__ = [
 ]
 
 
-class _PlatformLaw:
-    """Mixin: accept a :class:`PGK6` (or its :class:`PlatformRobot`) as the controller's model."""
+class PlatformDynamics:
+    r""":class:`~toolkit.protocols.DynamicsProtocol` of the 6-PGK in platform coordinates q_p.
 
-    robot: PlatformRobot
+    M_p, h_p = C_p q̇_p + G_p and G_p are the model's reduced dynamics
+    (:meth:`PGK6.dynamics_terms <toolkit.pgk6.PGK6.dynamics_terms>`); the Newton-Euler
+    form is τ_p = Sᵀ RNEA(φ(q_p), S q̇_p, S q̈_p + Ṡ q̇_p) on the tree; the actuation map
+    is τ_a = J_a(q_p)⁻ᵀ τ_p (N), and the actuator limits are the URDF's force limits.
 
-    def __init__(self, robot: PGK6 | PlatformRobot, reference: Reference,
-                 gains: Gains | float | Sequence[float] | np.ndarray = 10.0, *,
-                 torque_limit: float | Sequence[float] | np.ndarray | str | None = None) -> None:
-        if isinstance(robot, PGK6):
-            robot = robot.as_robot()
-        if not isinstance(robot, PlatformRobot) or robot.parallel is None:
-            raise ParameterError(f"the platform controllers need a PGK6 model, got {type(robot).__name__}")
-        if isinstance(torque_limit, str) and torque_limit == "model":
-            torque_limit = robot.parallel.force_limit
-        super().__init__(robot, reference, gains, torque_limit=torque_limit)  # type: ignore[call-arg]
+    Args:
+        model: the controller's :class:`~toolkit.pgk6.PGK6`.
+    """
+
+    nv = 6
+
+    def __init__(self, model: PGK6) -> None:
+        if not isinstance(model, PGK6):
+            raise ParameterError(f"the platform controllers need a PGK6 model, got {type(model).__name__}")
+        self.model = model
+        self.name = f"{model.name}-platform"
+        # A law asks for several of M_p, h_p, G_p, J_a at one state: one evaluation of the
+        # kinematics and dynamics per state, kept until the state changes.
+        self._q_key: bytes | None = None
+        self._v_key: bytes | None = None
+        self._at_q: dict[str, np.ndarray] = {}
 
     @property
-    def parallel(self) -> PGK6:
-        """The controller's model of the parallel robot."""
-        return self.robot.parallel
+    def source(self) -> PGK6:
+        return self.model
+
+    @property
+    def actuator_limit(self) -> np.ndarray:
+        """The URDF's actuator force bounds (N), (6,)."""
+        return self.model.force_limit
+
+    def _terms(self, q: np.ndarray, v: np.ndarray | None) -> dict[str, np.ndarray]:
+        """M_p, G_p, J_a at q (and h_p at (q, v) when v is given)."""
+        qb = q.tobytes()
+        vb = None if v is None else v.tobytes()
+        fresh = qb != self._q_key or "M" not in self._at_q
+        if fresh or (vb is not None and vb != self._v_key):
+            M, h, G, J = self.model.dynamics_terms(q, np.zeros(6) if v is None else v)
+            self._q_key, self._v_key = qb, (np.zeros(6).tobytes() if v is None else vb)
+            self._at_q = {"M": M, "h": h, "G": G, "J": J}
+        return self._at_q
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        return self._terms(q, None)["M"]
+
+    def nonlinear_effects(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return self._terms(q, v)["h"]
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        return self._terms(q, None)["G"]
+
+    def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """τ_p = Sᵀ RNEA(φ(q_p), S q̇_p, S q̈_p + Ṡ q̇_p): one recursive pass on the tree."""
+        q_tree, S, Sdot_dq = self.model.tree_kinematics(q, v)
+        if q.tobytes() != self._q_key:  # J_a for the actuation map, from the same S
+            self._q_key, self._v_key, self._at_q = q.tobytes(), None, {}
+        self._at_q.setdefault("J", S[self.model.rail_q])
+        return S.T @ dynamics.inverse_dynamics(self.model.tree, q_tree, S @ v, S @ a + Sdot_dq)
+
+    def actuation(self, q: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """τ_a = J_a(q_p)⁻ᵀ τ_p (N)."""
+        J = self._at_q.get("J") if q.tobytes() == self._q_key else None
+        if J is None:
+            J = self.model.actuator_jacobian(q, warn=False)
+        return np.linalg.solve(J.T, tau)
+
+    def __repr__(self) -> str:
+        return f"PlatformDynamics({self.name!r})"
 
 
-class PlatformComputedTorque(_PlatformLaw, ComputedTorque):
-    """Seed equation 3 in platform coordinates: τ_a = J_a⁻ᵀ (M_p a* + h_p)."""
-
-    def law(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        ref, e, edot = self.tracking_error(t, q, v)
-        a = self.commanded_acceleration(ref, e, edot)
-        M, h, _, J = self.parallel.dynamics_terms(q, v, with_gravity=False)
-        return np.linalg.solve(J.T, M @ a + h)
-
-
-class PlatformLowSpeed(_PlatformLaw, LowSpeed):
-    """Seed equation 6: C_p dropped, M_p replaced by its diagonal: τ_a = J_a⁻ᵀ (diag(M_p) a* + G_p)."""
-
-    def law(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        ref, e, edot = self.tracking_error(t, q, v)
-        a = self.commanded_acceleration(ref, e, edot)
-        M, _, G, J = self.parallel.dynamics_terms(q, v)
-        return np.linalg.solve(J.T, np.diag(M) * a + G)
-
-
-class PlatformNewtonEuler(_PlatformLaw, NewtonEuler):
-    """Seed equation 7: one recursive Newton-Euler pass on the tree, projected:
-    τ_a = J_a⁻ᵀ Sᵀ RNEA(φ(q_p), S q̇_p, S a* + Ṡ q̇_p)."""
-
-    def law(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        ref, e, edot = self.tracking_error(t, q, v)
-        return self.parallel.inverse_dynamics_rnea(q, v, self.commanded_acceleration(ref, e, edot))
-
-
-#: Platform controllers by CLI name.
+#: Platform controllers by CLI name (toolkit's laws on :class:`PlatformDynamics`).
 PLATFORM_CONTROLLERS: dict[str, type[Controller]] = {
-    "ctc": PlatformComputedTorque,
-    "low-speed": PlatformLowSpeed,
-    "newton-euler": PlatformNewtonEuler,
+    "ctc": ComputedTorque,
+    "low-speed": LowSpeed,
+    "newton-euler": NewtonEuler,
 }
 
 
 def make_platform_controller(name: str, model: PGK6, reference: Reference,
                              gains: Gains | float | Sequence[float] | np.ndarray = 10.0, *,
-                             torque_limit: Any = None) -> Controller:
-    """The platform controller called ``name`` ('ctc', 'low-speed', 'newton-euler')."""
-    return make_controller(name, model, reference, gains, torque_limit=torque_limit,  # type: ignore[arg-type]
-                           table=PLATFORM_CONTROLLERS)
+                             torque_limit: TorqueLimit = None, dt: float = 1e-3) -> Controller:
+    """The platform controller called ``name`` ('ctc', 'low-speed', 'newton-euler') on the
+    controller's model ``model``; ``torque_limit='model'`` is the URDF's force limits (N)."""
+    return make_controller(name, PlatformDynamics(model), reference, gains, torque_limit=torque_limit,
+                           table=PLATFORM_CONTROLLERS, dt=dt)
 
 
 def circle_tilt_reference(home: Sequence[float] | np.ndarray, *, radius: float = 0.05, tilt: float = np.deg2rad(5.0),
@@ -212,7 +235,8 @@ def simulate_tracking(plant: PGK6, controller: Controller, duration: float, *, d
 
     Args:
         plant: the true robot.
-        controller: a platform controller (its own model may differ: mismatch).
+        controller: a platform controller (:func:`make_platform_controller`; its own model
+            may differ: mismatch); its sampling period becomes ``dt``.
         duration: simulated time (s).
         dt: control period (s); ``substeps`` RK4 steps per period.
         q0, v0: initial platform state (default: the reference at t = 0 plus
@@ -223,7 +247,7 @@ def simulate_tracking(plant: PGK6, controller: Controller, duration: float, *, d
     """
     if not isinstance(plant, PGK6):
         raise ParameterError(f"plant must be a PGK6, got {type(plant).__name__}")
-    if not isinstance(controller, _PlatformLaw):
+    if not (isinstance(controller, Controller) and isinstance(controller.dynamics, PlatformDynamics)):
         raise ParameterError(f"controller must be a platform controller, got {type(controller).__name__}")
     for name, value in (("duration", duration), ("dt", dt)):
         if not (isinstance(value, (int, float, np.floating)) and np.isfinite(value) and value > 0):
@@ -234,41 +258,26 @@ def simulate_tracking(plant: PGK6, controller: Controller, duration: float, *, d
         raise ParameterError(f"substeps must be a positive integer, got {substeps!r}")
     if simulator not in ("reduced", "tree"):
         raise ParameterError(f"simulator must be 'reduced' or 'tree', got '{simulator}'")
-    controller.reset()
     ref0 = controller.reference.sample(0.0)
     err = np.full(6, float(initial_error)) if np.ndim(initial_error) == 0 else as_vector(initial_error, 6,
                                                                                           "initial_error")
     qp = ref0.q + err if q0 is None else as_vector(q0, 6, "q0")
     vp = ref0.v.copy() if v0 is None else as_vector(v0, 6, "v0")
     N = int(round(duration / dt))
-    t_grid = dt * np.arange(N + 1)
-    Q, V, TAU = np.empty((N + 1, 6)), np.empty((N + 1, 6)), np.empty((N + 1, 6))
-    SAT = np.zeros((N + 1, 6), dtype=bool)
     sim = (ReducedPlant(plant, dt, int(substeps)) if simulator == "reduced"
            else TreePlant(plant, dt, int(substeps), baumgarte))
-    y = sim.reset(np.concatenate([qp, vp]))
-    for k in range(N + 1):
-        Q[k], V[k] = y[:6], y[6:]
-        tau = controller.make_step(t_grid[k], Q[k], V[k])
-        TAU[k], SAT[k] = tau, controller.last_saturated
-        if k < N:
-            try:
-                y = sim.make_step(tau)
-            except ParameterError:
-                raise ParameterError(f"the closed loop of '{controller.name}' left the workspace or diverged at "
-                                     f"t = {t_grid[k + 1]:.4g} s") from None
+    controller.dt = float(dt)
+    trace = run_loop(controller, sim, np.concatenate([qp, vp]), N, final_input=True)
+    result = SimulationResult.from_trace(controller, trace, measured=True)
+    Q = result.q
     if simulator == "reduced":  # exact by construction: checked on a subsample of the run
         residual = max(float(np.max(np.abs(plant.loop_residuals(plant.tree_configuration(Q[k])))))
                        for k in range(0, N + 1, max(1, N // 50)))
     else:
         residual = sim.loop_residual
-    refs = [controller.reference.sample(float(t)) for t in t_grid]
-    q_ref, v_ref = np.array([r.q for r in refs]), np.array([r.v for r in refs])
-    result = SimulationResult(controller=controller.name, model=controller.robot.name, t=t_grid, q=Q, v=V, tau=TAU,
-                              q_ref=q_ref, v_ref=v_ref, error=q_ref - Q, saturated=SAT)
-    q_a = plant.ik_batch(Q)
-    factor = controller.parallel.platform_mass / plant.platform_mass
-    return TrackingRun(result=result, q_a=q_a, loop_residual=residual, simulator=simulator, mismatch=float(factor))
+    factor = controller.robot.platform_mass / plant.platform_mass
+    return TrackingRun(result=result, q_a=plant.ik_batch(Q), loop_residual=residual, simulator=simulator,
+                       mismatch=float(factor))
 
 
 def run_tracking_study(plant: PGK6, controllers: Sequence[str] = ("ctc", "low-speed", "newton-euler"), *,

@@ -1,4 +1,4 @@
-r"""Simulated 6-PGK robots with :class:`toolkit.plant.Plant`'s interface (``reset``, ``make_step``).
+r"""Simulated 6-PGK robots: two implementations of :class:`~toolkit.protocols.PlantProtocol`.
 
 Two plants, both measured in platform coordinates y = x = (q_p, q̇_p) (12,) and driven by
 the six actuator forces τ_a (N), held over each sampling period ``dt``:
@@ -9,8 +9,9 @@ the six actuator forces τ_a (N), held over each sampling period ``dt``:
   (``constraintDynamics``, 18 CONTACT_3D constraints, Baumgarte stabilisation against
   drift) with RK4: the reference simulator; it records the largest loop residual.
 
-Either serves the tracking controllers (:func:`toolkit.pgk6.control.simulate_tracking`) and
-an MPC closed loop (``mpc.closed_loop.run_closed_loop``).
+Either serves the closed loop of :func:`toolkit.loop.run_loop` (the tracking controllers,
+:func:`toolkit.pgk6.control.simulate_tracking`; an MPC, ``mpc.closed_loop.run_closed_loop``)
+and the open-loop :func:`toolkit.loop.replay`.
 
 Units: SI (m, rad, s, N).
 """

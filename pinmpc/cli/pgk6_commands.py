@@ -1,8 +1,4 @@
-"""Command-line commands of the 6-PGK parallel robot: ``pinmpc pgk6 ik`` and ``pinmpc pgk6 track``.
-
-``register(sub)`` adds the ``pgk6`` command (with its own sub-commands) to the ``pinmpc``
-parser (``mpc.cli`` does it). Bad input raises :mod:`toolkit.exceptions` errors, which the
-top-level command turns into one line on stderr and exit code 2.
+"""``pinmpc pgk6 ik | track | generate``: the 6-PGK parallel robot.
 
 Units: poses in m and rad (``--degrees`` for the angles in degrees), forces in N.
 """
@@ -10,19 +6,23 @@ Units: poses in m and rad (``--degrees`` for the angles in degrees), forces in N
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 import warnings
 from typing import Any
 
 import numpy as np
 
-from .exceptions import ParameterError
-from .results import write_json
+from toolkit.exceptions import ParameterError
+from toolkit.results import write_json
 
-logger = logging.getLogger(__name__)
-
-MASS_FACTOR = 1.2  # --mismatch: the controller's model has a 20 % heavier platform
+from .common import (
+    add_command,
+    add_mismatch,
+    add_outputs,
+    check_outputs,
+    positive_float,
+    wrote,
+)
 
 
 def _pose(args: argparse.Namespace) -> np.ndarray:
@@ -40,8 +40,9 @@ def _warn_one_line(caught: list[warnings.WarningMessage]) -> None:
 
 
 def cmd_ik(args: argparse.Namespace) -> int:
-    from .pgk6 import load_pgk6
+    from toolkit.pgk6 import load_pgk6
 
+    check_outputs(args)
     robot = load_pgk6()
     pose = _pose(args)
     with warnings.catch_warnings(record=True) as caught:
@@ -55,25 +56,27 @@ def cmd_ik(args: argparse.Namespace) -> int:
     print(f"slider positions q_a = {q_a} (m), stroke [{robot.stroke[0, 0]:g}, {robot.stroke[0, 1]:g}] m")
     print(f"cond(J_a) = {cond:.4g}")
     if args.json:
-        write_json(args.json, {"robot": robot.name, "q_p": pose, "q_a": q_a, "J_a": J, "condition_number": cond,
-                               "reach_margin_m2": robot.reach_margin(pose)})
-        print(f"wrote {args.json}")
+        wrote(write_json(args.json, {"robot": robot.name, "q_p": pose, "q_a": q_a, "J_a": J, "condition_number": cond,
+                                     "reach_margin_m2": robot.reach_margin(pose)}))
     return 0
 
 
 def cmd_track(args: argparse.Namespace) -> int:
-    from .pgk6 import load_pgk6
-    from .pgk6.control import PLATFORM_CONTROLLERS, circle_tilt_reference, plot_tracking, run_tracking_study
+    from mpc.catalogue import platform_mass_factor
+    from toolkit.pgk6 import load_pgk6
+    from toolkit.pgk6.control import (
+        PLATFORM_CONTROLLERS,
+        circle_tilt_reference,
+        plot_tracking,
+        run_tracking_study,
+    )
 
-    for name in ("duration", "dt", "omega", "radius", "period"):
-        value = getattr(args, name)
-        if not (np.isfinite(value) and value > 0):
-            raise ParameterError(f"--{name} must be positive, got {value}")
+    check_outputs(args)
     plant = load_pgk6()
     reference = circle_tilt_reference(plant.home, radius=args.radius, tilt=np.deg2rad(args.tilt_deg),
                                       period=args.period)
     names = list(PLATFORM_CONTROLLERS) if args.controller == "all" else [args.controller]
-    factor = MASS_FACTOR if args.mismatch else 1.0
+    factor = 1.0 if args.mismatch is None else platform_mass_factor(args.mismatch)
     error = np.concatenate([np.full(3, args.initial_error), np.full(3, np.deg2rad(args.initial_error_deg))])
     error[[1, 4]] *= -1.0  # a start error in every direction: (+, −, +) m and (+, −, +) rad
     runs = run_tracking_study(plant, names, mismatch=(factor,), omega=args.omega, duration=args.duration, dt=args.dt,
@@ -93,55 +96,64 @@ def cmd_track(args: argparse.Namespace) -> int:
               f"{m['max_orientation_error_after_settle_rad']:>15.3e}{m['final_position_error_m']:>15.3e}"
               f"{max(m['peak_force_N']):>14.4g}{m['loop_residual_m']:>14.1e}")
     if args.json:
-        write_json(args.json, {"robot": plant.name, "platform_mass_factor": factor, "reference": repr(reference),
-                               "omega": args.omega, "simulator": args.simulator, "results": out})
-        print(f"wrote {args.json}")
+        wrote(write_json(args.json, {"robot": plant.name, "platform_mass_factor": factor,
+                                     "reference": repr(reference), "omega": args.omega, "simulator": args.simulator,
+                                     "results": out}))
     if args.plot:
-        plot_tracking(runs, args.plot, title=f"pgk6: platform tracking ({model})")
-        print(f"wrote {args.plot}")
+        wrote(plot_tracking(runs, args.plot, title=f"pgk6: platform tracking ({model})"))
     if args.html:
-        from .visualization import animate
+        from toolkit.visualization import animate
 
         run = next(iter(runs.values()))
         stride = max(1, int(round(1.0 / (30.0 * args.dt))))  # about 30 frames per second
         t, q_p = run.result.t[::stride], run.result.q[::stride]
-        animate(plant.tree, t, plant.tree_configurations(q_p), args.html)
-        print(f"wrote {args.html} ({run.result.controller})")
+        wrote(animate(plant.tree, t, plant.tree_configurations(q_p), args.html))
+        print(f"  (animation of {run.result.controller})")
+    return 0
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from toolkit.pgk6 import generate
+
+    for path in generate(args.geometry, args.out):
+        wrote(path)
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``pgk6 ik`` and ``pgk6 track`` to the ``pinmpc`` sub-command parser."""
-    from .pgk6.control import PLATFORM_CONTROLLERS
+    from toolkit.pgk6.control import PLATFORM_CONTROLLERS
+    from toolkit.pgk6.geometry import default_geometry_path
 
-    pgk6 = sub.add_parser("pgk6", help="the 6-PGK parallel robot: inverse kinematics, platform tracking")
+    pgk6 = add_command(sub, "pgk6", help="the 6-PGK parallel robot: inverse kinematics, platform tracking, URDF")
     cmds = pgk6.add_subparsers(dest="pgk6_command", required=True, parser_class=type(pgk6))
 
-    p = cmds.add_parser("ik", help="slider positions for a platform pose (closed form)")
+    p = add_command(cmds, "ik", help="slider positions for a platform pose (closed form)")
     p.add_argument("--pose", type=float, nargs=6, required=True, metavar=("X", "Y", "Z", "YAW", "PITCH", "ROLL"),
                    help="platform position (m) and yaw-pitch-roll (rad; degrees with --degrees)")
     p.add_argument("--degrees", action="store_true", help="the pose's angles are in degrees")
     p.add_argument("--json", metavar="FILE", help="also write q_a, J_a and cond(J_a) to FILE")
     p.set_defaults(func=cmd_ik)
 
-    p = cmds.add_parser("track", help="track a circle-plus-tilt platform trajectory with the seed's laws")
+    p = add_command(cmds, "track", help="track a circle-plus-tilt platform trajectory with the seed's laws")
     p.add_argument("--controller", choices=[*PLATFORM_CONTROLLERS, "all"], default="ctc",
                    help="ctc (seed eq. 3), low-speed (eq. 6), newton-euler (eq. 7) or all (default ctc)")
-    p.add_argument("--mismatch", action="store_true",
-                   help=f"the controller's model has the platform mass x{MASS_FACTOR:g} (+20 %%)")
-    p.add_argument("--omega", type=float, default=10.0, help="critically damped error frequency (rad/s, default 10)")
-    p.add_argument("--duration", type=float, default=5.0, help="simulated time (s, default 5)")
-    p.add_argument("--dt", type=float, default=2e-3, help="control period (s, default 0.002)")
-    p.add_argument("--radius", type=float, default=0.05, help="circle radius (m, default 0.05)")
+    add_mismatch(p, "seed: platform mass +20 %%; F: platform mass x (1 + F)")
+    p.add_argument("--omega", type=positive_float, default=10.0, help="critically damped error frequency (rad/s, default 10)")
+    p.add_argument("--duration", type=positive_float, default=5.0, help="simulated time (s, default 5)")
+    p.add_argument("--dt", type=positive_float, default=2e-3, help="control period (s, default 0.002)")
+    p.add_argument("--radius", type=positive_float, default=0.05, help="circle radius (m, default 0.05)")
     p.add_argument("--tilt-deg", type=float, default=5.0, help="tilt amplitude (degrees, default 5)")
-    p.add_argument("--period", type=float, default=5.0, help="period of the circle (s, default 5)")
+    p.add_argument("--period", type=positive_float, default=5.0, help="period of the circle (s, default 5)")
     p.add_argument("--initial-error", type=float, default=0.01, help="start position error (m, default 0.01)")
     p.add_argument("--initial-error-deg", type=float, default=1.0, help="start angle error (degrees, default 1)")
     p.add_argument("--settle", type=float, default=2.0, help="report the errors after this time (s, default 2)")
     p.add_argument("--simulator", choices=["reduced", "tree"], default="reduced",
                    help="reduced dynamics (default) or the 24-DoF tree under Pinocchio's constraint dynamics")
     p.add_argument("--force-limit", action="store_true", help="clip the actuator forces to the URDF's effort limits")
-    p.add_argument("--json", metavar="FILE", help="write the runs to FILE")
-    p.add_argument("--plot", metavar="FILE.png", help="plot errors and actuator forces to a PNG")
-    p.add_argument("--html", metavar="FILE.html", help="write a standalone meshcat animation of the (first) run")
+    add_outputs(p, "the runs (the animation: the first)")
     p.set_defaults(func=cmd_track)
+
+    p = add_command(cmds, "generate", help="write the 6-PGK's URDF and side data from its geometry file")
+    p.add_argument("--geometry", default=None, help=f"geometry TOML (default: {default_geometry_path()})")
+    p.add_argument("--out", default=None, help="output folder (default: the bundled urdf/ folder)")
+    p.set_defaults(func=cmd_generate)

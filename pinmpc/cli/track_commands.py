@@ -1,26 +1,31 @@
-"""Command-line commands ``pinmpc track`` and ``pinmpc cost-study``.
-
-``register(sub)`` adds both to the ``pinmpc`` sub-command parser (``mpc.cli`` does it).
-Bad input raises :mod:`toolkit.exceptions` errors, which the top-level command turns into
-one line on stderr and exit code 2.
-"""
+"""``pinmpc track`` (the computed-torque family in closed loop) and ``pinmpc cost-study``."""
 
 from __future__ import annotations
 
 import argparse
-import logging
 
 import numpy as np
 
-from .cli import _floats
-from .controllers import CONTROLLERS, make_controller
-from .dynamics import JointFriction
-from .exceptions import ParameterError
-from .results import write_json
-from .robot import load_robot
-from .validation import as_vector
+from toolkit.controllers import CONTROLLERS, make_controller
+from toolkit.dynamics import JointFriction
+from toolkit.exceptions import ParameterError
+from toolkit.results import write_json
+from toolkit.robot import load_robot
+from toolkit.validation import as_vector
 
-logger = logging.getLogger(__name__)
+from .common import (
+    DeprecatedAlias,
+    add_command,
+    add_mismatch,
+    add_outputs,
+    check_outputs,
+    floats,
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    wrote,
+)
 
 
 def _torque_limit(text: str | None) -> float | str | None:
@@ -41,7 +46,7 @@ def _friction(values: list[float] | None) -> JointFriction | None:
 
 
 def _reference(args: argparse.Namespace, robot):
-    from .trajectories import PeriodicTrajectory, QuinticTrajectory
+    from toolkit.trajectories import PeriodicTrajectory, QuinticTrajectory
 
     q0 = robot.neutral() if args.q0 is None else as_vector(args.q0, robot.nq, "--q0")
     if args.reference == "quintic":
@@ -51,15 +56,30 @@ def _reference(args: argparse.Namespace, robot):
     return PeriodicTrajectory(q0, args.amplitude, args.frequency, ramp=args.ramp)
 
 
-def cmd_track(args: argparse.Namespace) -> int:
-    from .simulation import Scenario, mismatched_robot, plot_results, run_scenario
+def _controller_model(args: argparse.Namespace, plant):
+    """The controllers' model: the plant, or a mismatch of the catalogue (a preset of the
+    robot, or masses and inertias x (1 + F), per link at random with --mismatch-random)."""
+    from mpc.catalogue import problem_entry
+    from toolkit.simulation import mismatched_robot
 
-    plant = load_robot(args.robot)
     if args.mismatch is None or args.mismatch == 0:
-        model = plant
-    else:
-        rng = np.random.default_rng(args.seed) if args.mismatch_random else None
-        model = mismatched_robot(plant, args.mismatch, rng=rng)
+        if args.mismatch_random:
+            raise ParameterError("--mismatch-random needs a relative --mismatch F")
+        return plant
+    if args.mismatch_random:
+        if isinstance(args.mismatch, str):
+            raise ParameterError(f"--mismatch-random needs a relative --mismatch F, not the preset '{args.mismatch}'")
+        return mismatched_robot(plant, args.mismatch, rng=np.random.default_rng(args.seed))
+    _, setup = problem_entry("rest-to-rest").setup(plant.name)
+    return setup.mismatch(plant, args.mismatch)
+
+
+def cmd_track(args: argparse.Namespace) -> int:
+    from toolkit.simulation import Scenario, plot_results, run_scenario
+
+    check_outputs(args)
+    plant = load_robot(args.robot)
+    model = _controller_model(args, plant)
     scenario = Scenario(
         plant=plant,
         duration=args.duration,
@@ -69,7 +89,7 @@ def cmd_track(args: argparse.Namespace) -> int:
         integrator=args.integrator,
         initial_error=args.initial_error,
         friction=_friction(args.friction),
-        noise_std_q=args.noise_q,
+        noise_std_q=args.noise_std,
         noise_std_v=args.noise_v,
         seed=args.seed,
     )
@@ -84,23 +104,29 @@ def cmd_track(args: argparse.Namespace) -> int:
         print(f"{name:<14}{r.rms_error:>13.3e}{r.max_error:>13.3e}{r.final_error:>15.3e}"
               f"{float(np.max(r.peak_torque)):>18.4g}{100 * r.saturation_fraction:>10.1f}%")
     if args.json:
-        write_json(args.json, {
+        wrote(write_json(args.json, {
             "robot": plant.name,
             "model": model.name,
             "reference": repr(reference),
             "omega": args.omega,
             "results": {k: r.to_dict() for k, r in results.items()},
-        })
-        print(f"wrote {args.json}")
+        }))
     if args.plot:
-        plot_results(results, args.plot, title=f"{plant.name}: tracking error and torque")
-        print(f"wrote {args.plot}")
+        wrote(plot_results(results, args.plot, title=f"{plant.name}: tracking error and torque"))
+    if args.html:
+        from toolkit.visualization import animate
+
+        name, run = next(iter(results.items()))
+        stride = max(1, int(round(1.0 / (30.0 * args.dt))))  # about 30 frames per second
+        wrote(animate(plant, run.t[::stride], run.q[::stride], args.html))
+        print(f"  (animation of {name})")
     return 0
 
 
 def cmd_cost_study(args: argparse.Namespace) -> int:
-    from .cost_study import SEED_FORMULAS, plot_cost_study, run_cost_study
+    from toolkit.cost_study import SEED_FORMULAS, plot_cost_study, run_cost_study
 
+    check_outputs(args)
     result = run_cost_study(max_n=args.max_n, seed=args.seed, timing=not args.no_timing,
                             compiled=args.compiled and not args.no_timing)
     names = result.formulations
@@ -146,56 +172,54 @@ def cmd_cost_study(args: argparse.Namespace) -> int:
                                       for r in rows)
                   + "".join(f"{'-':>13}" if r.compile_time_s is None else f"{r.compile_time_s:>13.2f}" for r in rows))
     if args.json:
-        write_json(args.json, result.to_dict())
-        print(f"wrote {args.json}")
+        wrote(write_json(args.json, result.to_dict()))
     if args.plot:
-        plot_cost_study(result, args.plot)
-        print(f"wrote {args.plot}")
+        wrote(plot_cost_study(result, args.plot))
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``track`` and ``cost-study`` to the ``pinmpc`` sub-command parser."""
-    p = sub.add_parser("track", help="closed-loop tracking with the computed-torque family")
+    p = add_command(sub, "track", help="closed-loop tracking with the computed-torque family")
     p.add_argument("robot", help="robot name (see `pinmpc robots`) or path to a URDF (nq == nv)")
     p.add_argument("--controller", choices=[*CONTROLLERS, "all"], default="ctc",
                    help="control law (default ctc; 'all' compares the four)")
     p.add_argument("--reference", choices=["quintic", "periodic"], default="quintic",
                    help="quintic rest-to-rest q0 -> qf, or a sinusoid about q0 (default quintic)")
-    p.add_argument("--q0", type=_floats, help="start / centre configuration (rad; default neutral)")
-    p.add_argument("--qf", type=_floats, help="quintic goal (rad; default q0 + 0.5)")
+    p.add_argument("--q0", type=floats, help="start / centre configuration (rad; default neutral)")
+    p.add_argument("--qf", type=floats, help="quintic goal (rad; default q0 + 0.5)")
     p.add_argument("--move-time", type=float, help="quintic duration (s; default 0.7 x duration)")
     p.add_argument("--amplitude", type=float, default=0.3, help="periodic amplitude (rad, default 0.3)")
     p.add_argument("--frequency", type=float, default=0.5, help="periodic frequency (Hz, default 0.5)")
     p.add_argument("--ramp", type=float, default=0.5, help="periodic fade-in time (s, default 0.5)")
     p.add_argument("--omega", type=float, default=10.0,
                    help="natural frequency of the critically damped error (rad/s, default 10)")
-    p.add_argument("--mismatch", type=float, metavar="F",
-                   help="controller model's masses and inertias x (1 + F), e.g. 0.2")
+    add_mismatch(p, "seed: b1 = 180, b2 = 45 for seed 001's arm")
     p.add_argument("--mismatch-random", action="store_true",
                    help="per-link random factors in [1 - |F|, 1 + |F|] (seeded by --seed)")
-    p.add_argument("--friction", type=_floats, metavar="FV[,FS]",
+    p.add_argument("--friction", type=floats, metavar="FV[,FS]",
                    help="plant joint friction: viscous N m s/rad [, Coulomb N m]")
-    p.add_argument("--noise-q", type=float, default=0.0, help="position noise standard deviation (rad)")
-    p.add_argument("--noise-v", type=float, default=0.0, help="velocity noise standard deviation (rad/s)")
+    p.add_argument("--noise-std", type=nonnegative_float, default=0.0, metavar="SIGMA",
+                   help="standard deviation of Gaussian noise on the measured q (rad)")
+    p.add_argument("--noise-q", dest="noise_std", action=DeprecatedAlias, new="--noise-std",
+                   convert=nonnegative_float, help=argparse.SUPPRESS)
+    p.add_argument("--noise-v", type=nonnegative_float, default=0.0,
+                   help="standard deviation of Gaussian noise on the measured q̇ (rad/s)")
     p.add_argument("--torque-limit", type=_torque_limit, help="|tau| bound (N m) or 'model' (effort limits)")
     p.add_argument("--initial-error", type=float, default=0.0, help="q(0) - q_d(0) on every joint (rad)")
-    p.add_argument("--duration", type=float, default=3.0, help="simulated time (s, default 3)")
-    p.add_argument("--dt", type=float, default=1e-3, help="control period (s, default 0.001)")
-    p.add_argument("--substeps", type=int, default=4, help="RK4 plant steps per control period (default 4)")
+    p.add_argument("--duration", type=positive_float, default=3.0, help="simulated time (s, default 3)")
+    p.add_argument("--dt", type=positive_float, default=1e-3, help="control period (s, default 0.001)")
+    p.add_argument("--substeps", type=positive_int, default=4, help="RK4 plant steps per control period (default 4)")
     p.add_argument("--integrator", choices=["rk4", "adaptive"], default="rk4", help="plant integrator")
     p.add_argument("--continuous", action="store_true", help="evaluate the controller inside the ODE")
-    p.add_argument("--seed", type=int, default=0, help="seed of the noise / random mismatch")
-    p.add_argument("--json", metavar="FILE", help="write the runs to FILE")
-    p.add_argument("--plot", metavar="FILE.png", help="plot error and torque to a PNG")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the noise / random mismatch")
+    add_outputs(p, "the runs")
     p.set_defaults(func=cmd_track)
 
-    p = sub.add_parser("cost-study", help="operation counts of Lagrange, d'Alembert and Newton-Euler vs n")
-    p.add_argument("--max-n", type=int, default=12, help="largest number of joints (default 12, at most 16)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random chains (default 0)")
+    p = add_command(sub, "cost-study", help="operation counts of Lagrange, d'Alembert and Newton-Euler vs n")
+    p.add_argument("--max-n", type=positive_int, default=12, help="largest number of joints (default 12, at most 16)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the random chains (default 0)")
     p.add_argument("--no-timing", action="store_true", help="skip the time-per-point measurements")
     p.add_argument("--compiled", action="store_true",
                    help="also time every formulation JIT-compiled to C (gcc; adds compile time)")
-    p.add_argument("--json", metavar="FILE", help="write the study to FILE")
-    p.add_argument("--plot", metavar="FILE.png", help="plot the counts and the seed's formulas to a PNG")
+    add_outputs(p, "the study", html=False)
     p.set_defaults(func=cmd_cost_study)

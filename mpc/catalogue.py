@@ -1,0 +1,238 @@
+"""The catalogue: which problems exist, and how each is posed on each system (data).
+
+A :class:`ProblemEntry` names a problem ('rest-to-rest', 'pgk6-rest-to-rest') and maps
+robot names to a :class:`Setup`: the builders of its optimal-control and MPC problems,
+its controller-model errors ("mismatch"), its simulators, the frames of its animation
+and its defaults. The key ``"*"`` serves any other robot (a name known to
+:func:`toolkit.robot.load_robot` or a URDF path). Applications (the ``pinmpc`` command,
+campaigns, notebooks) look things up here instead of branching on robot or problem names.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from toolkit.plant import Plant
+from toolkit.robot import Robot, load_robot
+
+from .exceptions import ProblemError
+from .problem import OptimalControlProblem
+
+#: A controller-model error: a named preset of the system, or a relative factor F.
+Mismatch = str | float
+
+#: Closed-loop plants of a joint-space robot: fine RK4 of Pinocchio's ABA.
+PLANT_SUBSTEPS = 20
+
+
+@dataclass(frozen=True)
+class Setup:
+    """How one problem is posed on one kind of system.
+
+    Attributes:
+        load: name (or URDF path) -> the system (a Robot, a parallel robot, ...).
+        ocp: (system, objective name, **overrides) -> the optimal-control problem.
+        mpc: (system, horizon (s), sampling (s), seed_settings) -> the MPC's prediction problem.
+        mismatch: (system, spec) -> the controller's (wrong) model of the system; spec is a
+            preset name of :attr:`mismatch_presets` or a relative factor F.
+        plant: (system, dt (s), simulator, noise_std (rad) or None, seed) -> a plant.
+        frames: (system, states X (K, nx)) -> (robot to animate, its configurations (K, nq)).
+        horizon, sampling, duration: MPC defaults (s).
+        simulators: plant choices, the first the default.
+        mismatch_presets: named controller-model errors, with what they mean.
+        seed_settings: whether the seed's MPC settings exist for this system.
+        noise: whether the plant offers measurement noise.
+        replay_hint: appended to the "controls do not replay" note of ``solve``.
+        plot_labels: the four (x, y) axis labels of the trajectory plots (None: a joint-space
+            arm's, rad and N m).
+    """
+
+    load: Callable[[str], Any]
+    ocp: Callable[..., OptimalControlProblem]
+    mpc: Callable[..., OptimalControlProblem]
+    mismatch: Callable[[Any, Mismatch], Any]
+    plant: Callable[..., Any]
+    frames: Callable[[Any, np.ndarray], tuple[Robot, np.ndarray]]
+    horizon: float
+    sampling: float
+    duration: float
+    simulators: tuple[str, ...] = ("rk4",)
+    mismatch_presets: Mapping[str, str] = field(default_factory=dict)
+    seed_settings: bool = False
+    noise: bool = True
+    replay_hint: str = ""
+    plot_labels: tuple[tuple[str, str], ...] | None = None
+
+
+@dataclass(frozen=True)
+class ProblemEntry:
+    """A problem of the catalogue: its name, description, setups per robot and default robot."""
+
+    name: str
+    description: str
+    setups: Mapping[str, Setup]
+    default_robot: str
+
+    def setup(self, robot: str | None = None) -> tuple[str, Setup]:
+        """(robot name, setup) for ``robot`` (default :attr:`default_robot`)."""
+        robot = self.default_robot if robot is None else robot
+        if robot in self.setups:
+            return robot, self.setups[robot]
+        if "*" in self.setups:
+            return robot, self.setups["*"]
+        raise ProblemError(f"problem '{self.name}' is defined for {', '.join(sorted(self.setups))} only, "
+                           f"not for '{robot}'")
+
+
+# -- joint-space robots -------------------------------------------------------------
+def _scaled_robot(robot: Robot, spec: Mismatch, presets: Mapping[str, Callable[[Robot], Robot]]) -> Robot:
+    from toolkit.simulation import mismatched_robot
+
+    if isinstance(spec, str):
+        if spec not in presets:
+            names = ", ".join(presets) or "none"
+            raise ProblemError(f"unknown mismatch '{spec}' for {robot.name}: give a relative factor "
+                               f"(e.g. 0.2) or a preset ({names})")
+        return presets[spec](robot)
+    return mismatched_robot(robot, float(spec))
+
+
+def _seed_arm_mismatch(robot: Robot) -> Robot:
+    from .seed import mismatched_arm
+
+    return mismatched_arm(robot=robot)
+
+
+def _joint_space_plant(robot: Robot, dt: float, simulator: str, noise_std: float | None, seed: int | None) -> Plant:
+    n = robot.nv
+    std = None if not noise_std else [float(noise_std)] * n + [0.0] * n
+    return Plant(robot, dt, substeps=PLANT_SUBSTEPS, noise_std=std, seed=seed)
+
+
+def _joint_frames(robot: Robot, X: np.ndarray) -> tuple[Robot, np.ndarray]:
+    return robot, np.asarray(X)[:, : robot.nq]
+
+
+def _seed_ocp(robot: Robot, objective: str, **overrides: Any) -> OptimalControlProblem:
+    from .presets import seed_problem
+
+    return seed_problem(objective, robot=robot, **overrides)
+
+
+def _seed_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False) -> OptimalControlProblem:
+    from .presets import seed_mpc_problem
+
+    return seed_mpc_problem(robot, seed_settings=seed_settings, horizon=horizon, sampling=sampling)
+
+
+def _joint_ocp(robot: Robot, objective: str, **overrides: Any) -> OptimalControlProblem:
+    from .presets import joint_space_problem
+
+    return joint_space_problem(robot, objective, **overrides)
+
+
+def _joint_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False) -> OptimalControlProblem:
+    from .presets import joint_space_mpc_problem
+
+    steps = max(1, int(round(horizon / sampling)))
+    return joint_space_mpc_problem(robot, steps=steps, sampling=sampling)
+
+
+_ARM_PRESETS = {"seed": _seed_arm_mismatch}
+
+SEED_ARM = Setup(
+    load=load_robot, ocp=_seed_ocp, mpc=_seed_mpc,
+    mismatch=lambda robot, spec: _scaled_robot(robot, spec, _ARM_PRESETS),
+    plant=_joint_space_plant, frames=_joint_frames, horizon=1.0, sampling=0.1, duration=10.0,
+    mismatch_presets={"seed": "seed 001's controller model, b1 = 180, b2 = 45 (plant: 200, 50)"},
+    seed_settings=True, replay_hint=" (seed min-time-energy, RK4 N=50, needs --substeps 14)")
+
+JOINT_SPACE = Setup(
+    load=load_robot, ocp=_joint_ocp, mpc=_joint_mpc,
+    mismatch=lambda robot, spec: _scaled_robot(robot, spec, {}),
+    plant=_joint_space_plant, frames=_joint_frames, horizon=1.0, sampling=0.05, duration=10.0)
+
+
+# -- the 6-PGK platform -------------------------------------------------------------
+#: The 6-PGK's named controller-model error: the platform 20 % heavier.
+PGK6_MASS_FACTOR = 1.2
+PLATFORM_MISMATCHES = {"seed": "platform mass +20 %"}
+
+
+def _pgk6_load(name: str) -> Any:
+    from toolkit.pgk6 import load_pgk6
+
+    return load_pgk6(name)
+
+
+def _pgk6_ocp(model: Any, objective: str, **overrides: Any) -> OptimalControlProblem:
+    from .pgk6 import pgk6_problem
+
+    return pgk6_problem(objective, model=model, **overrides)
+
+
+def _pgk6_mpc(model: Any, horizon: float, sampling: float, seed_settings: bool = False) -> OptimalControlProblem:
+    from .pgk6 import mpc_problem
+
+    steps = max(1, int(round(horizon / sampling)))
+    return mpc_problem(model, horizon=steps * sampling, steps=steps)
+
+
+def platform_mass_factor(spec: Mismatch) -> float:
+    """The 6-PGK controller model's platform-mass factor of a mismatch: 'seed' (the named
+    preset, +20 %) or 1 + F for a relative factor F."""
+    if isinstance(spec, str):
+        if spec not in PLATFORM_MISMATCHES:
+            raise ProblemError(f"unknown mismatch '{spec}' for the 6-PGK: give a relative factor (e.g. 0.2) or "
+                               f"{', '.join(PLATFORM_MISMATCHES)}")
+        return PGK6_MASS_FACTOR
+    return 1.0 + float(spec)
+
+
+def _pgk6_mismatch(model: Any, spec: Mismatch) -> Any:
+    return model.with_platform_mass(platform_mass_factor(spec))
+
+
+#: Largest RK4 step of the 24-DoF tree plant (s): its constraint dynamics are stiff.
+TREE_MAX_STEP = 2e-3
+
+
+def _pgk6_plant(model: Any, dt: float, simulator: str, noise_std: float | None, seed: int | None) -> Any:
+    from toolkit.pgk6.plant import ReducedPlant, TreePlant
+
+    if simulator == "tree":
+        return TreePlant(model, dt, max(1, int(np.ceil(dt / TREE_MAX_STEP - 1e-9))))
+    return ReducedPlant(model, dt, substeps=4)
+
+
+def _pgk6_frames(model: Any, X: np.ndarray) -> tuple[Robot, np.ndarray]:
+    return model.tree, model.tree_configurations(np.asarray(X)[:, :6])
+
+
+PLATFORM = Setup(
+    load=_pgk6_load, ocp=_pgk6_ocp, mpc=_pgk6_mpc, mismatch=_pgk6_mismatch, plant=_pgk6_plant,
+    frames=_pgk6_frames, horizon=0.5, sampling=0.05, duration=2.0, simulators=("tree", "reduced"),
+    mismatch_presets=PLATFORM_MISMATCHES, noise=False,
+    plot_labels=(("t [s]", "q_p [m, rad]"), ("t [s]", "q̇_p [m/s, rad/s]"), ("t [s]", "τ_a [N]"), ("x [m]", "y [m]")))
+
+
+CATALOGUE: dict[str, ProblemEntry] = {
+    "rest-to-rest": ProblemEntry(
+        "rest-to-rest", "joint-space rest to rest: seed 001's arm, or any fixed-base robot within its URDF limits",
+        {"planar_2dof": SEED_ARM, "*": JOINT_SPACE}, default_robot="planar_2dof"),
+    "pgk6-rest-to-rest": ProblemEntry(
+        "pgk6-rest-to-rest", "the 6-PGK parallel robot's platform, rest to rest under its actuator limits",
+        {"pgk6": PLATFORM}, default_robot="pgk6"),
+}
+
+
+def problem_entry(name: str) -> ProblemEntry:
+    """The catalogue's entry of a problem name."""
+    try:
+        return CATALOGUE[name]
+    except KeyError:
+        raise ProblemError(f"unknown problem '{name}': choose one of {', '.join(CATALOGUE)}") from None

@@ -1,0 +1,129 @@
+"""Problem presets: the seeds' problems and any fixed-base robot's joint-space problems.
+
+Seed 001 (docs/design.md, section 'The 2-DoF planar arm'): rest to rest from
+x0 = (-5, -4, 0, 0) to xf = (π/2, 0, 0, 0), |u| ≤ 1000 N m, |q̇| ≤ 3π/2 rad/s, with the
+seed's horizon and discretisation per objective, and its MPC (chapter 4). The joint-space
+presets give any robot of :func:`toolkit.robot.load_robot` a motion inside its URDF limits.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from toolkit.robot import Robot, load_robot
+
+from .exceptions import ProblemError
+from .model import robot_model
+from .objectives import LQR, Objective, objective_from_name
+from .problem import OptimalControlProblem
+from .terminal import riccati_terminal_weight
+
+SEED_X0 = np.array([-5.0, -4.0, 0.0, 0.0])
+SEED_XF = np.array([np.pi / 2, 0.0, 0.0, 0.0])
+SEED_U_MAX = 1000.0
+SEED_V_MAX = 1.5 * np.pi
+
+#: The seed's horizon per objective (None: free) and discretisation.
+SEED_SETTINGS = {
+    "tracking": dict(horizon=3.0, steps=100, integrator="rk4"),
+    "lqr": dict(horizon=3.0, steps=100, integrator="euler"),
+    "min-time": dict(horizon=None, steps=100, integrator="euler"),
+    "min-time-energy": dict(horizon=None, steps=50, integrator="rk4"),
+}
+
+
+def _objective(objective: str | Objective) -> Objective:
+    return objective_from_name(objective) if isinstance(objective, str) else objective
+
+
+def _split_limits(robot: Robot, defaults: dict[str, Any], overrides: dict[str, Any]):
+    """The robot's model with the limits among ``overrides`` (else ``defaults``) and the
+    remaining overrides."""
+    limits = {k: overrides.pop(k, defaults.get(k)) for k in ("u_max", "v_max", "q_min", "q_max")}
+    return robot_model(robot, **limits), overrides
+
+
+def seed_problem(objective: str | Objective = "tracking", *, robot: Robot | None = None,
+                 **overrides: Any) -> OptimalControlProblem:
+    """Seed 001's rest-to-rest problem for an objective, with the seed's settings.
+
+    ``overrides`` replace any field (e.g. ``integrator='rk4', steps=50``) or limit
+    (``u_max``, ``v_max``, ``q_min``, ``q_max``).
+    """
+    obj = _objective(objective)
+    robot = robot if robot is not None else load_robot("planar_2dof")
+    model, rest = _split_limits(robot, dict(u_max=SEED_U_MAX, v_max=SEED_V_MAX), dict(overrides))
+    settings = dict(x0=SEED_X0, xf=SEED_XF, **SEED_SETTINGS.get(obj.name, {}))
+    settings.update(rest)
+    return OptimalControlProblem(model=model, objective=obj, **settings)
+
+
+def joint_space_problem(robot: Robot, objective: str | Objective = "tracking", *, x0: np.ndarray | None = None,
+                        xf: np.ndarray | None = None, **overrides: Any) -> OptimalControlProblem:
+    """Rest-to-rest in joint space for any fixed-base robot with its own URDF limits.
+
+    Default motion: from 0.3 of the way between the neutral pose and the lower joint
+    limits to 0.3 of the way toward the upper limits (both clipped to ±π), at rest; a joint
+    whose neutral position lies outside its limits (panda's fourth) starts from the middle
+    of its range instead. Torque, velocity and position bounds: the URDF's.
+    """
+    n = robot.nv
+    lo = np.clip(np.asarray(robot.model.lowerPositionLimit, dtype=np.float64), -np.pi, np.pi)
+    hi = np.clip(np.asarray(robot.model.upperPositionLimit, dtype=np.float64), -np.pi, np.pi)
+    mid = robot.neutral()
+    outside = (mid < lo) | (mid > hi)
+    mid[outside] = 0.5 * (lo + hi)[outside]
+    x0 = np.concatenate([mid + 0.3 * (lo - mid), np.zeros(n)]) if x0 is None else x0
+    xf = np.concatenate([mid + 0.3 * (hi - mid), np.zeros(n)]) if xf is None else xf
+    obj = _objective(objective)
+    v = np.asarray(robot.model.velocityLimit, dtype=np.float64)
+    defaults = dict(v_max=v if np.all(np.isfinite(v)) and np.all(v > 0) else None,
+                    q_min=np.asarray(robot.model.lowerPositionLimit), q_max=np.asarray(robot.model.upperPositionLimit))
+    model, rest = _split_limits(robot, defaults, dict(overrides))
+    settings = dict(horizon=None if obj.needs_free_time else 2.0, steps=40, integrator="rk4")
+    settings.update(rest)
+    return OptimalControlProblem(model=model, x0=x0, xf=xf, objective=obj, **settings)
+
+
+def seed_mpc_problem(robot: Robot, *, seed_settings: bool = False, horizon: float = 1.0, sampling: float = 0.1,
+                     **overrides: Any) -> OptimalControlProblem:
+    """The MPC of seed 001 §4: LQR stage cost, prediction ``horizon`` s sampled every ``sampling`` s.
+
+    ``seed_settings=True``: Q = I, R = I (u in N m) and β ‖x_N − x_f‖² with β = 1e4, as the
+    seed states it. Default: Bryson-scaled R = I / u_max² (torques relative to their
+    bound) and the Riccati terminal cost of the linearisation at x_f.
+    """
+    for name, value in (("horizon", horizon), ("sampling", sampling)):
+        if not (np.isfinite(value) and value > 0):
+            raise ProblemError(f"{name} must be a positive number of seconds, got {value}")
+    steps = int(round(horizon / sampling))
+    if steps < 1:
+        raise ProblemError(f"sampling ({sampling} s) must not exceed the horizon ({horizon} s)")
+    model, rest = _split_limits(robot, dict(u_max=SEED_U_MAX, v_max=SEED_V_MAX), dict(overrides))
+    common = dict(x0=SEED_X0, xf=SEED_XF, horizon=horizon, steps=steps, integrator="rk4", terminal="cost")
+    common.update(rest)
+    if seed_settings:
+        return OptimalControlProblem(model=model, objective=LQR(), terminal_weight=1e4, **common)
+    n = robot.nv
+    pb = OptimalControlProblem(model=model, objective=LQR(Q=np.eye(2 * n), R=np.eye(n) / SEED_U_MAX**2),
+                               terminal_weight=1.0, **common)
+    return pb.with_(terminal_weight=riccati_terminal_weight(pb))
+
+
+def joint_space_mpc_problem(robot: Robot, *, steps: int = 20, sampling: float = 0.05,
+                            **overrides: Any) -> OptimalControlProblem:
+    """Joint-space rest-to-rest MPC for any fixed-base robot with its URDF limits.
+
+    :func:`joint_space_problem` (motion and bounds) with the default MPC cost of
+    :func:`seed_mpc_problem`: Q = I, Bryson-scaled R = diag(1/u_max²) and the Riccati
+    terminal cost of the linearisation at x_f; horizon = steps · sampling.
+    """
+    n = robot.nv
+    u_max = np.asarray(overrides.get("u_max", robot.model.effortLimit), dtype=np.float64)
+    obj = LQR(Q=np.eye(2 * n), R=np.diag(1.0 / np.broadcast_to(u_max, (n,)) ** 2))
+    settings = dict(horizon=steps * sampling, steps=steps, integrator="rk4", terminal="cost", terminal_weight=1.0)
+    settings.update(overrides)
+    pb = joint_space_problem(robot, obj, **settings)
+    return pb.with_(terminal_weight=riccati_terminal_weight(pb))

@@ -1,0 +1,359 @@
+r"""The RTI controller: one SQP step per sampling instant, split into preparation and feedback.
+
+Per call of :meth:`RTIController.make_step`:
+
+* **feedback** (the measurement y has arrived): δ0 = y − x̄₀; ũ₀ from the prepared affine
+  map if its active set holds, else the prepared QP moved to δ0 and solved by proxqp
+  (from the prediction's solution with its factorisation, or from the shifted
+  multipliers); u₀ = u_max ũ₀ is returned;
+* **preparation** (for the next instant): fold the QP step into the iterate, shift it by
+  one interval, linearise, load the QP and (``predictor``) solve it at δ0 = 0.
+
+The QP form (condensed or sparse) is the :class:`~mpc.rti.qp.RTIQP` object's business; the
+controller only drives its protocol.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..controller import StepRecord
+from ..exceptions import ProblemError
+from ..policy import resolve_hessian
+from ..problem import OptimalControlProblem
+from .condensed import CondensedQP
+from .functions import compiled_rti_functions
+from .qp import RTIQP
+from .sparse import SparseQP
+
+logger = logging.getLogger(__name__)
+
+_QP_CLASSES: dict[str, type[RTIQP]] = {"condensed": CondensedQP, "sparse": SparseQP}
+#: The QP forms of :class:`RTIController` (``qp=``).
+QP_FORMS = tuple(_QP_CLASSES)
+
+
+@dataclass
+class RTIStepRecord(StepRecord):
+    """A :class:`~mpc.controller.StepRecord` plus the RTI's phase times.
+
+    ``iterations`` counts proxqp iterations of this step's QP (its prediction solve in the
+    previous preparation plus the feedback solve; 0 when the previous active set gave the
+    solution and the affine feedback held); ``solve_time_s`` is the whole step (feedback
+    + preparation). ``feedback_time_s`` runs from the measurement's arrival to u₀;
+    ``preparation_time_s`` is the preparation run in this call after the feedback, i.e.
+    for the next sampling instant. Step 0 is the initial SQP to convergence (all in
+    ``feedback_time_s``). ``qp_status``: proxqp's status of the feedback solve, or
+    'AFFINE_FEEDBACK'.
+    """
+
+    preparation_time_s: float = 0.0
+    feedback_time_s: float = 0.0
+    sqp_iterations: int = 1
+    qp_status: str = ""
+
+
+class RTIController:
+    """Real-time iteration NMPC with ``make_step(y) -> u`` (drop-in for :class:`~mpc.controller.NMPC`).
+
+    Args:
+        problem: fixed-horizon :class:`OptimalControlProblem` (its x0 is ignored: each step
+            starts at the measurement); sampling period Δt = horizon / steps. Its own
+            dynamics and ``path_constraint`` (linearised rows on nodes 1..N; with the
+            Gauss-Newton Hessian only: the constraint's curvature is not modelled) are
+            supported.
+        hessian: 'gauss-newton' (least-squares objectives; also what 'auto' gives, see
+            :func:`mpc.policy.resolve_hessian`) or 'exact' (Hessian of the Lagrangian,
+            each stage block's eigenvalues clipped at ``regularization``).
+        qp: 'condensed' (dense proxqp on the torque steps) or 'sparse' (sparse proxqp on
+            the stage-wise QP).
+        warm_start: start each QP from the shifted previous multipliers (and a zero
+            primal step, i.e. the shifted previous primal solution); False starts proxqp
+            cold (its equality-constrained initial guess).
+        predictor: in the preparation phase, also solve the QP at the predicted state
+            (Δx₀ = 0, i.e. x₀ = the shifted plan's x₁); the feedback then only updates the
+            vectors that depend on y and restarts proxqp from that solution with its
+            factorisation reused (a shorter feedback, a longer preparation).
+        affine_feedback: (condensed QP with ``predictor``) in the preparation, also
+            differentiate the predicted QP solution with respect to Δx₀ on its active set
+            (one KKT solve); the feedback then evaluates that affine map and checks that
+            the active set still holds (primal feasibility, multiplier signs), which
+            makes the result the QP's exact solution; if it does not hold, proxqp solves.
+        regularization: added to the Gauss-Newton Hessian's diagonal / eigenvalue floor
+            of the exact Hessian's stage blocks.
+        qp_eps_abs, qp_max_iter: proxqp's absolute tolerance and iteration limit.
+        init_max_iter, init_tol: SQP iterations on the first state (from the
+            interpolation guess) until ‖Δw‖∞ ≤ init_tol.
+        compile: run the generated functions as compiled C (cached on disk).
+
+    Attributes:
+        problem, dt, build_time_s, records (list of :class:`RTIStepRecord`),
+        layout (:class:`~mpc.layout.NLPLayout` of the iterate), codegen (build info),
+        w (current iterate, stage-wise), Y (dynamics multipliers, exact Hessian),
+        t (time of the next step), qp (the :class:`~mpc.rti.qp.RTIQP`).
+    """
+
+    def __init__(
+        self,
+        problem: OptimalControlProblem,
+        *,
+        hessian: str = "gauss-newton",
+        qp: str = "condensed",
+        warm_start: bool = True,
+        predictor: bool = True,
+        affine_feedback: bool = True,
+        regularization: float | None = None,
+        qp_eps_abs: float = 1e-8,
+        qp_max_iter: int = 1000,
+        init_max_iter: int = 100,
+        init_tol: float = 1e-9,
+        compile: bool = True,
+    ):
+        start = time.perf_counter()
+        if problem.free_time:
+            raise ProblemError("the RTI controller needs a fixed prediction horizon (horizon=None given)")
+        hessian = resolve_hessian(hessian, problem.model.f, solver="rti")
+        if qp not in QP_FORMS:
+            raise ProblemError(f"unknown QP form '{qp}': choose one of {', '.join(QP_FORMS)}")
+        if problem.path_constraint is not None and hessian == "exact":
+            raise ProblemError("hessian='exact' does not include the path_constraint's curvature: "
+                               "use hessian='gauss-newton' for a problem with a path constraint")
+        if not (qp_eps_abs > 0 and qp_max_iter >= 1 and init_max_iter >= 1):
+            raise ProblemError("qp_eps_abs must be > 0, qp_max_iter and init_max_iter >= 1")
+        self.problem = pb = problem
+        self.hessian, self.qp_form, self.warm_start = hessian, qp, bool(warm_start)
+        self.predictor = bool(predictor)
+        self.regularization = float(regularization if regularization is not None
+                                    else (0.0 if hessian == "gauss-newton" else 1e-6))
+        self.init_max_iter, self.init_tol = int(init_max_iter), float(init_tol)
+        self.dt = float(pb.horizon) / pb.steps
+        self.layout = pb.layout
+        nx, nu, N = pb.nx, pb.nu, pb.steps
+        self.nx, self.nu, self.N = nx, nu, N
+
+        funs, self.codegen = compiled_rti_functions(pb, hessian, compile=compile)
+        self.w = np.zeros(self.layout.n_w)
+        self.Y = np.zeros(nx * N)  # dynamics multipliers (column k: constraint x_{k+1} = F(x_k, u_k))
+        self.qp = _QP_CLASSES[qp](pb, funs, self.w, self.Y, hessian=hessian, regularization=self.regularization,
+                                  warm_start=self.warm_start, eps_abs=qp_eps_abs, max_iter=qp_max_iter)
+        self.numpy_condensing = self.qp.numpy_condensing
+        self.affine_feedback = bool(affine_feedback) and self.predictor and self.qp.supports_affine
+        self._n_pc = self.qp.stages.n_pc  # path rows in all (N per bounded component)
+        self._w_shift = self.layout.shift(np.arange(self.layout.n_w, dtype=np.float64)).astype(np.int64)
+        self._w_tmp = np.zeros(self.layout.n_w)
+        self._d0, self._u_new = np.zeros(nx), np.zeros(nu)
+        self._w_x0, self._w_u0 = self.w[:nx], self.w[nx: nx + nu]  # views of x̄₀ and ū₀
+        self._u_max, self._neg_u_max = pb.u_max.copy(), -pb.u_max
+        self.reset()
+        self.build_time_s = time.perf_counter() - start
+
+    # -- public API --------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the iterate, the multipliers and the records (next step starts cold)."""
+        self.records: list[RTIStepRecord] = []
+        self.t = 0.0
+        self._initialised = False
+        self._prepared = False   # the QP of the current iterate is linearised
+        self._loaded = False     # ... and loaded in proxqp
+        self._predicted = False  # ... and solved at the predicted state (proxqp holds its factorisation)
+        self._affine_ready = False  # ... or its affine map on the predicted active set is ready
+        self._pending = False    # a feedback solution not yet folded into the iterate
+        self._pending_affine = False  # ... and it is the affine map's
+        self._prep_iterations = 0
+        self.w[:] = 0.0
+        self.Y[:] = 0.0
+        self.qp.clear_warm_start()
+        self.last_qp_iterations = 0
+        self._last_status: Any = None
+
+    @property
+    def last_qp_status(self) -> str:
+        """proxqp's status of the last QP solve, e.g. 'PROXQP_SOLVED' ('' before any)."""
+        return "" if self._last_status is None else str(self._last_status).rsplit(".", 1)[-1]
+
+    @property
+    def plan(self) -> tuple[np.ndarray, np.ndarray]:
+        """The current iterate as (X (N+1, nx), U (N, nu) in N m)."""
+        self.commit()
+        X, Ut, _ = self.layout.unpack(self.w)
+        return X, Ut * self.problem.u_max
+
+    def make_step(self, y: np.ndarray) -> np.ndarray:
+        """The torque to apply now (N m), given the measured state y.
+
+        First call: SQP iterations to convergence from the interpolation guess. Then per
+        call: feedback (embed y, solve the prepared QP, u₀ is ready), then the
+        preparation of the next sampling instant (fold the QP step into the iterate,
+        shift, linearise, load and predict the next QP).
+        """
+        t0 = time.perf_counter()
+        y = self._check_state(y)
+        if not self._initialised:
+            info = self.iterate(y, self.init_max_iter, self.init_tol)
+            u = np.clip(self.w[self.nx: self.nx + self.nu], -1.0, 1.0) * self.problem.u_max
+            t1 = time.perf_counter()
+            status = (f"initialised by {info['iterations']} SQP iterations" if info["converged"]
+                      else f"initial SQP not converged after {info['iterations']} iterations "
+                           f"(|dw| = {info['step_norm']:.1e})")
+            success, fallback, qp_iters, sqp_iters = info["converged"], False, info["qp_iterations"], info["iterations"]
+            self._initialised = True
+        else:
+            qp_iters = self._prep_iterations
+            u, ok = self.feedback(y)
+            t1 = time.perf_counter()
+            qp_iters += self.last_qp_iterations
+            success, fallback, sqp_iters = ok, not ok, 1
+            status = "solved" if ok else f"QP failed ({self.last_qp_status}): applied the shifted previous plan"
+        qp_status = self.last_qp_status  # the feedback's (the preparation below solves the next QP)
+        self.commit()
+        self._shift()
+        self.preparation()
+        t2 = time.perf_counter()
+        self.records.append(RTIStepRecord(self.t, bool(success), status, int(qp_iters), t2 - t0, bool(fallback),
+                                          preparation_time_s=t2 - t1, feedback_time_s=t1 - t0,
+                                          sqp_iterations=int(sqp_iters), qp_status=qp_status))
+        self.t += self.dt
+        return u
+
+    def preparation(self) -> None:
+        """Everything that does not need the new state: fold the last QP step into the
+        iterate, linearise around it, load the QP into proxqp and (``predictor``) solve
+        it at the predicted state Δx₀ = 0, so that the feedback starts from that solution
+        and reuses proxqp's factorisation.
+
+        With ``affine_feedback`` the previous QP's active set is tried first: if the KKT
+        point on it is feasible with multipliers of the right sign, it is the predicted
+        QP's solution and proxqp is loaded only if the feedback needs it."""
+        self.commit()
+        qp = self.qp
+        qp.linearise()
+        self._prepared = True
+        self._predicted = False
+        self._prep_iterations = 0
+        self._loaded = False
+        if self.affine_feedback:
+            # The shifted multipliers of the previous QP (warm start) or zeros.
+            self._affine_ready = qp.prepare_affine(qp.warm_z)
+            if self._affine_ready:
+                return
+        self._load()
+        if self.predictor:
+            self._predicted = self._solve(False)
+            self._prep_iterations = self.last_qp_iterations
+            if self._predicted and self.affine_feedback:
+                self._affine_ready = qp.prepare_affine(qp.results.z)
+
+    def feedback(self, y: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Embed the measured state, solve the prepared QP: u₀ (N m) and whether the QP was solved.
+
+        Only what the control waits for: the QP solution is folded into the iterate by
+        :meth:`commit` (called by the next preparation). On a QP failure the iterate is
+        kept, its first control (the shifted previous plan's) is returned and the warm
+        start is dropped.
+        """
+        if not self._prepared:
+            self.preparation()
+        self._prepared = False
+        d0 = np.subtract(y, self._w_x0, out=self._d0)
+        u = self.qp.affine_feedback(d0) if self._affine_ready else None
+        if u is not None:
+            self.last_qp_iterations, self._last_status = 0, "AFFINE_FEEDBACK"
+            self._pending = self._pending_affine = True
+            return self._torque(u), True
+        if not self._loaded:
+            self._load()
+        self.qp.embed(d0)
+        ok = self._solve(self._predicted)
+        if ok:
+            u = np.add(self._w_u0, self.qp.results.x[self.qp.u0_step], out=self._u_new)
+            ok = math.isfinite(u.sum())
+        if ok:
+            self._pending, self._pending_affine = True, False
+        else:
+            logger.warning("t = %.2f s: proxqp failed (%s); applying the shifted previous plan",
+                           self.t, self.last_qp_status)
+            u = self._w_u0
+            self.qp.clear_warm_start()
+        return self._torque(u), ok
+
+    def commit(self) -> None:
+        """Fold the last feedback QP solution into the iterate w (and the multipliers)."""
+        if not self._pending:
+            return
+        self._pending = False
+        self.qp.commit(self._d0, self._pending_affine)
+
+    def iterate(self, y: np.ndarray, max_iter: int = 100, tol: float = 1e-9,
+                initial_guess: str | np.ndarray | None = "interpolation") -> dict[str, Any]:
+        """Full SQP on a fixed state: preparation + feedback until ‖Δw‖∞ ≤ tol.
+
+        ``initial_guess``: a MultipleShooting strategy name, a decision vector, or None
+        (continue from the current iterate). Returns {converged, iterations,
+        qp_iterations, step_norm}.
+        """
+        y = self._check_state(y)
+        self._pending = False
+        if isinstance(initial_guess, str):
+            self.w[:] = self.problem.initial_guess(initial_guess, y)
+        elif initial_guess is not None:
+            self.w[:] = np.asarray(initial_guess, dtype=np.float64).reshape(-1)
+        self.w[: self.nx] = y
+        if initial_guess is not None:
+            self.Y[:] = 0.0
+            self.qp.clear_warm_start()
+        qp_iters, step = 0, np.inf
+        for it in range(1, int(max_iter) + 1):
+            w_old = self.w.copy()
+            self.preparation()
+            qp_iters += self._prep_iterations
+            _, ok = self.feedback(y)
+            qp_iters += self.last_qp_iterations
+            self.commit()
+            if not ok:
+                return {"converged": False, "iterations": it, "qp_iterations": qp_iters, "step_norm": step}
+            step = float(np.max(np.abs(self.w - w_old)))
+            if step <= tol:
+                return {"converged": True, "iterations": it, "qp_iterations": qp_iters, "step_norm": step}
+        return {"converged": False, "iterations": int(max_iter), "qp_iterations": qp_iters, "step_norm": step}
+
+    def set_qp_options(self, **settings: Any) -> None:
+        """Change proxqp settings (e.g. ``max_iter=1``, ``eps_abs=1e-6``) of the live solver."""
+        self.qp.set_options(**settings)
+
+    # -- helpers -----------------------------------------------------------------------
+    def _check_state(self, y: np.ndarray) -> np.ndarray:
+        if type(y) is not np.ndarray or y.dtype != np.float64 or y.shape != (self.nx,):
+            y = np.asarray(y, dtype=np.float64).reshape(-1)
+        if y.shape != (self.nx,) or not math.isfinite(y.sum()):
+            raise ProblemError(f"the measured state must be a finite vector of length {self.nx}, got {y}")
+        return y
+
+    def _torque(self, u_scaled: np.ndarray) -> np.ndarray:
+        """u = u_max ũ clipped to the bounds (N m), a new array: the caller keeps it."""
+        u = u_scaled * self._u_max
+        np.minimum(u, self._u_max, out=u)
+        return np.maximum(u, self._neg_u_max, out=u)
+
+    def _load(self) -> None:
+        self.qp.load()
+        self._loaded = True
+
+    def _solve(self, predicted: bool) -> bool:
+        """proxqp solve of the loaded QP (records its iterations and status)."""
+        ok = self.qp.solve(predicted)
+        self.last_qp_iterations, self._last_status = self.qp.iterations, self.qp.status
+        return ok
+
+    def _shift(self) -> None:
+        """Move the iterate and the multipliers one interval forward (last stage repeated)."""
+        np.take(self.w, self._w_shift, out=self._w_tmp)
+        self.w[:] = self._w_tmp
+        Y = self.Y.reshape(self.N, self.nx)
+        Y[:-1] = Y[1:].copy()
+        self.qp.shift()

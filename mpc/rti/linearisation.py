@@ -1,0 +1,148 @@
+r"""The RTI's linearisation: least-squares residuals, RK4 sensitivities, stage functions.
+
+Per shooting interval k the QP needs the defect c_k = F(x̄_k, ū_k) − x̄_{k+1}, the
+Jacobian [A_k B_k] = ∂F/∂(x, ũ), the stage cost's gradient and Hessian (Gauss-Newton
+2 J_rᵀ r, 2 J_rᵀ J_r of the least-squares residual r, or the exact Hessian of the
+Lagrangian), and at the end the terminal cost's gradient and Hessian. :func:`stage_function`
+maps them over the horizon in one CasADi function, whose outputs the condensers
+(:mod:`mpc.rti.condensing`) and the sparse QP (:mod:`mpc.rti.sparse`) read.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..exceptions import ProblemError
+from ..problem import OptimalControlProblem
+from ..transcription import discrete_dynamics
+
+#: Outputs of :func:`stage_function`, in order.
+STAGE_OUTPUTS = ("c", "jac", "grad", "hess", "gN", "HN")
+
+
+def least_squares_residuals(problem: OptimalControlProblem) -> tuple[ca.Function, ca.Function | None]:
+    r"""Residuals with Δt·l(x, u) = ‖r(x, ũ)‖² and V_f(x_N) = ‖r_N(x_N)‖², on scaled inputs.
+
+    r(x, ũ) = √Δt · r_l(x, u_max ũ) with r_l the objective's own residual
+    (:meth:`~mpc.objectives.Objective.residual`), r_N the problem's terminal residual.
+    Returns (r(x, ũ), r_N(x) or None for an equality terminal).
+    """
+    pb = problem
+    x, us = ca.SX.sym("x", pb.nx), ca.SX.sym("u", pb.nu)
+    xf = ca.DM(pb.xf)
+    r = pb.objective.residual(x, ca.DM(pb.u_max) * us, xf, pb.nq)
+    if r is None:
+        raise ProblemError(f"the Gauss-Newton RTI needs a least-squares objective (lqr or tracking), got "
+                           f"'{pb.objective.name}'; use hessian='exact'")
+    r_stage = ca.Function("r", [x, us], [float(np.sqrt(pb.dt)) * r], ["x", "u"], ["r"])
+    rN = pb.terminal_residual(x, xf)
+    return r_stage, (None if rN is None else ca.Function("rN", [x], [rN], ["x"], ["r"]))
+
+
+def sensitivity_dynamics(problem: OptimalControlProblem, dynamics: ca.Function | None = None) -> ca.Function:
+    """x⁺, [∂x⁺/∂x, ∂x⁺/∂ũ] = G(x, ũ) for one shooting interval.
+
+    The problem's integrator (``substeps`` steps, via :func:`~toolkit.integrators.discrete_dynamics`)
+    applied to the state augmented with its sensitivity S = ∂x/∂(x₀, u), Ṡ = ∂f/∂x S + ∂f/∂u:
+    for an explicit Runge-Kutta method with a fixed step this is exactly the Jacobian of F.
+    The acceleration's derivatives are the model's (:meth:`~mpc.model.DynamicModel.derivatives`).
+    ``dynamics``: an implementation of the problem's f to call instead (e.g. the compiled C of
+    :func:`~mpc.codegen.compiled_function`): G is then an MX Function whose Jacobian comes
+    from f's own (``jac_<name>``), so f's graph is not copied into every RK4 stage.
+    """
+    pb = problem
+    n, nx, nu = pb.nq, pb.nx, pb.nu
+    nz = nx + nu
+    dt = pb.dt
+    umax = ca.DM(pb.u_max)
+    if dynamics is not None:
+        xm, um = ca.MX.sym("x", nx), ca.MX.sym("u", nu)
+        xn = discrete_dynamics(dynamics, pb.integrator, pb.substeps)(xm, umax * um, dt)
+        return ca.Function("G", [xm, um], [xn, ca.jacobian(xn, ca.vertcat(xm, um))], ["x", "u"], ["x_next", "jac"])
+    jac = pb.model.derivatives()
+    z, u = ca.SX.sym("z", nx + nx * nz), ca.SX.sym("u", nu)
+    x, S = z[:nx], ca.reshape(z[nx:], nx, nz)
+    a, Jqv, Minv = jac(x[:n], x[n:], u)
+    dS = ca.vertcat(S[n:, :], ca.mtimes(Jqv, S) + ca.horzcat(ca.SX.zeros(n, nx), Minv))
+    f_aug = ca.Function("f_aug", [z, u], [ca.vertcat(x[n:], a, ca.vec(dS))])
+    F_aug = discrete_dynamics(f_aug, pb.integrator, pb.substeps)
+    xs, us = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
+    z0 = ca.vertcat(xs, ca.vec(ca.horzcat(ca.DM.eye(nx), ca.DM.zeros(nx, nu))))
+    z1 = F_aug(z0, umax * us, dt)
+    J = ca.reshape(z1[nx:], nx, nz)
+    J = ca.horzcat(J[:, :nx], ca.mtimes(J[:, nx:], ca.diag(umax)))
+    return ca.Function("G", [xs, us], [z1[:nx], J], ["x", "u"], ["x_next", "jac"])
+
+
+def _stage_functions(problem: OptimalControlProblem, hessian: str,
+                     dynamics: ca.Function | None = None) -> tuple[ca.Function, ca.Function]:
+    """Per-interval (x, ũ[, y]) -> (x⁺, J, ∇ℓ, ∇²) and terminal x_N -> (∇V_f, ∇²V_f) (SX;
+    MX around a given ``dynamics`` implementation, Gauss-Newton only)."""
+    pb = problem
+    nx, nu, n = pb.nx, pb.nu, pb.nq
+    dt = pb.dt
+    sym = ca.MX.sym if dynamics is not None else ca.SX.sym
+    x, us, xN = sym("x", nx), sym("u", nu), ca.SX.sym("xN", nx)
+    z = ca.vertcat(x, us)
+    if hessian == "gauss-newton":
+        r_stage, r_term = least_squares_residuals(pb)
+        G = sensitivity_dynamics(pb, dynamics)
+        xn, J = G(x, us)
+        r = r_stage(x, us)
+        Jr = ca.jacobian(r, z)
+        grad, hess = 2.0 * ca.mtimes(Jr.T, r), 2.0 * ca.mtimes(Jr.T, Jr)
+        stage = ca.Function("stage", [x, us], [xn, J, grad, ca.densify(hess)])
+        if r_term is None:
+            gN, HN = ca.DM.zeros(nx), ca.DM.zeros(nx, nx)
+        else:
+            rN = r_term(xN)
+            JN = ca.jacobian(rN, xN)
+            gN, HN = 2.0 * ca.mtimes(JN.T, rN), 2.0 * ca.mtimes(JN.T, JN)
+    else:
+        if dynamics is not None:
+            raise ProblemError("hessian='exact' needs the dynamics' second derivatives: not with compiled dynamics")
+        # Exact Hessian of the Lagrangian ℓ + yᵀ(x_{k+1} − F(x, u)) on the inlined SX dynamics.
+        y = ca.SX.sym("y", nx)
+        umax = ca.DM(pb.u_max)
+        ell = dt * pb.objective.stage_cost(x, umax * us, ca.DM(pb.xf), n)
+        xn = discrete_dynamics(pb.model.f, pb.integrator, pb.substeps)(x, umax * us, dt)
+        J = ca.jacobian(xn, z)
+        grad = ca.gradient(ell, z)
+        hess = ca.hessian(ell - ca.dot(y, xn), z)[0]
+        stage = ca.Function("stage", [x, us, y], [xn, J, grad, ca.densify(hess)])
+        P = pb.terminal_matrix
+        if P is None:
+            gN, HN = ca.DM.zeros(nx), ca.DM.zeros(nx, nx)
+        else:
+            dxN = xN - ca.DM(pb.xf)
+            gN, HN = 2.0 * ca.mtimes(ca.DM(P), dxN), ca.DM(2.0 * P)
+    terminal = ca.Function("terminal", [xN], [ca.densify(ca.SX(gN)), ca.densify(ca.SX(HN))])
+    return stage, terminal
+
+
+def stage_function(problem: OptimalControlProblem, hessian: str = "gauss-newton",
+                   dynamics: ca.Function | None = None) -> ca.Function:
+    """The linearisation over the horizon in one call: w̄ (and the dynamics multipliers Y
+    (nx, N) for the exact Hessian) -> defects c (nx, N), Jacobians [A_k B_k] (nx, nz N),
+    stage gradients (nz, N), stage Hessians (nz, nz N), terminal gradient (nx) and
+    Hessian (nx, nx). The stage function is mapped over the horizon (a loop in C).
+    ``dynamics``: as for :func:`sensitivity_dynamics`.
+    """
+    pb = problem
+    nx, N = pb.nx, pb.steps
+    stage, terminal = _stage_functions(pb, hessian, dynamics)
+    w = ca.MX.sym("w", pb.layout.n_w)
+    X, xN, U, _ = pb.layout.symbolic(w)
+    inputs, names = [w], ["w"]
+    if hessian == "gauss-newton":
+        xn, J, grad, hess = stage.map(N, "serial")(X, U)
+    else:
+        Y = ca.MX.sym("Y", nx, N)
+        inputs.append(Y)
+        names.append("Y")
+        xn, J, grad, hess = stage.map(N, "serial")(X, U, Y)
+    c = xn - ca.horzcat(X[:, 1:], xN)
+    gN, HN = terminal(xN)
+    outs = [ca.densify(e) for e in (c, J, grad, hess, gN, HN)]
+    return ca.Function("rti_stages", inputs, outs, names, list(STAGE_OUTPUTS))

@@ -1,0 +1,60 @@
+"""The ``pinmpc`` command: every subcommand, above the toolkit and mpc libraries.
+
+Exit codes: 0 success, 1 solver or closed-loop failure, 2 bad input (one line on stderr
+naming it), 130 interrupted (Ctrl-C). ``-v`` and ``--version`` work before or after the
+subcommand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import warnings
+
+from toolkit.exceptions import PinmpcError
+
+from . import (
+    dynamics_commands,
+    mpc_commands,
+    pgk6_commands,
+    solve_commands,
+    track_commands,
+)
+from .common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, Parser, common_options
+
+__all__ = ["build_parser", "main"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = Parser(prog="pinmpc", description="Robot dynamics and MPC on Pinocchio and CasADi",
+                    parents=[common_options(root=True)])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    for module in (dynamics_commands, track_commands, pgk6_commands, solve_commands, mpc_commands):
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    with warnings.catch_warnings():
+        # A deprecated option or API says so once, in one line.
+        warnings.simplefilter("default", DeprecationWarning)
+        warnings.showwarning = _one_line_warning
+        args = build_parser().parse_args(argv)
+        logging.basicConfig(level=logging.INFO if getattr(args, "verbose", False) else logging.WARNING,
+                            format="%(message)s")
+        try:
+            return int(args.func(args))
+        except PinmpcError as exc:
+            print(f"pinmpc: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        except OSError as exc:
+            print(f"pinmpc: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        except KeyboardInterrupt:
+            print("pinmpc: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"pinmpc: warning: {message}", file=sys.stderr)

@@ -1,0 +1,144 @@
+"""``pinmpc mpc PROBLEM``: a closed-loop NMPC or RTI experiment from the catalogue."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import numpy as np
+
+from mpc.catalogue import CATALOGUE, problem_entry
+from mpc.solvers import SOLVERS
+
+from .common import (
+    EXIT_OK,
+    DeprecatedAlias,
+    add_command,
+    add_mismatch,
+    add_outputs,
+    add_problem,
+    check_outputs,
+    failure,
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    refuse,
+    variance_to_std,
+    wrote,
+)
+
+QP_FORMS = ("condensed", "sparse")
+
+
+def _controller(args: argparse.Namespace, problem: Any) -> tuple[Any, str]:
+    from mpc.controller import NMPC
+
+    if args.solver == "rti":
+        from mpc.rti import RTIController
+
+        qp = args.qp or "condensed"
+        return RTIController(problem, qp=qp), f"rti ({qp})"
+    controller = NMPC(problem, args.solver)
+    return controller, f"{controller.ocp.solver_name} ({controller.ocp.hessian} Hessian)"
+
+
+def _mismatch_text(setup: Any, spec: str | float) -> str:
+    if isinstance(spec, str):
+        return setup.mismatch_presets.get(spec, spec)
+    return f"relative error {spec:+g}"
+
+
+def cmd_mpc(args: argparse.Namespace) -> int:
+    from mpc.closed_loop import run_closed_loop
+    from mpc.plotting import plot_trajectory
+
+    check_outputs(args)
+    entry = problem_entry(args.problem)
+    robot_name, setup = entry.setup(args.robot)
+    if args.solver != "rti":
+        refuse(args, ["qp"], "it is the QP form of --solver rti")
+    if not setup.seed_settings:
+        refuse(args, ["seed_settings"], f"the seed's MPC settings exist for seed 001's arm, not for {robot_name}")
+    if not setup.noise:
+        refuse(args, ["noise_std"], f"the {args.problem} plant has no measurement noise")
+    if args.simulator is not None and args.simulator not in setup.simulators:
+        refuse(args, ["simulator"], f"the {args.problem} plant of {robot_name} offers "
+                                    f"{', '.join(setup.simulators)}")
+    duration = setup.duration if args.duration is None else args.duration
+    horizon = setup.horizon if args.horizon is None else args.horizon
+    sampling = setup.sampling if args.sampling is None else args.sampling
+    simulator = args.simulator or setup.simulators[0]
+
+    system = setup.load(robot_name)
+    model = system if args.mismatch is None else setup.mismatch(system, args.mismatch)
+    problem = setup.mpc(model, horizon, sampling, seed_settings=args.seed_settings)
+    controller, solver = _controller(args, problem)
+    plant = setup.plant(system, controller.dt, simulator, args.noise_std, args.seed)
+    noise_var = None if args.noise_std is None else args.noise_std**2
+    settings = {"problem": args.problem, "robot": robot_name, "seed_settings": args.seed_settings,
+                "mismatch": args.mismatch, "noise_std": args.noise_std, "noise_var": noise_var, "seed": args.seed,
+                "horizon": problem.horizon, "sampling": controller.dt, "steps": problem.steps,
+                "simulator": simulator, "solver": solver}
+    result = run_closed_loop(controller, plant, problem.x0, duration, progress=not args.no_progress,
+                             settings=settings)
+    residual = getattr(plant, "loop_residual", None)
+    if residual is not None:
+        result.settings["loop_residual_m"] = residual
+    print(f"{args.problem} on {robot_name}: {solver}, {simulator} plant"
+          + (", seed settings" if args.seed_settings else "")
+          + (f", controller model: {_mismatch_text(setup, args.mismatch)}" if args.mismatch is not None else "")
+          + (f", noise std {args.noise_std} rad on q" if args.noise_std else ""))
+    print(result.summary())
+    line = f"  final state {np.round(result.final_state, 4)}, target {np.round(problem.xf, 4)}"
+    if problem.path_constraint is not None:
+        violation = max(problem.path_constraint.violation(x) for x in result.x)
+        result.settings["path_violation_max"] = violation
+        line += f"; largest {problem.path_constraint.name} violation {violation:.1e}"
+    if residual is not None:
+        line += f", loop residual {residual:.1e} m"
+    print(line)
+    failed = int((~result.step_success).sum())
+    verdict = f"FAILED ({failed} steps): " if failed else ""
+    if args.json:
+        wrote(result.save_json(args.json))
+    if args.plot:
+        wrote(plot_trajectory(result.t, result.x, result.u, args.plot, xf=problem.xf, u_max=problem.u_max,
+                              v_max=problem.v_max, labels=list(setup.plot_labels) if setup.plot_labels else None,
+                              title=f"{verdict}closed-loop {solver}: final error {result.final_error:.2e}"))
+    if args.html:
+        from toolkit.visualization import animate
+
+        robot, q = setup.frames(system, result.x)
+        wrote(animate(robot, result.t, q, args.html))
+    if failed:
+        return failure(f"{failed} MPC steps failed to converge")
+    return EXIT_OK
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = add_command(sub, "mpc", help="run a closed-loop NMPC experiment")
+    add_problem(p)
+    p.add_argument("--seed-settings", action="store_true",
+                   help="seed 001's MPC exactly: Q = I, R = I (N m), beta = 1e4 terminal weight")
+    add_mismatch(p, "seed: b1 = 180, b2 = 45 for the arm, platform mass +20 %% for pgk6")
+    p.add_argument("--noise-std", type=nonnegative_float, default=None, metavar="SIGMA",
+                   help="standard deviation of Gaussian noise on the measured q (rad), e.g. 0.3545 = sqrt(pi/25)")
+    p.add_argument("--noise-var", dest="noise_std", action=DeprecatedAlias, new="--noise-std",
+                   convert=variance_to_std, note=" (a standard deviation, rad)", metavar="V",
+                   help=argparse.SUPPRESS)
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="noise seed")
+    p.add_argument("--duration", type=positive_float, default=None, help="closed-loop time (s); default 10 (pgk6: 2)")
+    p.add_argument("--horizon", type=positive_float, default=None,
+                   help="prediction horizon (s); default 1 (pgk6: 0.5)")
+    p.add_argument("--sampling", type=positive_float, default=None,
+                   help="sampling period (s); default 0.1 (seed arm), 0.05 (other robots, pgk6)")
+    p.add_argument("--simulator", choices=sorted({s for e in CATALOGUE.values() for st in e.setups.values()
+                                                   for s in st.simulators}), default=None,
+                   help="plant: rk4 (a robot's ABA, fine RK4); pgk6: tree (24-DoF constraint dynamics, default) "
+                        "or reduced")
+    p.add_argument("--solver", choices=[*SOLVERS, "rti"], default="auto",
+                   help="NLP solver re-solved every step, or 'rti': one SQP real-time iteration on proxqp")
+    p.add_argument("--qp", choices=QP_FORMS, default=None, help="QP form of --solver rti (default condensed)")
+    add_outputs(p, "the closed loop")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_mpc)

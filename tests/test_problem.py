@@ -1,0 +1,114 @@
+"""mpc.problem and mpc.objectives: the problem owns its facts (terminal weight parsed once,
+layout and bounds, costs on numbers, least-squares residuals)."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from mpc.closed_loop import run_closed_loop
+from mpc.controller import NMPC
+from mpc.exceptions import ProblemError
+from mpc.objectives import (
+    LQR,
+    OBJECTIVES,
+    MinTime,
+    MinTimeEnergy,
+    Tracking,
+    objective_from_name,
+)
+from mpc.presets import seed_mpc_problem, seed_problem
+from mpc.transcription import MultipleShooting
+from toolkit.plant import Plant
+
+
+@pytest.fixture(scope="module")
+def problem(planar):
+    return seed_problem("tracking", robot=planar, steps=10)
+
+
+def test_terminal_weight_is_parsed_once_into_a_matrix(problem):
+    assert problem.terminal_matrix is None  # equality terminal
+    pb = problem.with_(terminal="cost", terminal_weight=7.0)
+    np.testing.assert_array_equal(pb.terminal_matrix, 7.0 * np.eye(4))
+    P = np.diag([1.0, 2.0, 3.0, 4.0])
+    np.testing.assert_array_equal(problem.with_(terminal="cost", terminal_weight=P).terminal_matrix, P)
+    rN = ca.Function("rN", [x := ca.SX.sym("x", 4)], [pb.terminal_residual(x, ca.DM(pb.xf))])
+    dx = np.array([0.1, -0.2, 0.3, 0.4])
+    assert float(ca.sumsqr(rN(pb.xf + dx))) == pytest.approx(7.0 * dx @ dx, rel=1e-12)
+
+
+@pytest.mark.parametrize("weight, needle", [
+    (-1.0, "terminal_weight must be finite and >= 0"),
+    (np.nan, "terminal_weight must be finite and >= 0"),
+    (np.diag([1.0, -1.0, 1.0, 1.0]), "terminal_weight must be positive semi-definite"),
+    (np.eye(3), r"terminal_weight must be a scalar or a \(4, 4\) matrix"),
+    ("heavy", "terminal_weight must be a number"),
+])
+def test_bad_terminal_weights_are_refused(problem, weight, needle):
+    with pytest.raises(ProblemError, match=needle):
+        problem.with_(terminal="cost", terminal_weight=weight)
+
+
+def test_layout_and_bounds_are_the_problems(problem):
+    pb = problem.with_(q_min=[-6.0, -6.0], q_max=[6.0, 6.0])
+    lbw, ubw = pb.decision_bounds()
+    ms = MultipleShooting(pb)
+    np.testing.assert_array_equal(lbw, ms.lbw)
+    assert pb.layout.n_w == lbw.size == 4 * 11 + 2 * 10
+    X, U, T = pb.layout.unpack(ubw)
+    np.testing.assert_array_equal(X[:, 2:], np.full((11, 2), 1.5 * np.pi))
+    np.testing.assert_array_equal(X[:, :2], np.full((11, 2), 6.0))
+    np.testing.assert_array_equal(U, np.ones((10, 2))) and T is None
+    w = pb.initial_guess()
+    np.testing.assert_array_equal(pb.layout.unpack(pb.layout.shift(w))[0][:-1], pb.layout.unpack(w)[0][1:])
+
+
+@pytest.mark.parametrize("name", list(OBJECTIVES))
+def test_stage_costs_on_numbers_equal_the_symbolic_integrand(name, rng):
+    obj = objective_from_name(name)
+    X, U, xf = rng.normal(size=(6, 4)), rng.normal(size=(6, 2)) * 100, rng.normal(size=4)
+    values = obj.stage_cost_values(X, U, xf, 2)
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+    ell = ca.Function("l", [x, u], [obj.stage_cost(x, u, ca.DM(xf), 2)])
+    np.testing.assert_allclose(values, [float(ell(X[k], U[k])) for k in range(6)], rtol=1e-12)
+
+
+@pytest.mark.parametrize("obj", [Tracking(weight=3.0), LQR(Q=np.diag([1, 2, 3, 4]), R=np.diag([0.5, 2.0])),
+                                 LQR(Q=np.diag([1.0, 0.0, 0.0, 0.0]))])
+def test_least_squares_residuals_square_to_the_stage_cost(obj, rng):
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+    xf = rng.normal(size=4)
+    r = ca.Function("r", [x, u], [obj.residual(x, u, ca.DM(xf), 2)])
+    for _ in range(3):
+        xv, uv = rng.normal(size=4), rng.normal(size=2)
+        assert float(ca.sumsqr(r(xv, uv))) == pytest.approx(obj.stage_cost_values(xv, uv, xf, 2)[0], rel=1e-10)
+    assert obj.least_squares
+
+
+def test_objectives_without_least_squares_form_say_so():
+    assert not MinTime().least_squares and not MinTimeEnergy().least_squares
+    with pytest.raises(ProblemError, match="tracking weight must be finite"):
+        Tracking(weight=-1.0)
+    with pytest.raises(ProblemError, match="energy_weight must be finite"):
+        MinTimeEnergy(energy_weight=np.nan)
+
+
+@pytest.mark.parametrize("objective", [Tracking(), LQR(R=np.eye(2) * 1e-6)])
+def test_run_closed_loop_works_with_every_fixed_horizon_objective(planar, objective):
+    """The closed-loop cost is the objective's own stage cost on the true states."""
+    pb = seed_mpc_problem(planar).with_(objective=objective, terminal_weight=1e3)
+    mpc = NMPC(pb)
+    result = run_closed_loop(mpc, Plant(planar, mpc.dt), pb.x0, duration=0.5)
+    expected = mpc.dt * np.sum(pb.stage_costs(result.x[:-1], result.u))
+    assert result.cost == pytest.approx(expected, rel=1e-12) and result.cost > 0
+    assert result.step_success.all()
+
+
+def test_time_bounds_and_horizon_are_validated(problem):
+    with pytest.raises(ProblemError, match="time_bounds must satisfy"):
+        problem.with_(time_bounds=(1.0, np.inf))
+    with pytest.raises(ProblemError, match="free-horizon problem has no fixed interval"):
+        seed_problem("min-time").dt
+    assert problem.dt == pytest.approx(0.3)

@@ -1,0 +1,121 @@
+r"""One closed loop and one open-loop replay, for any plant and any controller.
+
+:func:`run_loop` is the block diagram of :mod:`toolkit.protocols` (a controller's
+``make_step(y) -> u`` on a plant's ``make_step(u) -> y``), recording the true states,
+the measurements, the inputs and the controllers' step times. Computed-torque tracking
+(:func:`toolkit.simulation.simulate_closed_loop`, :func:`toolkit.pgk6.control.simulate_tracking`)
+and MPC (``mpc.closed_loop.run_closed_loop``) are thin layers over it that add their own
+metrics. :func:`replay` applies piecewise-constant inputs to any plant.
+
+Units: SI (s; the plant's state and input units).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .exceptions import ParameterError
+from .protocols import ControllerProtocol, PlantProtocol
+
+__all__ = ["LoopTrace", "replay", "run_loop"]
+
+
+@dataclass
+class LoopTrace:
+    """What a closed loop went through.
+
+    Attributes:
+        t: sampling instants k dt (s), (K+1,).
+        x: true plant states at those instants, (K+1, nx).
+        y: measurements the controller saw, (K+1, ny).
+        u: inputs, (K, nu), or (K+1, nu) when the controller also ran at the last instant
+            (each held over the following period).
+        step_time_s: wall time of each ``controller.make_step`` (s), (len(u),).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    step_time_s: np.ndarray
+
+
+def _label(controller: Any) -> str:
+    return str(getattr(controller, "name", type(controller).__name__))
+
+
+def run_loop(controller: ControllerProtocol, plant: PlantProtocol, x0: Any, steps: int, *,
+             final_input: bool = False, progress: bool = False) -> LoopTrace:
+    """Run ``controller`` on ``plant`` from the true state ``x0`` for ``steps`` periods.
+
+    The controller is reset, then called at t_k = k dt for k = 0 … K−1 (and at t_K too with
+    ``final_input``, so that a tracking result has an input at every sample); its input is
+    held over [t_k, t_k+1) by ``plant.make_step``.
+
+    Raises:
+        ParameterError: ``steps`` negative, the controller's and the plant's sampling
+            periods differ, or the plant's state stops being finite (or the plant refuses
+            the state, e.g. a parallel robot leaving its workspace).
+    """
+    if not isinstance(steps, (int, np.integer)) or isinstance(steps, bool) or steps < 0:
+        raise ParameterError(f"steps must be a non-negative integer, got {steps!r}")
+    dt = float(plant.dt)
+    if abs(float(controller.dt) - dt) > 1e-9 * dt:
+        raise ParameterError(f"controller.dt = {controller.dt} s differs from the plant's dt = {dt} s: "
+                             "the controller's clock would drift from the plant's time")
+    controller.reset()
+    y = np.asarray(plant.reset(x0), dtype=np.float64)
+    xs, ys, us, times = [np.array(plant.x, dtype=np.float64)], [y], [], []
+    iterator: Any = range(steps)
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc="closed loop", unit="step", leave=False)
+    for k in iterator:
+        start = time.perf_counter()
+        u = np.asarray(controller.make_step(y), dtype=np.float64)
+        times.append(time.perf_counter() - start)
+        us.append(u)
+        try:
+            y = np.asarray(plant.make_step(u), dtype=np.float64)
+        except ParameterError as exc:  # e.g. the 6-PGK's plants outside the workspace
+            raise ParameterError(f"the closed loop of '{_label(controller)}' left the workspace or diverged at "
+                                 f"t = {(k + 1) * dt:.4g} s ({exc})") from None
+        x = np.array(plant.x, dtype=np.float64)
+        if not np.all(np.isfinite(x)):
+            raise ParameterError(f"the closed loop of '{_label(controller)}' diverged at t = {(k + 1) * dt:.4g} s")
+        xs.append(x)
+        ys.append(y)
+    if final_input:
+        start = time.perf_counter()
+        us.append(np.asarray(controller.make_step(y), dtype=np.float64))
+        times.append(time.perf_counter() - start)
+    nu = us[0].size if us else 0
+    return LoopTrace(t=dt * np.arange(steps + 1), x=np.array(xs), y=np.array(ys),
+                     u=np.array(us).reshape(len(us), nu), step_time_s=np.array(times))
+
+
+def replay(plant: PlantProtocol, x0: Any, u: Any, dt: float | np.ndarray | None = None) -> np.ndarray:
+    """True states (N+1, nx) reached by holding each input u_k (N, nu) for dt_k seconds
+    from ``x0`` (open loop).
+
+    Args:
+        dt: hold times (s), scalar or (N,); default the plant's ``dt``. The plant's ``dt`` is
+            set to each in turn and left at the last one.
+    """
+    u = np.atleast_2d(np.asarray(u, dtype=np.float64))
+    N = u.shape[0]
+    dts = np.broadcast_to(np.asarray(plant.dt if dt is None else dt, dtype=np.float64), (N,))
+    if np.any(~np.isfinite(dts)) or np.any(dts <= 0):
+        raise ParameterError(f"dt must be positive hold times (s), got {dt!r}")
+    plant.reset(x0)
+    xs = [np.array(plant.x, dtype=np.float64)]
+    for k in range(N):
+        plant.dt = float(dts[k])
+        plant.make_step(u[k])
+        xs.append(np.array(plant.x, dtype=np.float64))
+    return np.array(xs)
