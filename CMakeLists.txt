@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.18)
-project(pinmpc_bridge LANGUAGES CXX)
+project(pinmpc_bridge LANGUAGES C CXX)
 
 # CasADi-Pinocchio bridge built from the PyPI wheels (docs/design.md, section
 # "The CasADi-Pinocchio bridge").
@@ -62,3 +62,7 @@ set_target_properties(_bridge PROPERTIES
 
 install(TARGETS _bridge LIBRARY DESTINATION toolkit)
 install(DIRECTORY urdf/ DESTINATION toolkit/urdf)
+
+# The command's Ctrl-C handler (plain C, Python's API): exit 130 even inside C code.
+Python_add_library(_sigint MODULE WITH_SOABI src/sigint/sigint.c)
+install(TARGETS _sigint LIBRARY DESTINATION pinmpc)

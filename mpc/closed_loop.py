@@ -22,6 +22,9 @@ import numpy as np
 from toolkit.loop import run_loop
 from toolkit.protocols import ControllerProtocol, PlantProtocol
 from toolkit.results import write_json
+from toolkit.validation import as_positive
+
+from .exceptions import ProblemError
 
 
 @dataclass
@@ -49,6 +52,13 @@ class ClosedLoopResult:
     settings: dict[str, Any] = field(default_factory=dict)
     preparation_time_s: np.ndarray | None = None
     feedback_time_s: np.ndarray | None = None
+    #: per step: the solver's status, and the solver that rescued a failed solve ('' if none)
+    step_status: list[str] = field(default_factory=list)
+    step_rescued_by: list[str] = field(default_factory=list)
+
+    @property
+    def failed_steps(self) -> int:
+        return int(np.sum(~self.step_success))
 
     @property
     def median_step_time_s(self) -> float:
@@ -73,7 +83,9 @@ class ClosedLoopResult:
         text = (f"closed loop {self.t[-1]:.1f} s, {len(st)} steps: final error {self.final_error:.2e}, "
                 f"cost {self.cost:.5g}\n"
                 f"  step solve time median {np.median(st) * 1e3:.2f} ms, max {np.max(st) * 1e3:.2f} ms; "
-                f"{int(np.sum(~self.step_success))} failed steps, {int(np.sum(self.step_fallback))} fallbacks")
+                f"{self.failed_steps} failed steps, {int(np.sum(self.step_fallback))} fallbacks"
+                + (f", {sum(map(bool, self.step_rescued_by))} rescued by another solver" if any(self.step_rescued_by)
+                   else ""))
         if self.feedback_time_s is not None and len(st) > 1:  # step 0 holds the initial solve
             text += (f"\n  feedback median {np.median(self.feedback_time_s[1:]) * 1e6:.0f} us, "
                      f"preparation median {np.median(self.preparation_time_s[1:]) * 1e6:.0f} us")
@@ -99,9 +111,13 @@ def run_closed_loop(controller: ControllerProtocol, plant: PlantProtocol, x0: np
     The closed-loop cost is the controller problem's stage cost summed over the sampling
     instants, Σ Δt l(x_k, u_k), on the true states (any objective).
     """
-    steps = int(round(duration / plant.dt))
+    duration = as_positive(duration, "duration (s)", error=ProblemError)
+    dt = float(plant.dt)
+    steps = int(round(duration / dt))
+    if steps < 1 or abs(steps * dt - duration) > 1e-9 * duration:
+        raise ProblemError(f"duration ({duration:g} s) must be a whole number of sampling periods ({dt:g} s)")
     trace = run_loop(controller, plant, x0, steps, progress=progress)
-    x, u, dt = trace.x, trace.u, float(plant.dt)
+    x, u = trace.x, trace.u
     pb = getattr(controller, "problem", None)
     if pb is None:
         cost = float("nan")
@@ -115,13 +131,16 @@ def run_closed_loop(controller: ControllerProtocol, plant: PlantProtocol, x0: np
         solver = dict(step_solve_time_s=np.array([r.solve_time_s for r in rec]),
                       step_iterations=np.array([r.iterations for r in rec]),
                       step_success=np.array([r.success for r in rec]),
-                      step_fallback=np.array([r.fallback for r in rec]))
+                      step_fallback=np.array([r.fallback for r in rec]),
+                      step_status=[str(r.status) for r in rec],
+                      step_rescued_by=[str(getattr(r, "rescued_by", "")) for r in rec])
         if hasattr(rec[0], "feedback_time_s"):
             phases = {"preparation_time_s": np.array([r.preparation_time_s for r in rec]),
                       "feedback_time_s": np.array([r.feedback_time_s for r in rec])}
     else:  # no solver: the loop's own timing, nothing can fail
         solver = dict(step_solve_time_s=trace.step_time_s, step_iterations=np.zeros(steps, dtype=int),
-                      step_success=np.ones(steps, dtype=bool), step_fallback=np.zeros(steps, dtype=bool))
+                      step_success=np.ones(steps, dtype=bool), step_fallback=np.zeros(steps, dtype=bool),
+                      step_status=["ok"] * steps, step_rescued_by=[""] * steps)
     return ClosedLoopResult(
         t=trace.t,
         x=x,

@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from toolkit.validation import as_vector
+
 from .exceptions import ProblemError
 from .plan import Plan
 from .problem import OptimalControlProblem
@@ -34,6 +36,8 @@ class StepRecord:
     iterations: int
     solve_time_s: float
     fallback: bool = False
+    #: the solver that rescued a failed solve ('auto': FATROP, then IPOPT), else ''
+    rescued_by: str = ""
 
 
 def shift(ms: MultipleShooting, values: np.ndarray) -> np.ndarray:
@@ -65,6 +69,8 @@ class NMPC:
 
     def __init__(self, problem: OptimalControlProblem, solver: str = "auto", *, compile: bool = True,
                  **options: Any):
+        if not isinstance(problem, OptimalControlProblem):
+            raise ProblemError(f"problem must be an mpc.problem.OptimalControlProblem, got {type(problem).__name__}")
         if problem.free_time:
             raise ProblemError("NMPC needs a fixed prediction horizon (horizon=None given)")
         self.problem = problem
@@ -86,7 +92,7 @@ class NMPC:
     def make_step(self, y: np.ndarray) -> np.ndarray:
         """The torque to apply now (N m), given the measured state y."""
         ms = self.ocp.transcription
-        y = np.asarray(y, dtype=np.float64)
+        y = as_vector(y, self.problem.nx, "the measured state y", error=ProblemError)
         if self.plan is None:
             warm = None
         else:
@@ -106,6 +112,8 @@ class NMPC:
             fallback = True
             logger.warning("t = %.2f s: %s failed (%s); applying the previous plan", self.t, plan.solver, plan.status)
         u = self._next_u.pop(0) if self._next_u else np.zeros(self.problem.nu)
-        self.records.append(StepRecord(self.t, plan.success, plan.status, plan.iterations, plan.solve_time_s, fallback))
+        rescued = plan.solver if "fallback_from" in plan.extra else ""
+        self.records.append(StepRecord(self.t, plan.success, plan.status, plan.iterations, plan.solve_time_s, fallback,
+                                       rescued))
         self.t += self.dt
         return np.asarray(u, dtype=np.float64)

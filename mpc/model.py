@@ -20,6 +20,7 @@ import numpy as np
 from toolkit import dynamics
 from toolkit.integrators import discrete_dynamics
 from toolkit.robot import Robot
+from toolkit.validation import as_int, as_per_component, as_rows, as_vector
 
 from .exceptions import ProblemError
 
@@ -27,19 +28,9 @@ LIMITS = ("u_max", "v_max", "q_min", "q_max")
 
 
 def _per_component(value: Any, n: int, name: str) -> np.ndarray | None:
-    """None, or a float64 (n,) vector from a scalar or a sequence (NaN refused)."""
-    if value is None:
-        return None
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ProblemError(f"{name} must be a number or a numeric vector of length {n}, got {value!r}") from None
-    arr = np.full(n, float(arr)) if arr.ndim == 0 else arr.reshape(-1) if arr.ndim == 2 and 1 in arr.shape else arr
-    if arr.shape != (n,):
-        raise ProblemError(f"{name} must be a scalar or have shape ({n},), got {arr.shape}")
-    if np.any(np.isnan(arr)):
-        raise ProblemError(f"{name} must not contain NaN, got {arr}")
-    return arr
+    """None, or a float64 (n,) vector from a scalar or a sequence (NaN refused, ±inf kept:
+    a bound may be infinite)."""
+    return None if value is None else as_per_component(value, n, name, allow_inf=True, error=ProblemError)
 
 
 def continuous_dynamics(robot: Robot) -> ca.Function:
@@ -176,7 +167,7 @@ class DynamicModel:
         compensation for a robot). The acceleration is affine in u: one linear solve
         (least squares when n_u != n)."""
         n = self.nq
-        x = np.concatenate([np.asarray(q, dtype=np.float64), np.zeros(n)])
+        x = np.concatenate([as_vector(q, n, "q", error=ProblemError), np.zeros(n)])
         a0 = np.array(self.f(x, np.zeros(self.nu))).reshape(-1)[n:]
         B = np.column_stack([np.array(self.f(x, e)).reshape(-1)[n:] - a0 for e in np.eye(self.nu)])
         return np.linalg.lstsq(B, -a0, rcond=None)[0]
@@ -184,13 +175,17 @@ class DynamicModel:
     def replay(self, x0: np.ndarray, u: np.ndarray, dt: float | np.ndarray, substeps: int = 50) -> np.ndarray:
         """States (N+1, nx) reached by piecewise-constant inputs u (N, nu), each held dt
         (s, scalar or (N,)), from x0: ``substeps`` RK4 steps of f per interval."""
-        u = np.atleast_2d(np.asarray(u, dtype=np.float64))
+        u = as_rows(u, self.nu, "u (N m)", error=ProblemError)
         N = u.shape[0]
-        dts = np.broadcast_to(np.asarray(dt, dtype=np.float64), (N,)).reshape(1, N)
-        x0 = np.asarray(x0, dtype=np.float64)
+        x0 = as_vector(x0, self.nx, "x0", error=ProblemError)
+        substeps = as_int(substeps, "substeps", minimum=1, error=ProblemError)
+        dts = as_per_component(dt, N, "dt (s)", error=ProblemError)
+        if np.any(dts <= 0):
+            raise ProblemError(f"dt must be positive hold times (s), got {dt!r}")
         if N == 0:
             return x0[None, :].copy()
-        F = discrete_dynamics(self.f, "rk4", int(substeps)).mapaccum(N)
+        F = discrete_dynamics(self.f, "rk4", substeps).mapaccum(N)
+        dts = dts.reshape(1, N)
         return np.vstack([x0, np.array(F(x0, u.T, dts)).T])
 
 

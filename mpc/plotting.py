@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from toolkit.results import save_figure
+
 
 def _figure(nrows: int, ncols: int, size=(11, 7)):
     import matplotlib
@@ -51,13 +53,7 @@ def plot_trajectory(t: np.ndarray, x: np.ndarray, u: np.ndarray, path: str | Pat
         a.set_ylabel(yl)
         a.grid(True, alpha=0.3)
         a.legend(fontsize=8)
-    if title:
-        fig.suptitle(title)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, title, dpi=110)
 
 
 def plot_plan(plan, path: str | Path, *, xf: np.ndarray | None = None, **bounds) -> Path:

@@ -92,5 +92,5 @@ def rti_dynamics(model: DynamicModel, hessian: str, compile: bool) -> tuple[ca.F
         return f, None, False
     if compile and hessian == "gauss-newton" and model.acceleration_derivatives is None and large_dynamics(f):
         impl, info = compiled_function(f)
-        return impl, info, True
+        return impl, info, info["compiled"]  # not compiled (cache unwritable): nothing to link, all on the VM
     return None, None, compile

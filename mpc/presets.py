@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from toolkit.robot import Robot, load_robot
+from toolkit.validation import as_int, as_per_component, as_positive
 
 from .exceptions import ProblemError
 from .model import robot_model
@@ -38,6 +39,14 @@ def _objective(objective: str | Objective) -> Objective:
     return objective_from_name(objective) if isinstance(objective, str) else objective
 
 
+def _robot(robot: Any) -> Robot:
+    """``robot`` if it is a Robot (the presets read its URDF limits), else ProblemError."""
+    if not isinstance(robot, Robot):
+        raise ProblemError(f"robot must be a toolkit.robot.Robot (see toolkit.robot.load_robot), "
+                           f"got {type(robot).__name__}")
+    return robot
+
+
 def _split_limits(robot: Robot, defaults: dict[str, Any], overrides: dict[str, Any]):
     """The robot's model with the limits among ``overrides`` (else ``defaults``) and the
     remaining overrides."""
@@ -53,7 +62,7 @@ def seed_problem(objective: str | Objective = "tracking", *, robot: Robot | None
     (``u_max``, ``v_max``, ``q_min``, ``q_max``).
     """
     obj = _objective(objective)
-    robot = robot if robot is not None else load_robot("planar_2dof")
+    robot = _robot(robot) if robot is not None else load_robot("planar_2dof")
     model, rest = _split_limits(robot, dict(u_max=SEED_U_MAX, v_max=SEED_V_MAX), dict(overrides))
     settings = dict(x0=SEED_X0, xf=SEED_XF, **SEED_SETTINGS.get(obj.name, {}))
     settings.update(rest)
@@ -69,7 +78,7 @@ def joint_space_problem(robot: Robot, objective: str | Objective = "tracking", *
     whose neutral position lies outside its limits (panda's fourth) starts from the middle
     of its range instead. Torque, velocity and position bounds: the URDF's.
     """
-    n = robot.nv
+    n = _robot(robot).nv
     lo = np.clip(np.asarray(robot.model.lowerPositionLimit, dtype=np.float64), -np.pi, np.pi)
     hi = np.clip(np.asarray(robot.model.upperPositionLimit, dtype=np.float64), -np.pi, np.pi)
     mid = robot.neutral()
@@ -95,12 +104,15 @@ def seed_mpc_problem(robot: Robot, *, seed_settings: bool = False, horizon: floa
     seed states it. Default: Bryson-scaled R = I / u_max² (torques relative to their
     bound) and the Riccati terminal cost of the linearisation at x_f.
     """
-    for name, value in (("horizon", horizon), ("sampling", sampling)):
-        if not (np.isfinite(value) and value > 0):
-            raise ProblemError(f"{name} must be a positive number of seconds, got {value}")
+    _robot(robot)
+    horizon = as_positive(horizon, "horizon (s)", error=ProblemError)
+    sampling = as_positive(sampling, "sampling (s)", error=ProblemError)
     steps = int(round(horizon / sampling))
     if steps < 1:
         raise ProblemError(f"sampling ({sampling} s) must not exceed the horizon ({horizon} s)")
+    if abs(steps * sampling - horizon) > 1e-9 * horizon:
+        # Otherwise the controller would run every horizon / steps s, not every `sampling` s.
+        raise ProblemError(f"horizon ({horizon} s) must be a whole number of sampling periods ({sampling} s)")
     model, rest = _split_limits(robot, dict(u_max=SEED_U_MAX, v_max=SEED_V_MAX), dict(overrides))
     common = dict(x0=SEED_X0, xf=SEED_XF, horizon=horizon, steps=steps, integrator="rk4", terminal="cost")
     common.update(rest)
@@ -120,8 +132,13 @@ def joint_space_mpc_problem(robot: Robot, *, steps: int = 20, sampling: float = 
     :func:`seed_mpc_problem`: Q = I, Bryson-scaled R = diag(1/u_max²) and the Riccati
     terminal cost of the linearisation at x_f; horizon = steps · sampling.
     """
+    _robot(robot)
+    steps = as_int(steps, "steps", minimum=1, error=ProblemError)
+    sampling = as_positive(sampling, "sampling (s)", error=ProblemError)
     n = robot.nv
-    u_max = np.asarray(overrides.get("u_max", robot.model.effortLimit), dtype=np.float64)
+    u_max = as_per_component(overrides.get("u_max", robot.model.effortLimit), n, "u_max", error=ProblemError)
+    if not np.all(np.isfinite(u_max)) or np.any(u_max <= 0):
+        raise ProblemError(f"u_max must be positive and finite for every input, got {u_max}")
     obj = LQR(Q=np.eye(2 * n), R=np.diag(1.0 / np.broadcast_to(u_max, (n,)) ** 2))
     settings = dict(horizon=steps * sampling, steps=steps, integrator="rk4", terminal="cost", terminal_weight=1.0)
     settings.update(overrides)

@@ -20,7 +20,7 @@ import numpy as np
 
 from toolkit.integrators import INTEGRATORS
 from toolkit.robot import Robot
-from toolkit.validation import as_vector
+from toolkit.validation import as_int, as_positive, as_vector
 
 from .exceptions import ProblemError
 from .layout import NLPLayout
@@ -108,16 +108,14 @@ class OptimalControlProblem:
         object.__setattr__(self, "xf", as_vector(self.xf, nx, "xf"))
         if not isinstance(self.objective, Objective):
             raise ProblemError(f"objective must be an mpc.objectives.Objective, got {type(self.objective).__name__}")
-        if not isinstance(self.steps, (int, np.integer)) or isinstance(self.steps, bool) or self.steps < 1:
-            raise ProblemError(f"steps must be an integer >= 1, got {self.steps!r}")
-        if not isinstance(self.substeps, (int, np.integer)) or isinstance(self.substeps, bool) or self.substeps < 1:
-            raise ProblemError(f"substeps must be an integer >= 1, got {self.substeps!r}")
+        object.__setattr__(self, "steps", as_int(self.steps, "steps", minimum=1, error=ProblemError))
+        object.__setattr__(self, "substeps", as_int(self.substeps, "substeps", minimum=1, error=ProblemError))
         if self.integrator not in INTEGRATORS:
             raise ProblemError(f"unknown integrator '{self.integrator}': choose one of {', '.join(INTEGRATORS)}")
         if self.objective.needs_free_time and self.horizon is not None:
             raise ProblemError(f"objective '{self.objective.name}' optimises the horizon: give horizon=None")
-        if self.horizon is not None and not (np.isfinite(self.horizon) and self.horizon > 0):
-            raise ProblemError(f"horizon must be a positive number of seconds, got {self.horizon}")
+        if self.horizon is not None:
+            object.__setattr__(self, "horizon", as_positive(self.horizon, "horizon", error=ProblemError))
         try:
             lo, hi = (float(t) for t in self.time_bounds)
         except (TypeError, ValueError):
@@ -268,7 +266,7 @@ class OptimalControlProblem:
         if strategy not in GUESSES:
             raise ProblemError(f"unknown initial guess '{strategy}': choose one of {', '.join(GUESSES)}")
         n, N = self.nq, self.steps
-        x0 = self.x0 if x_init is None else np.asarray(x_init, dtype=np.float64)
+        x0 = self.x0 if x_init is None else as_vector(x_init, self.nx, "x_init", error=ProblemError)
         T = self.horizon_guess()
         if strategy == "constant":
             X = np.tile(x0, (N + 1, 1))

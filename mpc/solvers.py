@@ -27,6 +27,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from toolkit import interrupts
+from toolkit.validation import as_int, as_positive, as_vector
+
 from .codegen import compiled_nlpsol, compiler_available
 from .exceptions import ProblemError, SolverError
 from .plan import Plan
@@ -46,6 +49,13 @@ __all__ = ["HESSIANS", "LARGE_DYNAMICS_INSTRUCTIONS", "OCPSolver", "SOLVERS", "l
 logger = logging.getLogger(__name__)
 
 SOLVERS = ("auto", "ipopt", "fatrop", "sqp")
+#: Largest NLP built without being asked: above it the build and the solver's
+#: initialisation take minutes and gigabytes (FATROP needed about 2.3 kB per variable).
+MAX_VARIABLES = 200_000
+BYTES_PER_VARIABLE = 2.3e3
+
+#: Solver statuses that mean "interrupted by the user" (CasADi catches SIGINT in its solvers).
+INTERRUPTED = ("User_Requested_Stop", "USER_REQUESTED_STOP")
 def solver_options(solver: str, *, tol: float, max_iter: int, warm_start: bool, n_g: int,
                    equality: list[bool] | None = None) -> tuple[str, dict]:
     """CasADi plugin name and options for one of :data:`SOLVERS`; ``equality`` flags which of
@@ -112,6 +122,8 @@ class OCPSolver:
             NLP calls it, so the C code does not grow with N), or 'auto' (Gauss-Newton for
             dynamics above :data:`LARGE_DYNAMICS_INSTRUCTIONS`). Gauss-Newton runs on
             IPOPT or SQP, not FATROP (which computes its own exact Hessian).
+        max_variables: refuse to build an NLP with more decision variables than this
+            (:data:`MAX_VARIABLES`), with its size and memory estimate in the message.
     """
 
     def __init__(
@@ -125,9 +137,23 @@ class OCPSolver:
         max_iter: int = 1000,
         replay_substeps: int = 50,
         hessian: str = "auto",
+        max_variables: int = MAX_VARIABLES,
     ):
+        if not isinstance(problem, OptimalControlProblem):
+            raise ProblemError(f"problem must be an mpc.problem.OptimalControlProblem, got {type(problem).__name__}")
         if solver not in SOLVERS:
             raise ProblemError(f"unknown solver '{solver}': choose one of {', '.join(SOLVERS)}")
+        # A NaN tol reaches IPOPT unchecked and a float max_iter is truncated by the plugin.
+        tol = as_positive(tol, "tol", error=ProblemError)
+        max_iter = as_int(max_iter, "max_iter", minimum=1, error=ProblemError)
+        replay_substeps = as_int(replay_substeps, "replay_substeps", minimum=1, error=ProblemError)
+        max_variables = as_int(max_variables, "max_variables", minimum=1, error=ProblemError)
+        n_w = problem.layout.n_w
+        if n_w > max_variables:
+            raise ProblemError(f"the NLP would have {n_w} decision variables (N = {problem.steps}, about "
+                               f"{n_w * BYTES_PER_VARIABLE / 1e9:.1f} GB for the solver), above max_variables = "
+                               f"{max_variables}: use fewer steps, or max_variables={n_w} "
+                               f"(pinmpc: --max-variables {n_w}) to build it anyway")
         start = time.perf_counter()
         f = problem.model.f
         self.hessian = hessian = resolve_hessian(hessian, f, solver=solver)
@@ -136,7 +162,7 @@ class OCPSolver:
             fatrop_ok = not (problem.free_time or problem.path_constraint is not None or hessian == "gauss-newton")
             solver = "fatrop" if fatrop_ok else "ipopt"
         self._options = dict(compile=compile, warm_start=warm_start, tol=tol, max_iter=max_iter,
-                             replay_substeps=replay_substeps, hessian=hessian)
+                             replay_substeps=replay_substeps, hessian=hessian, max_variables=max_variables)
         self._fallback: OCPSolver | None = None
         if solver == "fatrop" and problem.free_time:
             raise ProblemError("fatrop needs a stage-wise problem: a free horizon couples all stages; use ipopt or sqp")
@@ -188,20 +214,23 @@ class OCPSolver:
         """
         pb, ms = self.problem, self.transcription
         t_start = time.perf_counter()
-        x_init = pb.x0 if x_init is None else np.asarray(x_init, dtype=np.float64)
-        x_target = pb.xf if x_target is None else np.asarray(x_target, dtype=np.float64)
-        if not (np.all(np.isfinite(x_init)) and x_init.shape == (pb.nx,)):
-            raise ProblemError(f"x_init must be a finite vector of length {pb.nx}, got {x_init}")
+        x_init = pb.x0 if x_init is None else as_vector(x_init, pb.nx, "x_init", error=ProblemError)
+        x_target = pb.xf if x_target is None else as_vector(x_target, pb.nx, "x_target", error=ProblemError)
         if initial_guess not in GUESSES:
             raise ProblemError(f"unknown initial guess '{initial_guess}': choose one of {', '.join(GUESSES)}")
+        if cost_scale is not None:
+            # A negative scale turns the minimisation into a maximisation, zero drops the cost:
+            # both 'succeed' at a point that is not the optimum.
+            cost_scale = as_positive(cost_scale, "cost_scale", error=ProblemError)
+        n_w, n_g = ms.lbw.size, ms.lbg.size
         args: dict[str, Any] = {"lbx": ms.lbw, "ubx": ms.ubw, "lbg": ms.lbg, "ubg": ms.ubg}
         if isinstance(warm_start, Plan):
-            args["x0"] = warm_start.w
+            args["x0"] = as_vector(warm_start.w, n_w, "warm_start.w", error=ProblemError)
             if warm_start.lam_w is not None:
-                args["lam_x0"] = warm_start.lam_w
-                args["lam_g0"] = warm_start.lam_g
+                args["lam_x0"] = as_vector(warm_start.lam_w, n_w, "warm_start.lam_w", error=ProblemError)
+                args["lam_g0"] = as_vector(warm_start.lam_g, n_g, "warm_start.lam_g", error=ProblemError)
         elif warm_start is not None:
-            args["x0"] = np.asarray(warm_start, dtype=np.float64)
+            args["x0"] = as_vector(warm_start, n_w, "warm_start (decision vector)", error=ProblemError)
         else:
             args["x0"] = ms.initial_guess(initial_guess, x_init)
         p1 = ms.parameters(x_init, x_target, 1.0)
@@ -234,6 +263,9 @@ class OCPSolver:
         if isinstance(status, (int, np.integer)):  # fatrop reports an integer code
             status = "Solve_Succeeded" if success else f"fatrop_return_code_{status}"
         status = str(status)
+        if status in INTERRUPTED:  # CasADi turned Ctrl-C into a status: it is the user's stop
+            raise KeyboardInterrupt(f"{self.solver_name} interrupted")
+        interrupts.check()  # ... or swallowed it
         plan = Plan(
             objective=pb.objective.name,
             integrator=pb.integrator,

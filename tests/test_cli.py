@@ -58,10 +58,13 @@ def test_solve_warns_when_plan_does_not_replay():
 
 
 @pytest.mark.slow
-def test_solve_failure_exits_1():
-    r = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--horizon", "0.05", "--steps", "10", "--solver", "ipopt")
+def test_solve_failure_exits_1_and_its_outputs_say_failed(tmp_path):
+    html, out = tmp_path / "failed.html", tmp_path / "failed.json"
+    r = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--horizon", "0.05", "--steps", "10", "--solver",
+                "ipopt", "--html", str(html), "--json", str(out))
     assert r.returncode == 1
     assert "solver failed" in r.stderr
+    assert "FAILED" in html.read_text()[:5000] and json.loads(out.read_text())["success"] is False
 
 
 def test_solve_bad_steps_exits_2():
@@ -127,6 +130,9 @@ def test_every_trajectory_command_takes_json_plot_and_html():
     (["simulate", "planar_2dof", "--duration", "nan"], "--duration: must be a positive finite number"),
     (["mpc", "rest-to-rest", "--seed", "-1"], "--seed: must be >= 0"),
     (["track", "planar_2dof", "--mismatch-random"], "--mismatch-random needs a relative --mismatch F"),
+    (["mpc", "rest-to-rest", "--duration", "0.01"], "--duration (0.01 s) must be a whole number of sampling periods"),
+    (["mpc", "rest-to-rest", "--duration", "inf"], "--duration: must be a positive finite number"),
+    (["solve", "rest-to-rest", "--steps", "100000"], "the NLP would have 600004 decision variables"),
 ])
 def test_options_that_do_not_apply_or_are_out_of_range_exit_2_in_one_line(argv, needle, capsys):
     assert _code(argv) == 2

@@ -104,6 +104,8 @@ def test_run_closed_loop_works_with_every_fixed_horizon_objective(planar, object
     expected = mpc.dt * np.sum(pb.stage_costs(result.x[:-1], result.u))
     assert result.cost == pytest.approx(expected, rel=1e-12) and result.cost > 0
     assert result.step_success.all()
+    d = result.to_dict()  # each step's status and rescue travel with the JSON
+    assert d["step_status"] == ["Solve_Succeeded"] * 5 and d["step_rescued_by"] == [""] * 5
 
 
 def test_time_bounds_and_horizon_are_validated(problem):

@@ -29,7 +29,7 @@ import pinocchio as pin
 from .exceptions import ParameterError
 from .robot import Robot
 from .symbolic import REFERENCE_FRAMES
-from .validation import as_vector
+from .validation import as_nonnegative, as_per_component, as_vector, check_symbolic_size
 
 CasadiType = (ca.SX, ca.MX, ca.DM)
 _PIN_REFERENCE = {
@@ -63,13 +63,12 @@ class JointFriction:
             arr = np.asarray(getattr(self, name), dtype=np.float64)
             if not np.all(np.isfinite(arr)) or np.any(arr < 0):
                 raise ParameterError(f"JointFriction.{name} must be finite and non-negative, got {arr}")
-        if not np.isfinite(self.smoothing) or self.smoothing < 0:
-            raise ParameterError(f"JointFriction.smoothing must be >= 0, got {self.smoothing}")
+        object.__setattr__(self, "smoothing", as_nonnegative(self.smoothing, "JointFriction.smoothing (rad/s)"))
 
     def torque(self, v: Any, nv: int) -> Any:
         """Friction torque opposing the motion, for numeric or CasADi ``v``."""
-        fv = np.broadcast_to(np.asarray(self.viscous, dtype=np.float64), (nv,)).copy()
-        fs = np.broadcast_to(np.asarray(self.coulomb, dtype=np.float64), (nv,)).copy()
+        fv = as_per_component(self.viscous, nv, "JointFriction.viscous (N m s/rad)")
+        fs = as_per_component(self.coulomb, nv, "JointFriction.coulomb (N m)")
         if _symbolic(v):
             sgn = ca.tanh(v / self.smoothing) if self.smoothing > 0 else ca.sign(v)
             return ca.DM(fv) * v + ca.DM(fs) * sgn
@@ -100,12 +99,22 @@ class ExternalWrench:
         return frame_jacobian(robot, q, self.frame, self.reference).T @ (ca.DM(h) if _symbolic(q) else h)
 
 
-def _q(robot: Robot, q: Any) -> Any:
-    return q if _symbolic(q) else as_vector(q, robot.nq, "q")
+def _q(robot: Robot, q: Any, name: str = "q") -> Any:
+    """q checked: a finite (nq,) vector, or a CasADi argument of nq rows."""
+    return check_symbolic_size(q, robot.nq, name) if _symbolic(q) else as_vector(q, robot.nq, name)
 
 
 def _v(robot: Robot, v: Any, name: str = "v") -> Any:
-    return v if _symbolic(v) else as_vector(v, robot.nv, name)
+    """A velocity-sized argument (v, a, tau) checked like :func:`_q`, with nv rows."""
+    return check_symbolic_size(v, robot.nv, name) if _symbolic(v) else as_vector(v, robot.nv, name)
+
+
+def _sym_args(robot: Robot, q: Any, *vs: tuple[Any, str]) -> None:
+    """Check the sizes of the arguments of a symbolic call (numbers among them too): CasADi's
+    own error names neither the argument nor the expected size."""
+    check_symbolic_size(q, robot.nq, "q")
+    for value, name in vs:
+        check_symbolic_size(value, robot.nv, name)
 
 
 def _symmetric(M: np.ndarray) -> np.ndarray:
@@ -118,7 +127,7 @@ def mass_matrix(robot: Robot, q: Any = None) -> Any:
     if q is None:
         return robot.symbolic.crba()
     if _symbolic(q):
-        return robot.symbolic.crba()(q)
+        return robot.symbolic.crba()(_q(robot, q))
     M = pin.crba(robot.model, robot.data, _q(robot, q))
     return _symmetric(np.array(M, dtype=np.float64))
 
@@ -128,6 +137,7 @@ def coriolis_matrix(robot: Robot, q: Any = None, v: Any = None) -> Any:
     if q is None:
         return robot.symbolic.coriolis()
     if _symbolic(q, v):
+        _sym_args(robot, q, (v, "v"))
         return robot.symbolic.coriolis()(q, v)
     return np.array(pin.computeCoriolisMatrix(robot.model, robot.data, _q(robot, q), _v(robot, v)))
 
@@ -137,7 +147,7 @@ def gravity(robot: Robot, q: Any = None) -> Any:
     if q is None:
         return robot.symbolic.gravity()
     if _symbolic(q):
-        return robot.symbolic.gravity()(q)
+        return robot.symbolic.gravity()(_q(robot, q))
     return np.array(pin.computeGeneralizedGravity(robot.model, robot.data, _q(robot, q)))
 
 
@@ -146,19 +156,25 @@ def nonlinear_effects(robot: Robot, q: Any = None, v: Any = None) -> Any:
     if q is None:
         return robot.symbolic.nle()
     if _symbolic(q, v):
+        _sym_args(robot, q, (v, "v"))
         return robot.symbolic.nle()(q, v)
     return np.array(pin.nonLinearEffects(robot.model, robot.data, _q(robot, q), _v(robot, v)))
 
 
-def _external_torque(
+def external_torque(
     robot: Robot, q: Any, v: Any, friction: JointFriction | None, wrench: ExternalWrench | Sequence[ExternalWrench] | None
 ) -> Any:
-    """τ_ext = −τ_f + Σ Jᵀ h, or None when there is nothing to add."""
+    """τ_ext = −τ_f + Σ Jᵀ h (N m), or None when there is nothing to add."""
     total = None
     if friction is not None:
+        if not isinstance(friction, JointFriction):
+            raise ParameterError(f"friction must be a toolkit.dynamics.JointFriction, got {type(friction).__name__}")
         total = -friction.torque(v, robot.nv)
     wrenches = [] if wrench is None else ([wrench] if isinstance(wrench, ExternalWrench) else list(wrench))
     for w in wrenches:
+        if not isinstance(w, ExternalWrench):
+            raise ParameterError(f"wrench must be a toolkit.dynamics.ExternalWrench or a sequence of them, "
+                                 f"got {type(w).__name__}")
         tw = w.joint_torque(robot, q)
         total = tw if total is None else total + tw
     return total
@@ -179,10 +195,12 @@ def inverse_dynamics(
             raise ParameterError("give q, v, a (numbers or CasADi symbols) to include friction or a wrench")
         return robot.symbolic.rnea()
     if _symbolic(q, v, a):
+        _sym_args(robot, q, (v, "v"), (a, "a"))
         tau = robot.symbolic.rnea()(q, v, a)
     else:
-        tau = np.array(pin.rnea(robot.model, robot.data, _q(robot, q), _v(robot, v), _v(robot, a, "a")))
-    ext = _external_torque(robot, q, v, friction, wrench)
+        q, v, a = _q(robot, q), _v(robot, v), _v(robot, a, "a")
+        tau = np.array(pin.rnea(robot.model, robot.data, q, v, a))
+    ext = external_torque(robot, q, v, friction, wrench)
     return tau if ext is None else tau - ext
 
 
@@ -200,19 +218,22 @@ def forward_dynamics(
         if friction is not None or wrench is not None:
             raise ParameterError("give q, v, tau (numbers or CasADi symbols) to include friction or a wrench")
         return robot.symbolic.aba()
-    ext = _external_torque(robot, q, v, friction, wrench)
     if _symbolic(q, v, tau):
+        _sym_args(robot, q, (v, "v"), (tau, "tau"))
+        ext = external_torque(robot, q, v, friction, wrench)
         total = tau if ext is None else tau + ext
         return robot.symbolic.aba()(q, v, total)
-    tau = _v(robot, tau, "tau")
+    q, v, tau = _q(robot, q), _v(robot, v), _v(robot, tau, "tau")
+    ext = external_torque(robot, q, v, friction, wrench)
     total = tau if ext is None else tau + ext
-    return np.array(pin.aba(robot.model, robot.data, _q(robot, q), _v(robot, v), total))
+    return np.array(pin.aba(robot.model, robot.data, q, v, total))
 
 
 def kinetic_energy(robot: Robot, q: Any, v: Any) -> Any:
     """Kinetic energy T = ½ vᵀ M(q) v (J), rotor inertia included."""
     M = mass_matrix(robot, q)
     if _symbolic(q, v):
+        _sym_args(robot, q, (v, "v"))
         return 0.5 * ca.dot(v, ca.mtimes(M, v))
     v = _v(robot, v)
     return float(0.5 * v @ M @ v)
@@ -223,7 +244,7 @@ def potential_energy(robot: Robot, q: Any) -> Any:
     g = np.asarray(robot.model.gravity.linear, dtype=np.float64)
     if _symbolic(q):
         mass = float(sum(inertia.mass for inertia in robot.model.inertias))
-        return -mass * ca.dot(ca.DM(g), robot.symbolic.center_of_mass()(q))
+        return -mass * ca.dot(ca.DM(g), robot.symbolic.center_of_mass()(_q(robot, q)))
     return float(pin.computePotentialEnergy(robot.model, robot.data, _q(robot, q)))
 
 
@@ -231,7 +252,7 @@ def frame_placement(robot: Robot, q: Any, frame: str | int | None = None) -> tup
     """World position (3,) and rotation (3, 3) of a frame (default: the end effector)."""
     fid = robot.frame_id(frame)
     if _symbolic(q):
-        return robot.symbolic.frame_placement(fid)(q)
+        return robot.symbolic.frame_placement(fid)(_q(robot, q))
     pin.framesForwardKinematics(robot.model, robot.data, _q(robot, q))
     oMf = robot.data.oMf[fid]
     return np.array(oMf.translation), np.array(oMf.rotation)
@@ -245,7 +266,7 @@ def frame_jacobian(
     if reference not in _PIN_REFERENCE:
         raise ParameterError(f"reference must be one of {sorted(_PIN_REFERENCE)}, got '{reference}'")
     if _symbolic(q):
-        return robot.symbolic.frame_jacobian(fid, reference)(q)
+        return robot.symbolic.frame_jacobian(fid, reference)(_q(robot, q))
     return np.array(
         pin.computeFrameJacobian(robot.model, robot.data, _q(robot, q), fid, _PIN_REFERENCE[reference])
     )
@@ -254,6 +275,7 @@ def frame_jacobian(
 def integrate(robot: Robot, q: Any, v: Any) -> Any:
     """Configuration q ⊕ v (exact on Lie groups such as the free flyer)."""
     if _symbolic(q, v):
+        _sym_args(robot, q, (v, "v"))
         return robot.symbolic.integrate()(q, v)
     return np.array(pin.integrate(robot.model, _q(robot, q), _v(robot, v)))
 
@@ -261,8 +283,8 @@ def integrate(robot: Robot, q: Any, v: Any) -> Any:
 def difference(robot: Robot, q0: Any, q1: Any) -> Any:
     """Tangent vector q1 ⊖ q0 that integrates q0 to q1."""
     if _symbolic(q0, q1):
-        return robot.symbolic.difference()(q0, q1)
-    return np.array(pin.difference(robot.model, _q(robot, q0), _q(robot, q1)))
+        return robot.symbolic.difference()(_q(robot, q0, "q0"), _q(robot, q1, "q1"))
+    return np.array(pin.difference(robot.model, _q(robot, q0, "q0"), _q(robot, q1, "q1")))
 
 
 def state_derivative(
@@ -282,6 +304,7 @@ def state_derivative(
         )
     n = robot.nv
     if _symbolic(x, tau):
+        check_symbolic_size(x, 2 * n, "x")
         q, v = x[:n], x[n:]
         return ca.vertcat(v, forward_dynamics(robot, q, v, tau, friction=friction, wrench=wrench))
     x = as_vector(x, 2 * n, "x")

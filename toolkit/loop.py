@@ -20,6 +20,7 @@ import numpy as np
 
 from .exceptions import ParameterError
 from .protocols import ControllerProtocol, PlantProtocol
+from .validation import as_int, as_per_component, as_positive, as_rows
 
 __all__ = ["LoopTrace", "replay", "run_loop"]
 
@@ -61,11 +62,11 @@ def run_loop(controller: ControllerProtocol, plant: PlantProtocol, x0: Any, step
             periods differ, or the plant's state stops being finite (or the plant refuses
             the state, e.g. a parallel robot leaving its workspace).
     """
-    if not isinstance(steps, (int, np.integer)) or isinstance(steps, bool) or steps < 0:
-        raise ParameterError(f"steps must be a non-negative integer, got {steps!r}")
-    dt = float(plant.dt)
-    if abs(float(controller.dt) - dt) > 1e-9 * dt:
-        raise ParameterError(f"controller.dt = {controller.dt} s differs from the plant's dt = {dt} s: "
+    steps = as_int(steps, "steps", minimum=0)
+    dt = as_positive(getattr(plant, "dt", None), "plant.dt (s)")
+    controller_dt = as_positive(getattr(controller, "dt", None), "controller.dt (s)")
+    if abs(controller_dt - dt) > 1e-9 * dt:
+        raise ParameterError(f"controller.dt = {controller_dt:.6g} s differs from the plant's dt = {dt:.6g} s: "
                              "the controller's clock would drift from the plant's time")
     controller.reset()
     y = np.asarray(plant.reset(x0), dtype=np.float64)
@@ -107,10 +108,10 @@ def replay(plant: PlantProtocol, x0: Any, u: Any, dt: float | np.ndarray | None 
         dt: hold times (s), scalar or (N,); default the plant's ``dt``. The plant's ``dt`` is
             set to each in turn and left at the last one.
     """
-    u = np.atleast_2d(np.asarray(u, dtype=np.float64))
+    u = as_rows(u, None, "u")
     N = u.shape[0]
-    dts = np.broadcast_to(np.asarray(plant.dt if dt is None else dt, dtype=np.float64), (N,))
-    if np.any(~np.isfinite(dts)) or np.any(dts <= 0):
+    dts = as_per_component(plant.dt if dt is None else dt, N, "dt (s)", error=ParameterError)
+    if np.any(dts <= 0):
         raise ParameterError(f"dt must be positive hold times (s), got {dt!r}")
     plant.reset(x0)
     xs = [np.array(plant.x, dtype=np.float64)]

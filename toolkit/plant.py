@@ -20,7 +20,7 @@ from .exceptions import ParameterError
 from .integrators import rk4_step, simulate
 from .loop import replay as replay_on
 from .robot import Robot
-from .validation import as_vector
+from .validation import as_int, as_per_component, as_positive, as_vector
 
 
 @dataclass
@@ -51,20 +51,30 @@ class Plant:
     atol: float = 1e-10
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.dt) and self.dt > 0):
-            raise ParameterError(f"Plant.dt must be a positive sampling period, got {self.dt}")
-        if int(self.substeps) < 1:
-            raise ParameterError(f"Plant.substeps must be >= 1, got {self.substeps}")
+        if not isinstance(self.robot, Robot):
+            raise ParameterError(f"Plant.robot must be a toolkit.robot.Robot, got {type(self.robot).__name__}")
+        self.dt = as_positive(self.dt, "Plant.dt (s)")
+        # A fractional substeps would silently integrate int(substeps) * dt / substeps per period.
+        self.substeps = as_int(self.substeps, "Plant.substeps", minimum=1)
+        if self.seed is not None:
+            self.seed = as_int(self.seed, "Plant.seed", minimum=0)
         if self.integrator not in ("rk4", "adaptive"):
             raise ParameterError(f"Plant.integrator must be 'rk4' or 'adaptive', got '{self.integrator}'")
+        self.rtol = as_positive(self.rtol, "Plant.rtol")
+        self.atol = as_positive(self.atol, "Plant.atol")
         nx = 2 * self.robot.nv
         if self.noise_std is not None:
-            std = np.broadcast_to(np.asarray(self.noise_std, dtype=np.float64), (nx,)).copy()
-            if np.any(std < 0) or not np.all(np.isfinite(std)):
+            std = as_per_component(self.noise_std, nx, "Plant.noise_std (rad, rad/s)")
+            if np.any(std < 0):
                 raise ParameterError(f"Plant.noise_std must be finite and >= 0, got {self.noise_std}")
             self._std = std
         else:
             self._std = None
+        if self.friction is not None or self.wrench is not None:
+            # Evaluated once here so that a friction vector of the wrong length or an unknown
+            # frame fails at construction, not inside the first integration step.
+            dynamics.external_torque(self.robot, self.robot.neutral(), np.zeros(self.robot.nv),
+                                     self.friction, self.wrench)
         self._rng = np.random.default_rng(self.seed)
         self.x = np.zeros(nx)
         self.t = 0.0

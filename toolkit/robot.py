@@ -1,8 +1,10 @@
 """Robot models: bundled URDFs, any URDF by path, and example-robot-data robots by name.
 
 A :class:`Robot` pairs a Pinocchio ``Model`` with where it came from. Every URDF is
-checked before Pinocchio sees it: strict XML, yourdfpy's structural validation, and
-that every moving joint carries some mass (otherwise M(q) is singular).
+checked before Pinocchio sees it: strict XML, the physical consistency of every link's
+inertial numbers as written, yourdfpy's structural validation, and that every moving joint
+carries some mass or inertia; the Pinocchio model is checked again after the build (rigid
+body inertias, a positive-definite M(q) at the neutral configuration).
 """
 
 from __future__ import annotations
@@ -130,6 +132,7 @@ class Robot:
         model); its cached Data and symbolic functions belong to the new model."""
         if not isinstance(model, pin.Model):
             raise RobotLoadError(f"model must be a pinocchio.Model, got {type(model).__name__}")
+        check_model_physics(model, f"model of '{self.name if name is None else name}'", RobotLoadError)
         return replace(self, model=model, name=self.name if name is None else name)
 
     @property
@@ -187,10 +190,169 @@ def available_robots() -> dict[str, list[str]]:
     return {"bundled": bundled, "example-robot-data": erd}
 
 
-def check_urdf(path: Path) -> None:
-    """Reject a URDF that is missing, malformed, or has a moving joint that carries no mass.
+#: Relative tolerance of the inertia checks: URDF exporters round the moments, so a thin
+#: rod's or a disc's equality cases (I3 = I1 + I2) come out a few ulps off.
+INERTIA_TOLERANCE = 1e-6
+#: A link's inertia fault smaller than this fraction of the robot's largest link inertia
+#: (trace) is negligible for the dynamics: logged, not refused. Placeholder inertials such
+#: as anymal's (1e-6 in all six entries, whose moments 0, 0, 3e-6 break the triangle
+#: inequality) are common in URDFs written for simulators that refuse zero inertia.
+NEGLIGIBLE_INERTIA = 1e-5
+_INERTIA_FIELDS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+#: Numeric attributes of a joint's elements (urdfdom refuses a bad one without saying where).
+_JOINT_NUMBERS = {"origin": ("xyz", "rpy"), "axis": ("xyz",), "limit": ("lower", "upper", "effort", "velocity"),
+                  "dynamics": ("damping", "friction")}
 
-    Raises RobotLoadError (missing file) or InvalidURDFError naming the file and the fault.
+
+def _numbers(text: str | None, count: int, where: str, path: Path) -> list[float]:
+    """``count`` finite numbers from an attribute's text, else InvalidURDFError naming ``where``."""
+    try:
+        values = [float(t) for t in (text or "").split()]
+    except ValueError:
+        raise InvalidURDFError(f"{path}: {where} = {text!r} is not {'a number' if count == 1 else f'{count} numbers'}"
+                               ) from None
+    if len(values) != count:
+        raise InvalidURDFError(f"{path}: {where} = {text!r} must hold {count} number{'s' * (count > 1)}")
+    if not all(np.isfinite(values)):
+        raise InvalidURDFError(f"{path}: {where} = {text!r} must be finite")
+    return values
+
+
+def inertia_fault(mass: float, inertia: np.ndarray, tolerance: float | None = None) -> str | None:
+    """Why (mass kg, rotational inertia about the centre of mass kg m², 3x3) is not a rigid
+    body, or None if it is.
+
+    A rigid body has m >= 0 and a symmetric positive semi-definite inertia whose principal
+    moments satisfy the triangle inequality I3 <= I1 + I2 (equality: a thin rod or a flat
+    disc; all zero: a point mass). A massless link with rotational inertia is accepted: it
+    idealises a body whose mass is negligible but whose inertia is not (a flywheel, a
+    rotor), so mass and inertia are checked independently. ``tolerance`` (kg m²): how far
+    a moment may be below 0 or above the sum of the other two; default
+    :data:`INERTIA_TOLERANCE` times the sum of the moments.
+    """
+    if not (np.isfinite(mass) and np.all(np.isfinite(inertia))):
+        return f"mass {mass} and inertia must be finite"
+    if mass < 0:
+        return f"mass must be >= 0, got {mass}"
+    scale = float(np.abs(inertia).max())
+    if not np.allclose(inertia, inertia.T, rtol=0.0, atol=INERTIA_TOLERANCE * scale):
+        return "inertia must be symmetric"
+    moments = np.linalg.eigvalsh(0.5 * (inertia + inertia.T))
+    tol = INERTIA_TOLERANCE * float(np.sum(np.abs(moments))) if tolerance is None else tolerance
+    if moments[0] < -tol:
+        return f"inertia is not positive semi-definite (principal moments {moments})"
+    if moments[2] > moments[0] + moments[1] + tol:
+        return (f"inertia violates the triangle inequality: principal moment {moments[2]:.6g} exceeds the sum of "
+                f"the other two {moments[0]:.6g} + {moments[1]:.6g}")
+    return None
+
+
+def _rigid_body_fault(mass: float, inertia: np.ndarray, robot_scale: float, where: str) -> str | None:
+    """:func:`inertia_fault` at its own tolerance; a fault below :data:`NEGLIGIBLE_INERTIA`
+    of the robot's largest inertia ``robot_scale`` (kg m²) is logged and accepted."""
+    fault = inertia_fault(mass, inertia)
+    if fault is None or not np.all(np.isfinite(inertia)) or not np.isfinite(mass) or mass < 0:
+        return fault
+    if inertia_fault(mass, inertia, NEGLIGIBLE_INERTIA * robot_scale) is None:
+        logger.info("%s: %s, negligible next to the robot's largest link inertia (%.3g kg m²): accepted",
+                       where, fault, robot_scale)
+        return None
+    return fault
+
+
+def _trace(inertia: np.ndarray) -> float:
+    return float(np.trace(inertia)) if np.all(np.isfinite(inertia)) else 0.0
+
+
+def _check_link_numbers(path: Path, root: ET.Element) -> None:
+    """The raw numbers of every <inertial> and joint element, read before urdfdom (which
+    drops an inertial it cannot parse, e.g. mass="nan", leaving a massless link)."""
+    bodies: list[tuple[str, float, np.ndarray]] = []
+    for link in root.findall("link"):
+        name = link.get("name")
+        for inertial in link.findall("inertial"):
+            at = f"link '{name}' <inertial>"
+            origin = inertial.find("origin")
+            if origin is not None:
+                for attr in ("xyz", "rpy"):
+                    if origin.get(attr) is not None:
+                        _numbers(origin.get(attr), 3, f"{at} <origin {attr}>", path)
+            mass_el, inertia_el = inertial.find("mass"), inertial.find("inertia")
+            if mass_el is None or mass_el.get("value") is None:
+                raise InvalidURDFError(f"{path}: {at} has no <mass value=...>")
+            (mass,) = _numbers(mass_el.get("value"), 1, f"{at} <mass value>", path)
+            if inertia_el is None:
+                raise InvalidURDFError(f"{path}: {at} has no <inertia> element")
+            values = {}
+            for attr in _INERTIA_FIELDS:
+                if inertia_el.get(attr) is None:
+                    raise InvalidURDFError(f"{path}: {at} <inertia> has no {attr} attribute")
+                (values[attr],) = _numbers(inertia_el.get(attr), 1, f"{at} <inertia {attr}>", path)
+            I = np.array([[values["ixx"], values["ixy"], values["ixz"]],
+                          [values["ixy"], values["iyy"], values["iyz"]],
+                          [values["ixz"], values["iyz"], values["izz"]]])
+            bodies.append((at, mass, I))
+    robot_scale = max((_trace(I) for _, _, I in bodies), default=0.0)
+    for at, mass, I in bodies:
+        fault = _rigid_body_fault(mass, I, robot_scale, f"{path}: {at}")
+        if fault is not None:
+            raise InvalidURDFError(f"{path}: {at}: {fault}")
+    for joint in root.findall("joint"):
+        for tag, attrs in _JOINT_NUMBERS.items():
+            for element in joint.findall(tag):
+                for attr in attrs:
+                    if element.get(attr) is not None:
+                        _numbers(element.get(attr), 3 if attr in ("xyz", "rpy") else 1,
+                                 f"joint '{joint.get('name')}' <{tag} {attr}>", path)
+
+
+def _body_name(model: pin.Model, joint: int) -> str:
+    """The first link (body frame) moved by joint ``joint``, else the joint's name."""
+    for frame in model.frames:
+        if frame.parentJoint == joint and frame.type == pin.FrameType.BODY:
+            return frame.name
+    return model.names[joint]
+
+
+def check_model_physics(model: pin.Model, source: str | Path, error: type[RobotLoadError] = InvalidURDFError) -> None:
+    """Refuse a Pinocchio model that is not a set of rigid bodies with a regular mass matrix.
+
+    Checks every joint's body inertia (finite, m >= 0, PSD with the triangle inequality,
+    :func:`inertia_fault`) and that M(q) at the neutral configuration (armature included)
+    is positive definite. Raises ``error`` naming the link and the fault.
+    """
+    robot_scale = max((_trace(np.asarray(I.inertia)) for I in model.inertias), default=0.0)
+    for j in range(1, model.njoints):
+        inertia = model.inertias[j]
+        lever = np.asarray(inertia.lever, dtype=np.float64)
+        where = f"{source}: link '{_body_name(model, j)}'"
+        fault = (_rigid_body_fault(float(inertia.mass), np.asarray(inertia.inertia, dtype=np.float64), robot_scale,
+                                   where) if np.all(np.isfinite(lever)) else f"centre of mass {lever} must be finite")
+        if fault is not None:
+            raise error(f"{source}: link '{_body_name(model, j)}' (body of joint '{model.names[j]}'): {fault}")
+    if model.nv == 0:
+        return
+    M = np.array(pin.crba(model, model.createData(), pin.neutral(model)), dtype=np.float64)
+    M = np.triu(M) + np.triu(M, 1).T
+    eig, vec = np.linalg.eigh(M) if np.all(np.isfinite(M)) else (np.array([np.nan]), np.ones((model.nv, 1)))
+    if not eig[0] > 1e-12 * max(float(eig[-1]), 1.0):
+        iv = int(np.argmax(np.abs(vec[:, 0])))
+        j = next(j for j in range(1, model.njoints) if model.idx_vs[j] <= iv < model.idx_vs[j] + model.nvs[j])
+        raise error(f"{source}: the mass matrix M(q) at the neutral configuration is singular (smallest eigenvalue "
+                    f"{eig[0]:.3g}) along joint '{model.names[j]}': the links it moves ('{_body_name(model, j)}' "
+                    "onward) have no mass or inertia in the direction of its motion")
+
+
+def check_urdf(path: Path) -> None:
+    """Reject a URDF that is missing, malformed, physically impossible, or has a moving joint
+    that carries nothing with mass or inertia.
+
+    Every <inertial> is read as written (finite numbers, mass >= 0, inertia positive
+    semi-definite with the triangle inequality, :func:`inertia_fault`), and every joint's
+    origin, axis, limit and dynamics numbers must be finite.
+
+    Raises RobotLoadError (missing file) or InvalidURDFError naming the file, the link (or
+    joint) and the field.
     """
     if not path.is_file():
         raise RobotLoadError(f"URDF file not found: {path}")
@@ -200,6 +362,7 @@ def check_urdf(path: Path) -> None:
         raise InvalidURDFError(f"{path}: malformed XML: {exc}") from None
     if root.tag != "robot":
         raise InvalidURDFError(f"{path}: root element is <{root.tag}>, expected <robot>")
+    _check_link_numbers(path, root)
     import yourdfpy
 
     try:
@@ -211,26 +374,25 @@ def check_urdf(path: Path) -> None:
     if not urdf.validate():
         raise InvalidURDFError(f"{path}: yourdfpy validation failed (see the log for the element)")
 
-    mass = {}
+    # A link "carries" something when it has mass or rotational inertia.
+    carries = {}
     for link in urdf.robot.links:
-        m = 0.0
-        if link.inertial is not None and link.inertial.mass is not None:
-            m = float(link.inertial.mass)
-            if m < 0:
-                raise InvalidURDFError(f"{path}: link '{link.name}' has negative mass {m}")
-        mass[link.name] = m
+        inertial = link.inertial
+        mass = float(inertial.mass) if inertial is not None and inertial.mass is not None else 0.0
+        inertia = inertial.inertia if inertial is not None and inertial.inertia is not None else np.zeros((3, 3))
+        carries[link.name] = mass > 0.0 or bool(np.any(np.asarray(inertia, dtype=np.float64) != 0.0))
     children: dict[str, list[str]] = {}
     for joint in urdf.robot.joints:
         children.setdefault(joint.parent, []).append(joint.child)
 
-    def subtree_mass(link: str) -> float:
-        return mass.get(link, 0.0) + sum(subtree_mass(c) for c in children.get(link, []))
+    def subtree_carries(link: str) -> bool:
+        return carries.get(link, False) or any(subtree_carries(c) for c in children.get(link, []))
 
     for joint in urdf.robot.joints:
-        if joint.type != "fixed" and subtree_mass(joint.child) <= 0.0:
+        if joint.type != "fixed" and not subtree_carries(joint.child):
             raise InvalidURDFError(
                 f"{path}: link '{joint.child}' (child of moving joint '{joint.name}') has no "
-                "inertia and carries no massive link: the mass matrix would be singular"
+                "inertia and carries no link with mass or inertia: the mass matrix would be singular"
             )
 
 
@@ -254,6 +416,7 @@ def load_urdf(
     except Exception as exc:  # Pinocchio raises ValueError/RuntimeError from C++
         raise InvalidURDFError(f"{path}: Pinocchio could not build a model: {exc}") from None
     apply_side_data(model, side, path)
+    check_model_physics(model, path)
     ee = end_effector or side.get("end_effector")
     if ee is not None and not model.existFrame(ee):
         raise RobotLoadError(f"{path}: end-effector frame '{ee}' does not exist")

@@ -36,6 +36,7 @@ from .exceptions import DimensionError, ParameterError
 from .integrators import rk4_step, simulate
 from .loop import LoopTrace, run_loop
 from .plant import Plant
+from .results import save_figure
 from .robot import Robot
 from .validation import as_vector
 
@@ -387,13 +388,3 @@ def plot_results(results: dict[str, SimulationResult] | Sequence[SimulationResul
     return save_figure(fig, path, title, dpi=110)
 
 
-def save_figure(fig: Any, path: str | Path, title: str | None = None, *, dpi: int = 100) -> Path:
-    """The end of every time plot: optional title, tight layout, PNG at ``path``, figure closed."""
-    import matplotlib.pyplot as plt
-
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return Path(path)

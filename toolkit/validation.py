@@ -1,61 +1,147 @@
-"""Checks on user input that turn bad arrays into errors naming the parameter."""
+"""Checks on user input that turn bad numbers into errors naming the parameter.
+
+One helper per kind of check: a vector or matrix of a given shape (:func:`as_vector`,
+:func:`as_matrix`, :func:`as_per_component`, :func:`as_rows`), a scalar that is finite, positive or
+non-negative (:func:`as_finite`, :func:`as_positive`, :func:`as_nonnegative`), an integer
+(:func:`as_int`), and the size of a CasADi argument (:func:`check_symbolic_size`).
+Each raises a :class:`~toolkit.exceptions.PinmpcError` (``error``: which one, e.g. the mpc
+package's ProblemError) whose message names the parameter and what was expected.
+"""
 
 from __future__ import annotations
 
+from numbers import Integral, Real
 from typing import Any
 
 import numpy as np
 
-from .exceptions import DimensionError, ParameterError
+from .exceptions import DimensionError, ParameterError, PinmpcError
+
+ErrorType = type[PinmpcError]
 
 
-def as_vector(value: Any, size: int, name: str) -> np.ndarray:
-    """Return ``value`` as a float64 vector of length ``size``.
+def as_vector(value: Any, size: int, name: str, *, error: ErrorType = DimensionError) -> np.ndarray:
+    """Return ``value`` as a finite float64 vector of length ``size`` (a (1, n) or (n, 1)
+    matrix is flattened).
 
-    Raises DimensionError naming ``name`` when the shape is wrong or a value is NaN/inf.
+    Raises ``error`` (DimensionError) naming ``name`` when the shape is wrong or a value is
+    NaN/inf.
     """
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise DimensionError(f"{name} must be a numeric vector of length {size}: {exc}") from None
+        raise error(f"{name} must be a numeric vector of length {size}: {exc}") from None
     if arr.ndim == 2 and 1 in arr.shape:
         arr = arr.reshape(-1)
     if arr.shape != (size,):
-        raise DimensionError(
-            f"{name} must have shape ({size},), got {arr.shape if arr.ndim else 'a scalar'}"
-        )
+        raise error(f"{name} must have shape ({size},), got {arr.shape if arr.ndim else 'a scalar'}")
     if not np.all(np.isfinite(arr)):
-        raise DimensionError(f"{name} contains NaN or infinite values: {arr}")
+        raise error(f"{name} contains NaN or infinite values: {arr}")
     return arr
 
 
-def as_matrix(value: Any, shape: tuple[int, int], name: str) -> np.ndarray:
+def as_per_component(value: Any, size: int, name: str, *, allow_inf: bool = False,
+                     error: ErrorType = DimensionError) -> np.ndarray:
+    """Return a scalar (repeated) or a length-``size`` vector as a float64 (size,) vector.
+
+    NaN is always refused; ±inf only without ``allow_inf`` (bounds may be infinite).
+    """
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise error(f"{name} must be a number or a numeric vector of length {size}, got {value!r}") from None
+    if arr.ndim == 0:
+        arr = np.full(size, float(arr))
+    elif arr.ndim == 2 and 1 in arr.shape:
+        arr = arr.reshape(-1)
+    if arr.shape != (size,):
+        raise error(f"{name} must be a scalar or have shape ({size},), got {arr.shape}")
+    if np.any(np.isnan(arr)):
+        raise error(f"{name} must not contain NaN, got {arr}")
+    if not allow_inf and not np.all(np.isfinite(arr)):
+        raise error(f"{name} must be finite, got {arr}")
+    return arr
+
+
+def as_matrix(value: Any, shape: tuple[int, int], name: str, *, error: ErrorType = DimensionError) -> np.ndarray:
     """Return ``value`` as a finite float64 matrix of the given shape."""
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise DimensionError(f"{name} must be a numeric array of shape {shape}: {exc}") from None
-    if arr.shape != shape:
-        raise DimensionError(f"{name} must have shape {shape}, got {arr.shape}")
+        raise error(f"{name} must be a numeric array of shape {shape}: {exc}") from None
+    if arr.shape != tuple(shape):
+        raise error(f"{name} must have shape {tuple(shape)}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise DimensionError(f"{name} contains NaN or infinite values")
+        raise error(f"{name} contains NaN or infinite values")
     return arr
 
 
-def as_finite(value: Any, name: str) -> float:
-    """Return ``value`` as a finite float; ParameterError naming ``name`` otherwise."""
+def as_rows(value: Any, ncols: int | None, name: str, *, error: ErrorType = DimensionError) -> np.ndarray:
+    """Return a sequence of vectors (e.g. inputs u_k) as a finite float64 (N, ncols) matrix;
+    a single vector is one row (with ``ncols == 1``, a 1-D array is one column); ``ncols``
+    None accepts any width."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise error(f"{name} must be a numeric (N, {ncols or 'n'}) array: {exc}") from None
+    if arr.ndim == 1 and ncols == 1:
+        arr = arr.reshape(-1, 1)
+    arr = np.atleast_2d(arr)
+    if arr.ndim != 2 or (ncols is not None and arr.shape[1] != ncols):
+        raise error(f"{name} must have shape (N, {ncols or 'n'}), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise error(f"{name} contains NaN or infinite values")
+    return arr
+
+
+def as_finite(value: Any, name: str, *, error: ErrorType = ParameterError) -> float:
+    """Return ``value`` as a finite float; ``error`` (ParameterError) naming ``name`` otherwise.
+
+    Strings and booleans are refused: '0.1' or True are not numbers of a physical quantity.
+    """
+    if isinstance(value, (str, bytes, bool, np.bool_)) or not isinstance(value, (Real, np.ndarray)):
+        raise error(f"{name} must be a number, got {value!r}")
     try:
         x = float(value)
     except (TypeError, ValueError):
-        raise ParameterError(f"{name} must be a number, got {value!r}") from None
+        raise error(f"{name} must be a number, got {value!r}") from None
     if not np.isfinite(x):
-        raise ParameterError(f"{name} must be finite, got {x}")
+        raise error(f"{name} must be finite, got {x}")
     return x
 
 
-def as_positive(value: Any, name: str) -> float:
-    """Return ``value`` as a positive finite float; ParameterError naming ``name`` otherwise."""
-    x = as_finite(value, name)
+def as_positive(value: Any, name: str, *, error: ErrorType = ParameterError) -> float:
+    """Return ``value`` as a positive finite float; ``error`` naming ``name`` otherwise."""
+    x = as_finite(value, name, error=error)
     if x <= 0:
-        raise ParameterError(f"{name} must be positive, got {x}")
+        raise error(f"{name} must be a positive number, got {x}")
     return x
+
+
+def as_nonnegative(value: Any, name: str, *, error: ErrorType = ParameterError) -> float:
+    """Return ``value`` as a finite float >= 0; ``error`` naming ``name`` otherwise."""
+    x = as_finite(value, name, error=error)
+    if x < 0:
+        raise error(f"{name} must be a non-negative number, got {x}")
+    return x
+
+
+def as_int(value: Any, name: str, *, minimum: int | None = None, error: ErrorType = ParameterError) -> int:
+    """Return ``value`` as an int (Python or NumPy integer; not a bool, not a float such as
+    2.5 or 2.0), at least ``minimum`` if given; ``error`` naming ``name`` otherwise."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, Integral):
+        raise error(f"{name} must be an integer{'' if minimum is None else f' >= {minimum}'}, got {value!r}")
+    n = int(value)
+    if minimum is not None and n < minimum:
+        raise error(f"{name} must be an integer >= {minimum}, got {n}")
+    return n
+
+
+def check_symbolic_size(value: Any, size: int, name: str, *, error: ErrorType = DimensionError) -> Any:
+    """Return a CasADi argument (SX/MX/DM, or numbers) unchanged if it is a (size, 1) column
+    (or a row of that length), else raise ``error`` naming ``name``: CasADi's own
+    ``Function::call`` error names neither the argument nor the expected size."""
+    shape = tuple(int(s) for s in (value.shape if hasattr(value, "shape") else np.shape(value)))
+    if shape not in ((size, 1), (1, size), (size,)) and not (size == 1 and shape in ((), (1,))):
+        raise error(f"{name} must have shape ({size},), got {shape}")
+    return value

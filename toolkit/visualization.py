@@ -34,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 from .exceptions import DimensionError, ParameterError, PinmpcError
+from .results import atomic_write
 from .robot import Robot
 from .validation import as_matrix, as_vector
 
@@ -293,8 +294,16 @@ def _animation_command(
     return SetAnimation(animation, play=True, repetitions=math.inf if loop else 1).lower()
 
 
-def _page(title: str, commands: Sequence[dict[str, Any]]) -> str:
-    """The standalone HTML: MeshCat's viewer script inlined, commands as base64 msgpack."""
+def _banner(text: str | None) -> str:
+    if not text:
+        return ""
+    return ('<div id="pinmpc-banner" style="position: absolute; z-index: 1; padding: 4px 8px; '
+            f'font: 14px sans-serif; background: rgba(255, 255, 255, 0.8)">{html.escape(text)}</div>\n')
+
+
+def _page(title: str, commands: Sequence[dict[str, Any]], banner: str | None = None) -> str:
+    """The standalone HTML: MeshCat's viewer script inlined, commands as base64 msgpack;
+    ``banner``: a line of text over the viewer."""
     import umsgpack
 
     meshcat = _import_meshcat()
@@ -309,7 +318,7 @@ def _page(title: str, commands: Sequence[dict[str, Any]]) -> str:
 <style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}</style>
 </head>
 <body>
-<div id="meshcat-pane"></div>
+{_banner(banner)}<div id="meshcat-pane"></div>
 <script>{viewer_js}</script>
 <script>
 var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
@@ -334,6 +343,7 @@ def animate(
     *,
     fps: float | None = None,
     loop: bool = True,
+    title: str | None = None,
 ) -> Path:
     """Write ONE standalone HTML file that plays the motion ``q(t)`` in a browser, no server.
 
@@ -345,6 +355,8 @@ def animate(
         fps: resample the motion at this rate (Hz), interpolating on the configuration
             manifold; default: one key per sample of ``t`` (the browser interpolates).
         loop: repeat the motion forever; else play it once.
+        title: shown above the viewer and as the page title (e.g. a failed run says
+            FAILED there); default: the robot's name.
 
     Returns:
         The path written.
@@ -370,9 +382,8 @@ def animate(
     if times.size > 1:
         commands.append(_animation_command(viz, robot, times, configs, loop))
 
-    out = Path(path).expanduser()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(_page(f"{robot.name} - pinmpc animation", commands), encoding="utf-8")
+    page = _page(title or f"{robot.name} - pinmpc animation", commands, banner=title)
+    out = atomic_write(path, lambda tmp: tmp.write_text(page, encoding="utf-8"))
     logger.info(
         "wrote %s: %d frames over %.3f s, %d commands, %.1f MB",
         out, times.size, times[-1] - times[0], len(commands), out.stat().st_size / 1e6,

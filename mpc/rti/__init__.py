@@ -16,6 +16,12 @@ split in two phases:
   Otherwise, or when the active set changes, proxqp re-solves from the predicted
   solution with its factorisation reused.
 
+When the QP fails (after a state jump its linearisation along the stale plan is
+infeasible although the NLP at the measured state is not), the controller re-linearises
+at the measured state and solves the QP with exact-penalty soft state bounds
+(:meth:`RTIController._recover`, :meth:`RTIQP.solve_soft`), so it recovers instead of
+holding the previous plan's torque.
+
 The transcription is :class:`~mpc.transcription.MultipleShooting`'s: stage-wise
 ``w = [x₀, ũ₀, …, x_N]`` with scaled torques ``ũ = u / u_max``, the same discrete
 dynamics F(x, u, Δt) and the same bounds, so iterated to convergence on a fixed state
@@ -57,17 +63,19 @@ from .affine import AffineMap
 from .condensed import CondensedQP
 from .condensing import (CONDENSED_OUTPUTS, NUMPY_CONDENSING_OPS, NumpyCondenser, condensed_rows,
                          condensing_function, condensing_ops, numpy_condensing)
-from .controller import QP_FORMS, RTIController, RTIStepRecord
-from .functions import BufferedFunction, compiled_rti_functions, path_function, path_rows, rti_functions
+from .controller import QP_FORMS, RECOVERIES, RTIController, RTIStepRecord
+from .functions import (BufferedFunction, compiled_rti_functions, path_function, path_rows, rollout_function,
+                        rti_functions)
 from .linearisation import STAGE_OUTPUTS, least_squares_residuals, sensitivity_dynamics, stage_function
 from .qp import RTIQP
 from .sparse import SparseQP
 from .stages import LinearisedStages
 
 __all__ = [
-    "CONDENSED_OUTPUTS", "NUMPY_CONDENSING_OPS", "QP_FORMS", "STAGE_OUTPUTS",
+    "CONDENSED_OUTPUTS", "NUMPY_CONDENSING_OPS", "QP_FORMS", "RECOVERIES", "STAGE_OUTPUTS",
     "AffineMap", "BufferedFunction", "CondensedQP", "LinearisedStages", "NumpyCondenser", "RTIController",
     "RTIQP", "RTIStepRecord", "SparseQP",
     "compiled_rti_functions", "condensed_rows", "condensing_function", "condensing_ops", "least_squares_residuals",
-    "numpy_condensing", "path_function", "path_rows", "rti_functions", "sensitivity_dynamics", "stage_function",
+    "numpy_condensing", "path_function", "path_rows", "rollout_function", "rti_functions", "sensitivity_dynamics",
+    "stage_function",
 ]

@@ -104,6 +104,7 @@ class CondensedQP(RTIQP):
         us[us >= nU] -= nu
         self._z_shift = np.concatenate([zs, n_rows + stage_shift(N, st.n_h), n_rows + n_pc + us]).astype(np.int64)
         self._y_shift = np.arange(n_eq, dtype=np.int64)
+        self.soft_rows = np.arange(n_rows + n_pc, dtype=np.int64)  # state bounds and path rows
 
     # -- preparation ---------------------------------------------------------------------
     def linearise(self) -> None:
@@ -156,6 +157,10 @@ class CondensedQP(RTIQP):
         else:
             self._qp.update(self._H, self._g0, Aeq, beq, self._C, self._l0, self._u0)
 
+    def _data(self) -> tuple[Any, np.ndarray, Any, np.ndarray, Any, np.ndarray, np.ndarray]:
+        eq = self._n_eq > 0
+        return (self._H, self._g, self._Aeq if eq else None, self._b, self._C, self._l, self._u)
+
     def prepare_affine(self, z: np.ndarray) -> bool:
         act = np.flatnonzero(np.abs(z) > self.eps_abs)
         return self._affine.prepare(act, z[act] > 0.0)
@@ -175,7 +180,7 @@ class CondensedQP(RTIQP):
     # -- after the feedback --------------------------------------------------------------
     def commit(self, d0: np.ndarray, affine: bool) -> None:
         """New iterate X = x̄ + d + Φ δ0 + Γ ΔU, Ũ = ū + ΔU (and the multipliers)."""
-        res = self._affine.solve(d0) if affine else self._qp.results
+        res = self._affine.solve(d0) if affine else self.results
         nx = self.nx
         dU = res.x
         rhs = self._rhs

@@ -9,6 +9,12 @@ Per call of :meth:`RTIController.make_step`:
 * **preparation** (for the next instant): fold the QP step into the iterate, shift it by
   one interval, linearise, load the QP and (``predictor``) solve it at δ0 = 0.
 
+**Recovery** (``recovery='relinearise'``): when the feedback QP fails (infeasible after a
+state jump or a wild measurement, or proxqp's iteration limit), the iterate is
+re-initialised at the measurement (the plan's torques simulated from y), the QP is
+linearised there and solved with its state rows softened by an exact L1 penalty; the
+step's record says so (``fallback``, ``status``). See :meth:`RTIController._recover`.
+
 The QP form (condensed or sparse) is the :class:`~mpc.rti.qp.RTIQP` object's business; the
 controller only drives its protocol.
 """
@@ -28,7 +34,7 @@ from ..exceptions import ProblemError
 from ..policy import resolve_hessian
 from ..problem import OptimalControlProblem
 from .condensed import CondensedQP
-from .functions import compiled_rti_functions
+from .functions import BufferedFunction, compiled_rti_functions
 from .qp import RTIQP
 from .sparse import SparseQP
 
@@ -37,6 +43,8 @@ logger = logging.getLogger(__name__)
 _QP_CLASSES: dict[str, type[RTIQP]] = {"condensed": CondensedQP, "sparse": SparseQP}
 #: The QP forms of :class:`RTIController` (``qp=``).
 QP_FORMS = tuple(_QP_CLASSES)
+#: What :class:`RTIController` does when the QP fails (``recovery=``).
+RECOVERIES = ("relinearise", "none")
 
 
 @dataclass
@@ -51,6 +59,14 @@ class RTIStepRecord(StepRecord):
     for the next sampling instant. Step 0 is the initial SQP to convergence (all in
     ``feedback_time_s``). ``qp_status``: proxqp's status of the feedback solve, or
     'AFFINE_FEEDBACK'.
+
+    A step whose feedback QP failed has ``fallback`` True and its ``status`` says what was
+    applied: the re-linearised QP's torque ('recovered by the QP re-linearised at the
+    measured state'), the soft-constrained QP's ('... outside the re-linearised QP's
+    feasible set; applied the soft-constrained QP (largest violation v)'), both with
+    ``success`` True, or one sample of the shifted previous plan (``success`` False).
+    Its ``feedback_time_s`` includes the recovery (u₀ waits for it), ``iterations`` the
+    recovery's proxqp iterations.
     """
 
     preparation_time_s: float = 0.0
@@ -91,12 +107,26 @@ class RTIController:
         init_max_iter, init_tol: SQP iterations on the first state (from the
             interpolation guess) until ‖Δw‖∞ ≤ init_tol.
         compile: run the generated functions as compiled C (cached on disk).
+        recovery: what a failed feedback QP does. 'relinearise': re-initialise the iterate
+            at the measured state (its torques simulated from y), linearise there and
+            solve that QP with its state and path rows softened by the exact L1 penalty
+            ``soft_penalty`` (:meth:`~mpc.rti.qp.RTIQP.solve_soft`); see
+            :meth:`_recover`. Normal steps are untouched. 'none': apply the shifted
+            previous plan's torque and keep the iterate (which, after a state jump, fails
+            again at every later step and ends holding one torque).
+        soft_penalty: ρ of the L1 penalty, in the cost's units per unit of state-bound
+            violation (rad, rad/s); exact (the soft QP's solution is the hard QP's whenever
+            that one is feasible) once ρ exceeds the hard QP's largest multiplier. The
+            seed arm's multipliers stay below 10 even under measurement noise: the default
+            1e4 leaves three orders of magnitude; 1e2 is already too small there (the soft
+            solution of an infeasible QP then trades violation for cost).
 
     Attributes:
         problem, dt, build_time_s, records (list of :class:`RTIStepRecord`),
         layout (:class:`~mpc.layout.NLPLayout` of the iterate), codegen (build info),
         w (current iterate, stage-wise), Y (dynamics multipliers, exact Hessian),
-        t (time of the next step), qp (the :class:`~mpc.rti.qp.RTIQP`).
+        t (time of the next step), qp (the :class:`~mpc.rti.qp.RTIQP`), recovery,
+        soft_penalty.
     """
 
     def __init__(
@@ -114,6 +144,8 @@ class RTIController:
         init_max_iter: int = 100,
         init_tol: float = 1e-9,
         compile: bool = True,
+        recovery: str = "relinearise",
+        soft_penalty: float = 1e4,
     ):
         start = time.perf_counter()
         if problem.free_time:
@@ -126,6 +158,11 @@ class RTIController:
                                "use hessian='gauss-newton' for a problem with a path constraint")
         if not (qp_eps_abs > 0 and qp_max_iter >= 1 and init_max_iter >= 1):
             raise ProblemError("qp_eps_abs must be > 0, qp_max_iter and init_max_iter >= 1")
+        if recovery not in RECOVERIES:
+            raise ProblemError(f"unknown recovery '{recovery}': choose one of {', '.join(RECOVERIES)}")
+        if not (math.isfinite(soft_penalty) and soft_penalty > 0):
+            raise ProblemError(f"soft_penalty must be a positive finite number, got {soft_penalty}")
+        self.recovery, self.soft_penalty = recovery, float(soft_penalty)
         self.problem = pb = problem
         self.hessian, self.qp_form, self.warm_start = hessian, qp, bool(warm_start)
         self.predictor = bool(predictor)
@@ -150,6 +187,11 @@ class RTIController:
         self._d0, self._u_new = np.zeros(nx), np.zeros(nu)
         self._w_x0, self._w_u0 = self.w[:nx], self.w[nx: nx + nu]  # views of x̄₀ and ū₀
         self._u_max, self._neg_u_max = pb.u_max.copy(), -pb.u_max
+        self._rollout = BufferedFunction(funs["rti_rollout"], [self.w])
+        nz = nx + nu
+        self._w_x1N = np.concatenate([k * nz + np.arange(nx) for k in range(1, N + 1)])
+        self._w_saved, self._Y_saved = np.zeros_like(self.w), np.zeros_like(self.Y)
+        self._feas_tol = max(1e-6, 100.0 * qp_eps_abs)  # a soft solution with |t| below it is feasible
         self.reset()
         self.build_time_s = time.perf_counter() - start
 
@@ -166,6 +208,7 @@ class RTIController:
         self._pending = False    # a feedback solution not yet folded into the iterate
         self._pending_affine = False  # ... and it is the affine map's
         self._prep_iterations = 0
+        self._infeasible_samples = 0  # consecutive samples whose re-linearised QP was infeasible
         self.w[:] = 0.0
         self.Y[:] = 0.0
         self.qp.clear_warm_start()
@@ -206,10 +249,17 @@ class RTIController:
         else:
             qp_iters = self._prep_iterations
             u, ok = self.feedback(y)
-            t1 = time.perf_counter()
             qp_iters += self.last_qp_iterations
             success, fallback, sqp_iters = ok, not ok, 1
-            status = "solved" if ok else f"QP failed ({self.last_qp_status}): applied the shifted previous plan"
+            status = "solved"
+            if ok:
+                self._infeasible_samples = 0
+            else:  # the recovery is on the feedback's path: u waits for it
+                failed_status = self._last_status
+                u, success, status, extra = self._recover(y, u)
+                qp_iters += extra
+                self._last_status = failed_status
+            t1 = time.perf_counter()
         qp_status = self.last_qp_status  # the feedback's (the preparation below solves the next QP)
         self.commit()
         self._shift()
@@ -276,8 +326,7 @@ class RTIController:
         if ok:
             self._pending, self._pending_affine = True, False
         else:
-            logger.warning("t = %.2f s: proxqp failed (%s); applying the shifted previous plan",
-                           self.t, self.last_qp_status)
+            logger.debug("t = %.2f s: proxqp failed (%s)", self.t, self.last_qp_status)
             u = self._w_u0
             self.qp.clear_warm_start()
         return self._torque(u), ok
@@ -325,6 +374,83 @@ class RTIController:
     def set_qp_options(self, **settings: Any) -> None:
         """Change proxqp settings (e.g. ``max_iter=1``, ``eps_abs=1e-6``) of the live solver."""
         self.qp.set_options(**settings)
+
+    # -- recovery ----------------------------------------------------------------------
+    def _recover(self, y: np.ndarray, u_plan: np.ndarray) -> tuple[np.ndarray, bool, str, int]:
+        r"""A failed feedback QP: re-linearise at the measured state, solve the softened QP.
+
+        The QP was linearised along the previous plan, whose states start at the predicted
+        x̄₀; after a jump (or a wild measurement) δ0 = y − x̄₀ is far outside the region where
+        that linearisation holds, and its constraints are infeasible although the NLP at y
+        is not. So the iterate is re-initialised at the measurement: x̄₀ = y and
+        x̄_{k+1} = F(x̄_k, ū_k) (the plan's torques simulated from y, zero defects), the QP is
+        linearised there (δ0 = 0) and solved with its state rows softened by the exact L1
+        penalty (:meth:`~mpc.rti.qp.RTIQP.solve_soft`): that is the re-linearised QP's own
+        solution when it is feasible, and the least-violating torques when not.
+
+        If even the re-linearised QP is infeasible (no admissible torque keeps the predicted
+        states inside their bounds: the measured state is outside the feasible set), the
+        first such sample is treated as a possible measurement outlier: the shifted
+        previous plan's torque is applied and the iterate is kept. A second consecutive one
+        is a real state: the soft QP's torque is applied. So at most one sample of the
+        previous plan is applied in a row, and no torque is held while the QPs fail.
+
+        Returns (torque (N m), success, status, QP iterations); success is False only when
+        the shifted previous plan was applied.
+        """
+        base = f"QP failed ({self.last_qp_status})"
+        if self.recovery == "none":
+            logger.warning("t = %.2f s: %s; applying the shifted previous plan", self.t, base)
+            return u_plan, False, base + ": applied the shifted previous plan", 0
+        np.copyto(self._w_saved, self.w)
+        np.copyto(self._Y_saved, self.Y)
+        self._reinitialise(y)
+        self._d0[:] = 0.0  # the QP's δ0 = y − x̄₀ is now zero
+        self.qp.linearise()
+        self.qp.load()
+        self.qp.embed(self._d0)
+        self._prepared = self._predicted = self._affine_ready = False
+        self._loaded = True
+        solved = self.qp.solve_soft(self.soft_penalty)
+        iters = self.qp.iterations
+        viol = self.qp.soft_violation
+        feasible = solved and viol <= self._feas_tol
+        if solved and (feasible or self._infeasible_samples >= 1):
+            self._infeasible_samples = 0 if feasible else self._infeasible_samples + 1
+            u = np.add(self._w_u0, self.qp.results.x[self.qp.u0_step], out=self._u_new)
+            self._pending, self._pending_affine = True, False
+            if feasible:  # the recovery worked as designed: the record says so, the log only informs
+                status = f"{base}: recovered by the QP re-linearised at the measured state"
+                logger.info("t = %.2f s: %s", self.t, status)
+            else:
+                status = (f"{base}: the measured state is outside the re-linearised QP's feasible set; "
+                          f"applied the soft-constrained QP (largest violation {viol:.2g})")
+                logger.warning("t = %.2f s: %s", self.t, status)
+            return self._torque(u), True, status, iters
+        # The first infeasible sample in a row: one sample of the previous plan, and the
+        # previous iterate back (an outlier must not move it). Later ones get here only if
+        # proxqp failed on the soft QP (always feasible: only its iteration limit stops
+        # it); the iterate then stays at the measurement for the next linearisation.
+        if self._infeasible_samples == 0:
+            np.copyto(self.w, self._w_saved)
+            np.copyto(self.Y, self._Y_saved)
+        self._infeasible_samples += 1
+        self._pending = False
+        self._loaded = False
+        why = (f"the measured state is outside the re-linearised QP's feasible set (largest violation {viol:.2g})"
+               if solved else f"the soft-constrained QP failed too ({self.qp.status})")
+        status = f"{base}: applied the shifted previous plan; {why}"
+        logger.warning("t = %.2f s: %s", self.t, status)
+        return u_plan, False, status, iters
+
+    def _reinitialise(self, y: np.ndarray) -> None:
+        """The iterate's states replaced by its torques simulated from the measured state y
+        (x̄₀ = y, x̄_{k+1} = F(x̄_k, ū_k)); the warm start is dropped."""
+        self._pending = False
+        self.w[: self.nx] = y
+        self._rollout()
+        self.w[self._w_x1N] = self._rollout.outputs[0]
+        self.qp.clear_warm_start()
 
     # -- helpers -----------------------------------------------------------------------
     def _check_state(self, y: np.ndarray) -> np.ndarray:

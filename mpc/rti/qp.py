@@ -17,6 +17,20 @@ offset from the predicted initial state),
 * :meth:`~RTIQP.commit` (fold the solution into w̄ and the multipliers), :meth:`~RTIQP.shift`
   (move the warm start one interval forward).
 
+When the QP has no solution (its linearisation at a stale iterate is infeasible after a
+state jump, or proxqp hits its limit), :meth:`~RTIQP.solve_soft` solves the same QP with
+its state rows softened by an exact L1 penalty (torque bounds stay hard):
+
+    min ½ Δwᵀ H Δw + ∇J(w̄)ᵀ Δw + ρ ‖t‖₁   s.t.  the equalities,
+        l_i ≤ C_i Δw + t_i ≤ u_i  (i a state or path row),  the torque rows as before.
+
+It always has a solution (any Δw with the torques inside their bounds is feasible with
+t_i = the rows' violations), and for ρ above the hard QP's largest multiplier ‖z*‖∞ its
+solution is the hard QP's whenever that one is feasible (an exact penalty: t = 0);
+otherwise it trades the cost against the ρ-weighted L1 violation, i.e. for a large ρ it
+brings the predicted states back toward their bounds as fast as the torque limits allow.
+:meth:`~RTIQP.commit` then folds that solution like any other.
+
 The implementations: :class:`~mpc.rti.condensed.CondensedQP` (states eliminated, proxqp's
 dense solver) and :class:`~mpc.rti.sparse.SparseQP` (stage-wise, proxqp's sparse solver).
 """
@@ -24,10 +38,12 @@ dense solver) and :class:`~mpc.rti.sparse.SparseQP` (stage-wise, proxqp's sparse
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 import proxsuite
+import scipy.sparse as sp
 
 from ..exceptions import ProblemError
 from ..problem import OptimalControlProblem
@@ -36,6 +52,8 @@ _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 _FROM_PREVIOUS = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
 _WARM = proxsuite.proxqp.InitialGuess.WARM_START
 _COLD = proxsuite.proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
+#: proxqp's infinite bound (the soft QP's offsets t± have no upper bound).
+_INF = 1e20
 
 
 class RTIQP(ABC):
@@ -50,7 +68,10 @@ class RTIQP(ABC):
         form: 'condensed' or 'sparse'. u0_step: where Δũ₀ sits in the primal solution.
         numpy_condensing: whether the condensing runs in NumPy. supports_affine: whether
             :meth:`prepare_affine` can succeed. iterations, status: proxqp's of the last
-            :meth:`solve`.
+            :meth:`solve` or :meth:`solve_soft`. soft_rows: the inequality rows that
+            :meth:`solve_soft` softens (state bounds and path rows, not the torque bounds).
+            soft_violation: the largest |t_i| of the last soft solve (the rows' units:
+            rad, rad/s, h's units), 0 after a hard solve.
     """
 
     form: str = ""
@@ -69,6 +90,9 @@ class RTIQP(ABC):
         self.u0_step = slice(0, self.nu)
         self.iterations, self.status = 0, None
         self._qp_initialised = False
+        self.soft_rows = np.zeros(0, dtype=np.int64)
+        self.soft_violation = 0.0
+        self._soft_results: SimpleNamespace | None = None  # set while the soft solution is the current one
 
     # -- preparation ---------------------------------------------------------------------
     @abstractmethod
@@ -116,12 +140,69 @@ class RTIQP(ABC):
             qp.solve()
         info = qp.results.info
         self.iterations, self.status = info.iter, info.status
+        self._soft_results, self.soft_violation = None, 0.0
         return info.status == _SOLVED
+
+    @abstractmethod
+    def _data(self) -> tuple[Any, np.ndarray, Any, np.ndarray, Any, np.ndarray, np.ndarray]:
+        """The loaded QP at the embedded δ0: (H, g, A or None, b, C, l, u), dense arrays or
+        CSC matrices as proxqp holds them (read-only views)."""
+
+    def solve_soft(self, penalty: float) -> bool:
+        r"""Solve the loaded (embedded) QP with :attr:`soft_rows` softened by the exact L1
+        penalty ρ = ``penalty`` (the cost's units per unit of violation): whether proxqp
+        solved it. The solution (in the hard QP's variables and multipliers) is then
+        :attr:`results`, until the next :meth:`solve`; :attr:`soft_violation` is its largest
+        slack.
+
+        Each soft row i gets a free offset t_i = t⁺_i − t⁻_i, t± ≥ 0, with cost ρ (t⁺_i + t⁻_i):
+        variables [Δw; t⁺; t⁻], rows [C Δw + P (t⁺ − t⁻) ∈ [l, u]; t± ≥ 0] with P the soft
+        rows' selection (the torque rows keep P's row zero: hard). The rows of C keep their
+        meaning, so their multipliers are the hard QP's (exactness: if ρ > ‖z*‖∞ and the
+        hard QP is feasible, t = 0 and the solutions agree). Built fresh and cold-started at
+        each call (the hard QP's multipliers do not fit a softened problem, and proxqp's
+        adapted penalties of a previous solve slow this one down); it runs on failures
+        only, so no normal step pays for it.
+        """
+        H, g, A, b, C, l, u = self._data()
+        S = self.soft_rows
+        n, n_s, n_in = H.shape[0], S.size, C.shape[0]
+        n_eq = 0 if A is None else A.shape[0]
+        P = sp.csc_matrix((np.ones(n_s), (S, np.arange(n_s))), shape=(n_in, n_s))
+        I_s = sp.identity(n_s, format="csc")
+        Cs = sp.bmat([[sp.csc_matrix(C), P, -P], [None, I_s, None], [None, None, I_s]], format="csc")
+        Hs = sp.block_diag([sp.csc_matrix(H), sp.csc_matrix((2 * n_s, 2 * n_s))], format="csc")
+        As = None if A is None else sp.hstack([sp.csc_matrix(A), sp.csc_matrix((n_eq, 2 * n_s))], format="csc")
+        gs = np.concatenate([g, np.full(2 * n_s, float(penalty))])
+        ls = np.concatenate([l, np.zeros(2 * n_s)])
+        us = np.concatenate([u, np.full(2 * n_s, _INF)])
+        n_var, n_rows = n + 2 * n_s, n_in + 2 * n_s
+        if isinstance(H, np.ndarray):
+            qp = proxsuite.proxqp.dense.QP(n_var, n_eq, n_rows, False)
+            Hs, Cs = Hs.toarray(), Cs.toarray()
+            As = None if As is None else As.toarray()
+        else:
+            qp = proxsuite.proxqp.sparse.QP(n_var, n_eq, n_rows)
+        self._configure(qp)
+        qp.settings.max_iter = self._qp.settings.max_iter  # follows set_options
+        qp.settings.initial_guess = _COLD
+        qp.init(Hs, gs, As, None if A is None else b, Cs, ls, us)
+        qp.solve()
+        res = qp.results
+        self.iterations, self.status = res.info.iter, res.info.status
+        self._soft_results, self.soft_violation = None, 0.0
+        if res.info.status != _SOLVED or not np.isfinite(res.x).all():
+            return False
+        self._soft_results = SimpleNamespace(x=res.x[:n].copy(), y=res.y.copy(), z=res.z[:n_in].copy(),
+                                             info=res.info)
+        t = res.x[n: n + n_s] - res.x[n + n_s:]
+        self.soft_violation = float(np.abs(t).max(initial=0.0))
+        return True
 
     @property
     def results(self) -> Any:
-        """proxqp's results of the last solve (x, y, z, info)."""
-        return self._qp.results
+        """The last solve's results (x, y, z, info): proxqp's, or :meth:`solve_soft`'s."""
+        return self._qp.results if self._soft_results is None else self._soft_results
 
     # -- after the feedback --------------------------------------------------------------
     @abstractmethod
@@ -141,10 +222,15 @@ class RTIQP(ABC):
         self.warm_z[:] = self._z_tmp
 
     def clear_warm_start(self) -> None:
-        """Forget the warm start (the next solve without prediction starts cold)."""
+        """Forget the warm start (the next solve without prediction starts cold) and the
+        solver's state: the next :meth:`load` initialises proxqp anew. Its augmented-
+        Lagrangian penalties adapt during a solve and persist through ``update``; after a
+        failed solve (an infeasible QP drives them to extremes) a later, feasible QP can then
+        take hundreds of thousands of inner iterations (seconds) instead of a few."""
         self.warm_x[:] = 0.0
         self.warm_y[:] = 0.0
         self.warm_z[:] = 0.0
+        self._qp_initialised = False
 
     def set_options(self, **settings: Any) -> None:
         """Change proxqp settings (e.g. ``max_iter=1``, ``eps_abs=1e-6``) of the live solver."""

@@ -9,6 +9,8 @@ data through a precomputed permutation of the stage outputs (no sparse assembly 
 
 from __future__ import annotations
 
+from typing import Any
+
 import casadi as ca
 import numpy as np
 import proxsuite
@@ -105,6 +107,9 @@ class SparseQP(RTIQP):
             if nb in pos and nb < N * nz + nx:
                 zs[i] = pos[nb]
         self._z_shift = np.concatenate([zs[:n_b], n_b + stage_shift(N, nh)]).astype(np.int64)
+        # Soft rows: the bounded states (not the torques) and the path rows.
+        is_state = (bounded % nz) < nx
+        self.soft_rows = np.concatenate([np.flatnonzero(is_state), n_b + np.arange(st.n_pc)]).astype(np.int64)
 
     def linearise(self) -> None:
         """The stage functions and the path rows at w̄ (the matrices are filled by :meth:`load`)."""
@@ -144,13 +149,16 @@ class SparseQP(RTIQP):
         else:
             self._qp.update(H=self._Hs, g=gs, A=self._As, b=self._bs, l=self._ls, u=self._us)
 
+    def _data(self) -> tuple[Any, np.ndarray, Any, np.ndarray, Any, np.ndarray, np.ndarray]:
+        return self._Hs, self._gs, self._As, self._bs, self._Cs, self._ls, self._us
+
     def embed(self, d0: np.ndarray) -> None:
         self._bs[: self.nx] = d0
         self._qp.update(b=self._bs)
 
     def commit(self, d0: np.ndarray, affine: bool) -> None:
         """New iterate w̄ + Δw (and the multipliers; no affine map in this form)."""
-        res = self._qp.results
+        res = self.results
         self.w += res.x
         self._keep_multipliers(res)
         if self.hessian == "exact":

@@ -16,6 +16,7 @@ from toolkit.exceptions import PinmpcError
 
 from . import (
     dynamics_commands,
+    interrupt,
     mpc_commands,
     pgk6_commands,
     solve_commands,
@@ -23,7 +24,7 @@ from . import (
 )
 from .common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, Parser, common_options
 
-__all__ = ["build_parser", "main"]
+__all__ = ["build_parser", "console_main", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command; returns its exit code (argparse's own refusals exit 2)."""
     with warnings.catch_warnings():
         # A deprecated option or API says so once, in one line.
         warnings.simplefilter("default", DeprecationWarning)
@@ -52,9 +54,18 @@ def main(argv: list[str] | None = None) -> int:
             print(f"pinmpc: error: {exc}", file=sys.stderr)
             return EXIT_BAD_INPUT
         except KeyboardInterrupt:
-            print("pinmpc: interrupted", file=sys.stderr)
+            interrupt.finished()
+            print(interrupt.MESSAGE, file=sys.stderr)
             return EXIT_INTERRUPTED
+        finally:
+            interrupt.finished()
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
     print(f"pinmpc: warning: {message}", file=sys.stderr)
+
+
+def console_main() -> int:
+    """The ``pinmpc`` console script: :func:`main` with Ctrl-C that always stops it."""
+    interrupt.install()
+    return main()

@@ -8,7 +8,9 @@ from typing import Any
 import numpy as np
 
 from mpc.catalogue import CATALOGUE, problem_entry
+from mpc.rti import QP_FORMS
 from mpc.solvers import SOLVERS
+from toolkit.exceptions import ParameterError
 
 from .common import (
     EXIT_OK,
@@ -27,7 +29,6 @@ from .common import (
     wrote,
 )
 
-QP_FORMS = ("condensed", "sparse")
 
 
 def _controller(args: argparse.Namespace, problem: Any) -> tuple[Any, str]:
@@ -68,6 +69,10 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     horizon = setup.horizon if args.horizon is None else args.horizon
     sampling = setup.sampling if args.sampling is None else args.sampling
     simulator = args.simulator or setup.simulators[0]
+    steps = round(duration / sampling)
+    if steps < 1 or abs(steps * sampling - duration) > 1e-9 * duration:
+        raise ParameterError(f"--duration ({duration:g} s) must be a whole number of sampling periods "
+                             f"(--sampling {sampling:g} s)")
 
     system = setup.load(robot_name)
     model = system if args.mismatch is None else setup.mismatch(system, args.mismatch)
@@ -109,7 +114,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         from toolkit.visualization import animate
 
         robot, q = setup.frames(system, result.x)
-        wrote(animate(robot, result.t, q, args.html))
+        wrote(animate(robot, result.t, q, args.html, title=f"{verdict}{args.problem} on {robot_name}, closed-loop "
+                                                           f"{solver}: final error {result.final_error:.2e}"))
     if failed:
         return failure(f"{failed} MPC steps failed to converge")
     return EXIT_OK

@@ -9,7 +9,7 @@ from mpc.catalogue import problem_entry
 from mpc.objectives import OBJECTIVES
 from mpc.policy import HESSIANS
 from mpc.problem import GUESSES
-from mpc.solvers import SOLVERS
+from mpc.solvers import MAX_VARIABLES, SOLVERS
 
 from .common import (
     EXIT_OK,
@@ -41,7 +41,8 @@ def cmd_solve(args: argparse.Namespace) -> int:
         if getattr(args, key) is not None:
             overrides[key] = getattr(args, key)
     problem = setup.ocp(system, args.objective, **overrides)
-    plan = solve(problem, args.solver, initial_guess=args.guess, compile=not args.no_compile, hessian=args.hessian)
+    plan = solve(problem, args.solver, initial_guess=args.guess, compile=not args.no_compile, hessian=args.hessian,
+                 max_variables=args.max_variables)
     print(plan.summary())
     replay = plan.replay_terminal_error
     if plan.success and replay is not None and replay > REPLAY_WARN:
@@ -56,7 +57,8 @@ def cmd_solve(args: argparse.Namespace) -> int:
         from toolkit.visualization import animate
 
         robot, q = setup.frames(system, plan.x)
-        wrote(animate(robot, plan.t, q, args.html))
+        verdict = "solved" if plan.success else f"FAILED ({plan.status})"
+        wrote(animate(robot, plan.t, q, args.html, title=f"{args.problem} on {robot_name}, {plan.objective}: {verdict}"))
     if not plan.success:
         return failure(f"solver failed: {plan.status}")
     return EXIT_OK
@@ -77,5 +79,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="exact, or gauss-newton (cost Hessian only; the dynamics compiled once with their "
                         "Jacobian); auto: gauss-newton for large dynamics such as pgk6's")
     p.add_argument("--no-compile", action="store_true", help="do not compile the NLP (or the dynamics) to C")
+    p.add_argument("--max-variables", type=positive_int, default=MAX_VARIABLES, metavar="N",
+                   help=f"refuse larger NLPs (default {MAX_VARIABLES}: beyond it builds take minutes and GBs)")
     add_outputs(p, "the plan")
     p.set_defaults(func=cmd_solve)

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..results import save_figure
+
 from .counting import SEED_FORMULA_TEXT, SEED_FORMULAS
 from .result import CostStudyResult
 
@@ -52,8 +54,5 @@ def plot_cost_study(result: CostStudyResult, path: str | Path) -> Path:
     axes[0].set_ylabel("operations")
     for ax in axes:
         ax.legend(fontsize=7, loc="upper left")
-    fig.suptitle(f"Cost of the inverse dynamics τ(q, q̇, q̈), random serial chains (seed {result.seed})")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, f"Cost of the inverse dynamics τ(q, q̇, q̈), random serial chains (seed {result.seed})",
+                       dpi=120)

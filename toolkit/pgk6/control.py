@@ -37,7 +37,8 @@ from .. import dynamics
 from ..controllers import ComputedTorque, Controller, Gains, LowSpeed, NewtonEuler, TorqueLimit, make_controller
 from ..exceptions import ParameterError
 from ..loop import run_loop
-from ..simulation import SimulationResult, save_figure
+from ..results import save_figure
+from ..simulation import SimulationResult
 from ..trajectories import PeriodicTrajectory, Reference
 from ..validation import as_vector
 from . import PGK6, ReducedPlant, TreePlant
