@@ -239,7 +239,8 @@ class OCPSolver:
 
         t0 = time.perf_counter()
         try:
-            sol = self._solver(**args)
+            with interrupts.deferred():  # CasADi's solvers catch Ctrl-C: it is raised after them
+                sol = self._solver(**args)
         except RuntimeError as exc:
             raise SolverError(f"{self.solver_name} raised: {exc}") from None
         solve_time = time.perf_counter() - t0

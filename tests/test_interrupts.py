@@ -47,7 +47,7 @@ def test_ctrl_c_ends_a_closed_loop(tmp_path):
 def test_ctrl_c_ends_a_long_solve(tmp_path):
     code, err, took = _interrupt(["solve", "rest-to-rest", "--objective", "tracking", "--steps", "3000",
                                   "--solver", "ipopt", "--no-compile", "--json", "plan.json"], 6.0, tmp_path)
-    assert code == 130 and err.endswith("pinmpc: interrupted\n") and took < 5.0
+    assert code == 130 and err == "pinmpc: interrupted\n" and took < 5.0
     assert not _no_partial_files(tmp_path)
 
 
@@ -55,7 +55,7 @@ def test_ctrl_c_during_a_build_leaves_no_compiler_and_no_partial_cache(tmp_path)
     cache = tmp_path / "cache"
     code, err, took = _interrupt(["solve", "rest-to-rest", "--steps", "70", "--json", "plan.json"], 3.0, tmp_path,
                                  {"PINMPC_CACHE_DIR": str(cache)})
-    assert code == 130 and err.endswith("pinmpc: interrupted\n") and took < 5.0
+    assert code == 130 and err == "pinmpc: interrupted\n" and took < 5.0
     time.sleep(1.0)
     compilers = subprocess.run(["pgrep", "-f", str(cache)], capture_output=True, text=True).stdout.split()
     assert not compilers

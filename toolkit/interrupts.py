@@ -9,9 +9,30 @@ instead of treating the stop as a failed step. Without a registered check nothin
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 _checks: list[Callable[[], bool]] = []
+_deferring = 0
+
+
+@contextmanager
+def deferred() -> Iterator[None]:
+    """Run a C library call that catches Ctrl-C itself: an application's handler may then
+    note the request instead of raising into it (see :func:`deferring`); :func:`check`
+    afterwards raises it."""
+    global _deferring
+    _deferring += 1
+    try:
+        yield
+    finally:
+        _deferring -= 1
+
+
+def deferring() -> bool:
+    """Whether a :func:`deferred` call is running (a KeyboardInterrupt raised now would be
+    caught, printed and dropped by the C library)."""
+    return _deferring > 0
 
 
 def register(requested: Callable[[], bool]) -> None:

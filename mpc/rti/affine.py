@@ -108,7 +108,7 @@ class AffineMap:
         r = self.C @ self._x_star
         np.subtract(r, self.l0, out=s0[:n_in])
         np.subtract(self.u0, r, out=s0[n_in:])
-        if s0.min() < -self.feas_tol:  # not the solution: some bound outside 𝒜 is violated
+        if not s0.min() >= -self.feas_tol:  # not the solution: some bound outside 𝒜 is violated (or NaN)
             return False
         np.add(self.w_u0, self._x_star[:nu], out=self._u_pred)
         return True
@@ -118,7 +118,7 @@ class AffineMap:
         holds (all slacks ≥ −tol, active multipliers keep their sign), else None."""
         s = np.matmul(self._Ms, d0, out=self._s)
         s += self._s0
-        if s.min() < -self.feas_tol:
+        if not s.min() >= -self.feas_tol:  # (NaN-safe: a non-finite map never holds)
             return None
         if self._act.size and not ((self._z_act + self._Kz @ d0) * self._side > 0.0).all():
             return None

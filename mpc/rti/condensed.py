@@ -14,6 +14,7 @@ active set holds.
 
 from __future__ import annotations
 
+import math
 from types import SimpleNamespace
 from typing import Any
 
@@ -156,6 +157,12 @@ class CondensedQP(RTIQP):
             self._qp_initialised = True
         else:
             self._qp.update(self._H, self._g0, Aeq, beq, self._C, self._l0, self._u0)
+
+    def _data_finite(self) -> bool:
+        # H and C carry every Jacobian and Hessian block, the gradient g0 the defects (through
+        # d_k) and the cost's gradients, the embedded g = g0 + G δ0 the sensitivities Φ: a
+        # NaN anywhere in the linearisation shows. (The bounds may be infinite: not summed.)
+        return math.isfinite(self._H.sum() + self._C.sum() + self._g0.sum() + self._g.sum())
 
     def _data(self) -> tuple[Any, np.ndarray, Any, np.ndarray, Any, np.ndarray, np.ndarray]:
         eq = self._n_eq > 0

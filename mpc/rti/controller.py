@@ -393,7 +393,10 @@ class RTIController:
         first such sample is treated as a possible measurement outlier: the shifted
         previous plan's torque is applied and the iterate is kept. A second consecutive one
         is a real state: the soft QP's torque is applied. So at most one sample of the
-        previous plan is applied in a row, and no torque is held while the QPs fail.
+        previous plan is applied in a row, and no torque is held while the QPs fail. The
+        one exception: proxqp fails on the soft QP (always feasible; only its iteration
+        limit, or a linearisation outside the model's domain, i.e. non-finite data,
+        stops it); then the shifted previous plan is applied and the iterate is kept.
 
         Returns (torque (N m), success, status, QP iterations); success is False only when
         the shifted previous plan was applied.
@@ -429,11 +432,11 @@ class RTIController:
             return self._torque(u), True, status, iters
         # The first infeasible sample in a row: one sample of the previous plan, and the
         # previous iterate back (an outlier must not move it). Later ones get here only if
-        # proxqp failed on the soft QP (always feasible: only its iteration limit stops
-        # it); the iterate then stays at the measurement for the next linearisation.
-        if self._infeasible_samples == 0:
-            np.copyto(self.w, self._w_saved)
-            np.copyto(self.Y, self._Y_saved)
+        # the soft QP failed (it is always feasible: only proxqp's iteration limit or a
+        # linearisation outside the model's domain, i.e. non-finite data, stop it): the
+        # previous iterate back too, a non-finite one must not reach the next QP.
+        np.copyto(self.w, self._w_saved)
+        np.copyto(self.Y, self._Y_saved)
         self._infeasible_samples += 1
         self._pending = False
         self._loaded = False
@@ -445,11 +448,20 @@ class RTIController:
 
     def _reinitialise(self, y: np.ndarray) -> None:
         """The iterate's states replaced by its torques simulated from the measured state y
-        (x̄₀ = y, x̄_{k+1} = F(x̄_k, ū_k)); the warm start is dropped."""
+        (x̄₀ = y, x̄_{k+1} = F(x̄_k, ū_k)); the warm start is dropped. If that simulation
+        leaves the model's domain (non-finite states, e.g. a parallel robot driven out of
+        its workspace), the states are the problem's interpolation guess from y instead."""
         self._pending = False
         self.w[: self.nx] = y
         self._rollout()
-        self.w[self._w_x1N] = self._rollout.outputs[0]
+        X = self._rollout.outputs[0]
+        if math.isfinite(X.sum()):
+            self.w[self._w_x1N] = X
+        else:
+            logger.info("t = %.2f s: the plan's torques from the measured state leave the model's domain; "
+                        "re-initialising the states by interpolation", self.t)
+            guess = self.problem.initial_guess("interpolation", y)
+            self.w[self._w_x1N] = guess[self._w_x1N]
         self.qp.clear_warm_start()
 
     # -- helpers -----------------------------------------------------------------------

@@ -125,9 +125,15 @@ class RTIQP(ABC):
         From the prediction's solution and factorisation (``predicted``), else from the
         shifted multipliers (warm start) when some inequality was active in the previous
         QP (a multiplier above eps_abs), or from proxqp's equality-constrained initial
-        guess (exact when none is active, one iteration instead of two).
+        guess (exact when none is active, one iteration instead of two). A QP with
+        non-finite data (a linearisation outside the model's domain, e.g. a parallel robot
+        beyond its workspace) is not given to proxqp: status 'NON_FINITE_QP_DATA'.
         """
         qp = self._qp
+        if not self._data_finite():  # proxqp would iterate on NaN to its limits (seconds)
+            self.iterations, self.status = 0, "NON_FINITE_QP_DATA"
+            self._soft_results, self.soft_violation = None, 0.0
+            return False
         settings = qp.settings
         if predicted:
             settings.initial_guess = _FROM_PREVIOUS
@@ -142,6 +148,10 @@ class RTIQP(ABC):
         self.iterations, self.status = info.iter, info.status
         self._soft_results, self.soft_violation = None, 0.0
         return info.status == _SOLVED
+
+    @abstractmethod
+    def _data_finite(self) -> bool:
+        """Whether the QP proxqp is about to solve has finite data (a few sums: ~1 µs each)."""
 
     @abstractmethod
     def _data(self) -> tuple[Any, np.ndarray, Any, np.ndarray, Any, np.ndarray, np.ndarray]:
@@ -165,6 +175,10 @@ class RTIQP(ABC):
         only, so no normal step pays for it.
         """
         H, g, A, b, C, l, u = self._data()
+        self._soft_results, self.soft_violation = None, 0.0
+        if not self._data_finite():
+            self.iterations, self.status = 0, "NON_FINITE_QP_DATA"  # proxqp would iterate on NaN to its limits
+            return False
         S = self.soft_rows
         n, n_s, n_in = H.shape[0], S.size, C.shape[0]
         n_eq = 0 if A is None else A.shape[0]
@@ -190,7 +204,6 @@ class RTIQP(ABC):
         qp.solve()
         res = qp.results
         self.iterations, self.status = res.info.iter, res.info.status
-        self._soft_results, self.soft_violation = None, 0.0
         if res.info.status != _SOLVED or not np.isfinite(res.x).all():
             return False
         self._soft_results = SimpleNamespace(x=res.x[:n].copy(), y=res.y.copy(), z=res.z[:n_in].copy(),

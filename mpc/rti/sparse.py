@@ -9,6 +9,7 @@ data through a precomputed permutation of the stage outputs (no sparse assembly 
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import casadi as ca
@@ -148,6 +149,11 @@ class SparseQP(RTIQP):
             self._qp.update(H=self._Hs, g=gs, A=self._As, b=self._bs, C=self._Cs, l=self._ls, u=self._us)
         else:
             self._qp.update(H=self._Hs, g=gs, A=self._As, b=self._bs, l=self._ls, u=self._us)
+
+    def _data_finite(self) -> bool:
+        # The matrices, the gradient and the defects (the bounds may be infinite: not summed).
+        total = self._Hs.data.sum() + self._As.data.sum() + self._Cs.data.sum()
+        return math.isfinite(total + self._gs.sum() + self._bs.sum())
 
     def _data(self) -> tuple[Any, np.ndarray, Any, np.ndarray, Any, np.ndarray, np.ndarray]:
         return self._Hs, self._gs, self._As, self._bs, self._Cs, self._ls, self._us

@@ -32,8 +32,17 @@ def install() -> None:
     except ImportError:  # a source tree that was never built: Python's own handling
         logger.debug("pinmpc._sigint is not built: Ctrl-C inside C code waits for it to return")
         return
+    # Python's handler first (the C handler below hands SIGINT to it), then the C one.
+    signal.signal(signal.SIGINT, _python_handler)
     _sigint.install(GRACE_S)
     interrupts.register(_sigint.interrupted)
+
+
+def _python_handler(signum: int, frame: object) -> None:
+    # Inside a C solver that catches the interrupt (and prints it) the request is only
+    # noted; mpc raises it when the solver returns (toolkit.interrupts.check).
+    if not interrupts.deferring():
+        raise KeyboardInterrupt
 
 
 def finished() -> None:

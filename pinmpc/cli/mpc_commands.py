@@ -30,7 +30,6 @@ from .common import (
 )
 
 
-
 def _controller(args: argparse.Namespace, problem: Any) -> tuple[Any, str]:
     from mpc.controller import NMPC
 
