@@ -6,7 +6,8 @@ condensing (``rti_condense``) and both in one (``rti_prep``), the path constrain
 rows (``rti_path``), and the forward simulation of the iterate's torques from its first
 state (``rti_rollout``, the recovery's re-initialisation after a state jump).
 :func:`compiled_rti_functions` compiles them into one shared object with
-:func:`mpc.codegen.compile_shared_object` (the cache key is the hash of the C source,
+:func:`mpc.codegen.load_compiled` (verified before it is loaded, rebuilt if damaged, on
+CasADi's VM if the cache cannot be written; the cache key is the hash of the C source,
 which embeds the model's inertial parameters and the problem's Δt, weights and target)
 and loads them with ``casadi.external``; :class:`BufferedFunction` evaluates one through a
 ``casadi.FunctionBuffer`` into preallocated NumPy arrays (no allocation per call).
