@@ -22,7 +22,7 @@ import numpy as np
 from toolkit.loop import run_loop
 from toolkit.protocols import ControllerProtocol, PlantProtocol
 from toolkit.results import write_json
-from toolkit.validation import as_positive
+from toolkit.validation import as_periods, as_positive
 
 from .exceptions import ProblemError
 
@@ -113,16 +113,14 @@ def run_closed_loop(controller: ControllerProtocol, plant: PlantProtocol, x0: np
     """
     duration = as_positive(duration, "duration (s)", error=ProblemError)
     dt = float(plant.dt)
-    steps = int(round(duration / dt))
-    if steps < 1 or abs(steps * dt - duration) > 1e-9 * duration:
-        raise ProblemError(f"duration ({duration:g} s) must be a whole number of sampling periods ({dt:g} s)")
+    steps = as_periods(duration, dt, "duration", error=ProblemError)
     trace = run_loop(controller, plant, x0, steps, progress=progress)
     x, u = trace.x, trace.u
     pb = getattr(controller, "problem", None)
     if pb is None:
         cost = float("nan")
     else:
-        cost = float(dt * np.sum(pb.stage_costs(x[:-1], u.reshape(steps, pb.nu)))) if steps else 0.0
+        cost = float(dt * np.sum(pb.stage_costs(x[:-1], u.reshape(steps, pb.nu))))
     target = _target(controller, float(trace.t[-1]))
     final_error = float(np.linalg.norm(x[-1] - target)) if target is not None else float("nan")
     rec = list(getattr(controller, "records", None) or [])

@@ -21,7 +21,6 @@ from .exceptions import ProblemError
 from .plan import Plan
 from .problem import OptimalControlProblem
 from .solvers import OCPSolver
-from .transcription import MultipleShooting
 
 logger = logging.getLogger(__name__)
 
@@ -38,11 +37,6 @@ class StepRecord:
     fallback: bool = False
     #: the solver that rescued a failed solve ('auto': FATROP, then IPOPT), else ''
     rescued_by: str = ""
-
-
-def shift(ms: MultipleShooting, values: np.ndarray) -> np.ndarray:
-    """A decision vector moved one interval forward, the last stage repeated."""
-    return ms.layout.shift(values)
 
 
 def __getattr__(name: str) -> Any:
@@ -97,8 +91,8 @@ class NMPC:
             warm = None
         else:
             warm = Plan(**{**self.plan.__dict__})
-            warm.w = shift(ms, self.plan.w)
-            warm.lam_w = shift(ms, self.plan.lam_w)
+            warm.w = ms.layout.shift(self.plan.w)
+            warm.lam_w = ms.layout.shift(self.plan.lam_w)
         if self._cost_scale is None:
             w0 = ms.initial_guess("interpolation", y)
             self._cost_scale = self.ocp.cost_scale(w0, ms.parameters(y, self.problem.xf, 1.0))

@@ -29,8 +29,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from toolkit.pgk6 import PGK6, WorkspaceError, load_pgk6
 from toolkit.loop import replay
+from toolkit.pgk6 import PGK6, WorkspaceError, load_pgk6
 from toolkit.pgk6.plant import TreePlant
 from toolkit.validation import as_vector
 

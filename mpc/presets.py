@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from toolkit.robot import Robot, load_robot
-from toolkit.validation import as_int, as_per_component, as_positive
+from toolkit.validation import as_int, as_per_component, as_periods, as_positive
 
 from .exceptions import ProblemError
 from .model import robot_model
@@ -107,12 +107,8 @@ def seed_mpc_problem(robot: Robot, *, seed_settings: bool = False, horizon: floa
     _robot(robot)
     horizon = as_positive(horizon, "horizon (s)", error=ProblemError)
     sampling = as_positive(sampling, "sampling (s)", error=ProblemError)
-    steps = int(round(horizon / sampling))
-    if steps < 1:
-        raise ProblemError(f"sampling ({sampling} s) must not exceed the horizon ({horizon} s)")
-    if abs(steps * sampling - horizon) > 1e-9 * horizon:
-        # Otherwise the controller would run every horizon / steps s, not every `sampling` s.
-        raise ProblemError(f"horizon ({horizon} s) must be a whole number of sampling periods ({sampling} s)")
+    # Otherwise the controller would run every horizon / steps s, not every `sampling` s.
+    steps = as_periods(horizon, sampling, "horizon", error=ProblemError)
     model, rest = _split_limits(robot, dict(u_max=SEED_U_MAX, v_max=SEED_V_MAX), dict(overrides))
     common = dict(x0=SEED_X0, xf=SEED_XF, horizon=horizon, steps=steps, integrator="rk4", terminal="cost")
     common.update(rest)

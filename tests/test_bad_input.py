@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from toolkit import dynamics
-from toolkit.exceptions import DimensionError, InvalidURDFError, PinmpcError, RobotLoadError, UnknownRobotError
+from toolkit.exceptions import (
+    DimensionError,
+    InvalidURDFError,
+    PinmpcError,
+    RobotLoadError,
+    UnknownRobotError,
+)
 from toolkit.robot import load_robot
 
 GOOD_LINK = '<link name="l1"><inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>'

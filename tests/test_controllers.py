@@ -28,8 +28,12 @@ from toolkit.simulation import (
     simulate_closed_loop,
     summary_table,
 )
-from toolkit.trajectories import PeriodicTrajectory, QuinticTrajectory, quintic_time_law, sample_trajectory
-
+from toolkit.trajectories import (
+    PeriodicTrajectory,
+    QuinticTrajectory,
+    quintic_time_law,
+    sample_trajectory,
+)
 
 # ----------------------------------------------------------------------------- helpers
 

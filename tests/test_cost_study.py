@@ -25,7 +25,6 @@ from toolkit.cost_study import (
 from toolkit.cost_study.formulations import dalembert_torque
 from toolkit.exceptions import ParameterError
 
-
 # --- counting: the operation counter and the seed's cost table ------------------------
 
 

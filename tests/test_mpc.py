@@ -5,11 +5,11 @@ import pytest
 
 from mpc.closed_loop import run_closed_loop
 from mpc.controller import NMPC
-from mpc.presets import seed_mpc_problem
-from mpc.terminal import riccati_terminal_weight
 from mpc.exceptions import ProblemError
+from mpc.presets import seed_mpc_problem
 from mpc.seed import lumped_parameters, mismatched_arm
 from mpc.solvers import OCPSolver
+from mpc.terminal import riccati_terminal_weight
 from toolkit.plant import Plant, replay
 
 

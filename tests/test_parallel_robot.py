@@ -18,7 +18,12 @@ import pytest
 import tomli_w
 
 from toolkit.controllers import critically_damped_error
-from toolkit.exceptions import DimensionError, ParameterError, PinmpcError, RobotLoadError
+from toolkit.exceptions import (
+    DimensionError,
+    ParameterError,
+    PinmpcError,
+    RobotLoadError,
+)
 from toolkit.integrators import simulate
 from toolkit.pgk6 import (
     PGK6,
@@ -30,7 +35,11 @@ from toolkit.pgk6 import (
     load_pgk6,
     robot_geometry,
 )
-from toolkit.pgk6.control import circle_tilt_reference, make_platform_controller, simulate_tracking
+from toolkit.pgk6.control import (
+    circle_tilt_reference,
+    make_platform_controller,
+    simulate_tracking,
+)
 from toolkit.robot import bundled_urdf_dir, load_robot
 
 INITIAL_ERROR = np.array([0.01, -0.01, 0.01, *np.deg2rad([1.0, -1.0, 1.0])])
@@ -406,8 +415,8 @@ def test_cli_track_writes_json_and_plot(capsys, tmp_path):
 @pytest.mark.slow
 def test_nmpc_min_time_rest_to_rest_respects_the_actuator_limits(pgk6, capsys, tmp_path):
     """`pinmpc solve pgk6-rest-to-rest`: RK4 multiple shooting on the symbolic reduced dynamics."""
-    from pinmpc.cli import main
     from mpc.pgk6 import pgk6_problem, replay_on_tree
+    from pinmpc.cli import main
 
     out = tmp_path / "plan.json"
     steps = 8

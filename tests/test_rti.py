@@ -15,12 +15,17 @@ import pytest
 from mpc import pgk6
 from mpc.closed_loop import run_closed_loop
 from mpc.controller import NMPC
-from mpc.presets import seed_mpc_problem
 from mpc.exceptions import ProblemError
 from mpc.model import DynamicModel
 from mpc.objectives import Objective
-from mpc.presets import seed_problem
-from mpc.rti import CONDENSED_OUTPUTS, NumpyCondenser, RTIController, condensing_function, stage_function
+from mpc.presets import seed_mpc_problem, seed_problem
+from mpc.rti import (
+    CONDENSED_OUTPUTS,
+    NumpyCondenser,
+    RTIController,
+    condensing_function,
+    stage_function,
+)
 from mpc.seed import mismatched_arm
 from mpc.solvers import OCPSolver
 from mpc.transcription import MultipleShooting

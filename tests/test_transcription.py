@@ -4,12 +4,17 @@ import numpy as np
 import pytest
 
 from mpc.exceptions import ProblemError
-from toolkit.exceptions import PinmpcError
-from mpc.objectives import LQR, Tracking
 from mpc.model import robot_model
-from mpc.problem import OptimalControlProblem, RestToRestProblem, joint_space_problem, seed_problem
+from mpc.objectives import LQR, Tracking
+from mpc.problem import (
+    OptimalControlProblem,
+    RestToRestProblem,
+    joint_space_problem,
+    seed_problem,
+)
 from mpc.solvers import OCPSolver, solve
 from mpc.transcription import MultipleShooting
+from toolkit.exceptions import PinmpcError
 from toolkit.integrators import euler_step, rk4_step
 
 

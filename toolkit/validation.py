@@ -118,6 +118,15 @@ def as_positive(value: Any, name: str, *, error: ErrorType = ParameterError) -> 
     return x
 
 
+def as_periods(length: float, period: float, name: str, *, error: ErrorType = ParameterError) -> int:
+    """The number of sampling periods in ``length`` (both s), which must be a whole number
+    >= 1 of them: otherwise a run or a horizon would silently be another length."""
+    steps = int(round(length / period))
+    if steps < 1 or abs(steps * period - length) > 1e-9 * length:
+        raise error(f"{name} ({length:g} s) must be a whole number of sampling periods ({period:g} s)")
+    return steps
+
+
 def as_nonnegative(value: Any, name: str, *, error: ErrorType = ParameterError) -> float:
     """Return ``value`` as a finite float >= 0; ``error`` naming ``name`` otherwise."""
     x = as_finite(value, name, error=error)

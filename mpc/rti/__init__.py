@@ -61,12 +61,30 @@ Example::
 
 from .affine import AffineMap
 from .condensed import CondensedQP
-from .condensing import (CONDENSED_OUTPUTS, NUMPY_CONDENSING_OPS, NumpyCondenser, condensed_rows,
-                         condensing_function, condensing_ops, numpy_condensing)
+from .condensing import (
+                         CONDENSED_OUTPUTS,
+                         NUMPY_CONDENSING_OPS,
+                         NumpyCondenser,
+                         condensed_rows,
+                         condensing_function,
+                         condensing_ops,
+                         numpy_condensing,
+)
 from .controller import QP_FORMS, RECOVERIES, RTIController, RTIStepRecord
-from .functions import (BufferedFunction, compiled_rti_functions, path_function, path_rows, rollout_function,
-                        rti_functions)
-from .linearisation import STAGE_OUTPUTS, least_squares_residuals, sensitivity_dynamics, stage_function
+from .functions import (
+                         BufferedFunction,
+                         compiled_rti_functions,
+                         path_function,
+                         path_rows,
+                         rollout_function,
+                         rti_functions,
+)
+from .linearisation import (
+                         STAGE_OUTPUTS,
+                         least_squares_residuals,
+                         sensitivity_dynamics,
+                         stage_function,
+)
 from .qp import RTIQP
 from .sparse import SparseQP
 from .stages import LinearisedStages

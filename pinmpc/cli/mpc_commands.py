@@ -10,7 +10,7 @@ import numpy as np
 from mpc.catalogue import CATALOGUE, problem_entry
 from mpc.rti import QP_FORMS
 from mpc.solvers import SOLVERS
-from toolkit.exceptions import ParameterError
+from toolkit.validation import as_periods
 
 from .common import (
     EXIT_OK,
@@ -68,10 +68,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     horizon = setup.horizon if args.horizon is None else args.horizon
     sampling = setup.sampling if args.sampling is None else args.sampling
     simulator = args.simulator or setup.simulators[0]
-    steps = round(duration / sampling)
-    if steps < 1 or abs(steps * sampling - duration) > 1e-9 * duration:
-        raise ParameterError(f"--duration ({duration:g} s) must be a whole number of sampling periods "
-                             f"(--sampling {sampling:g} s)")
+    as_periods(duration, sampling, "--duration")
 
     system = setup.load(robot_name)
     model = system if args.mismatch is None else setup.mismatch(system, args.mismatch)

@@ -48,7 +48,13 @@ Modules, one concept each:
 from __future__ import annotations
 
 from .chains import chain_robot, random_chain
-from .counting import SEED_FORMULA_TEXT, SEED_FORMULAS, OperationCount, count_operations, seed_counts
+from .counting import (
+    SEED_FORMULA_TEXT,
+    SEED_FORMULAS,
+    OperationCount,
+    count_operations,
+    seed_counts,
+)
 from .formulations import FORMULATIONS, dalembert_function, newton_euler_function
 from .lagrange import lagrange_function, uicker_kahn_function
 from .plots import plot_cost_study

@@ -19,7 +19,14 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import ParameterError
-from .joints import check_vector_space, homogeneous, joint_axis, joint_motion, skew, state_symbols
+from .joints import (
+    check_vector_space,
+    homogeneous,
+    joint_axis,
+    joint_motion,
+    skew,
+    state_symbols,
+)
 
 __all__ = ["lagrange_function", "uicker_kahn_function"]
 

@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 
 from ..results import save_figure
-
 from .counting import SEED_FORMULA_TEXT, SEED_FORMULAS
 from .result import CostStudyResult
 

@@ -21,7 +21,13 @@ Regenerate the bundled robot from ``urdf/pgk6_geometry.toml`` with
 ``pinmpc pgk6 generate``.
 """
 
-from .geometry import PLATFORM_JOINTS, Geometry, load_geometry, robot_geometry, rotation_ypr
+from .geometry import (
+    PLATFORM_JOINTS,
+    Geometry,
+    load_geometry,
+    robot_geometry,
+    rotation_ypr,
+)
 from .model import (
     PGK6,
     ActuatorDynamics,

@@ -34,7 +34,15 @@ from typing import Any
 import numpy as np
 
 from .. import dynamics
-from ..controllers import ComputedTorque, Controller, Gains, LowSpeed, NewtonEuler, TorqueLimit, make_controller
+from ..controllers import (
+    ComputedTorque,
+    Controller,
+    Gains,
+    LowSpeed,
+    NewtonEuler,
+    TorqueLimit,
+    make_controller,
+)
 from ..exceptions import ParameterError
 from ..loop import run_loop
 from ..results import save_figure

@@ -18,7 +18,14 @@ import tomli_w
 
 from ..exceptions import ParameterError
 from ..robot import bundled_urdf_dir, load_urdf
-from .geometry import PLATFORM_JOINTS, PLATFORM_LINK, Geometry, default_geometry_path, leg_joint_names, load_geometry
+from .geometry import (
+    PLATFORM_JOINTS,
+    PLATFORM_LINK,
+    Geometry,
+    default_geometry_path,
+    leg_joint_names,
+    load_geometry,
+)
 from .model import PGK6
 
 logger = logging.getLogger(__name__)
