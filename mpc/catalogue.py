@@ -18,6 +18,7 @@ import numpy as np
 
 from toolkit.plant import Plant
 from toolkit.robot import Robot, load_robot
+from toolkit.validation import as_periods
 
 from .exceptions import ProblemError
 from .problem import OptimalControlProblem
@@ -36,7 +37,9 @@ class Setup:
     Attributes:
         load: name (or URDF path) -> the system (a Robot, a parallel robot, ...).
         ocp: (system, objective name, **overrides) -> the optimal-control problem.
-        mpc: (system, horizon (s), sampling (s), seed_settings) -> the MPC's prediction problem.
+        mpc: (system, horizon (s), sampling (s), seed_settings, **overrides) -> the MPC's
+            prediction problem (overrides: x0, xf, u_max, ...).
+        positions: system -> its number of positions (the length of a configuration).
         mismatch: (system, spec) -> the controller's (wrong) model of the system; spec is a
             preset name of :attr:`mismatch_presets` or a relative factor F.
         plant: (system, dt (s), simulator, noise_std (rad) or None, seed) -> a plant.
@@ -46,9 +49,9 @@ class Setup:
         mismatch_presets: named controller-model errors, with what they mean.
         seed_settings: whether the seed's MPC settings exist for this system.
         noise: whether the plant offers measurement noise.
-        replay_hint: appended to the "controls do not replay" note of ``solve``.
         plot_labels: the four (x, y) axis labels of the trajectory plots (None: a joint-space
             arm's, rad and N m).
+        cartesian: whether the problem takes a frame target (position, rotation, frame).
     """
 
     load: Callable[[str], Any]
@@ -57,6 +60,7 @@ class Setup:
     mismatch: Callable[[Any, Mismatch], Any]
     plant: Callable[..., Any]
     frames: Callable[[Any, np.ndarray], tuple[Robot, np.ndarray]]
+    positions: Callable[[Any], int]
     horizon: float
     sampling: float
     duration: float
@@ -64,8 +68,8 @@ class Setup:
     mismatch_presets: Mapping[str, str] = field(default_factory=dict)
     seed_settings: bool = False
     noise: bool = True
-    replay_hint: str = ""
     plot_labels: tuple[tuple[str, str], ...] | None = None
+    cartesian: bool = False
 
 
 @dataclass(frozen=True)
@@ -113,20 +117,33 @@ def _joint_space_plant(robot: Robot, dt: float, simulator: str, noise_std: float
     return Plant(robot, dt, substeps=PLANT_SUBSTEPS, noise_std=std, seed=seed)
 
 
+def _robot_positions(robot: Robot) -> int:
+    return robot.nv
+
+
 def _joint_frames(robot: Robot, X: np.ndarray) -> tuple[Robot, np.ndarray]:
     return robot, np.asarray(X)[:, : robot.nq]
 
 
-def _seed_ocp(robot: Robot, objective: str, **overrides: Any) -> OptimalControlProblem:
+#: The arm's discretisation where the seed's misses on replay (Euler: 1.42 and 0.35 away for
+#: lqr and min-time; min-time-energy RK4 x1: 2.5e-4 per interval against fine RK4).
+ROBUST_ARM_SETTINGS = {"lqr": dict(integrator="rk4"), "min-time": dict(integrator="rk4"),
+                       "min-time-energy": dict(substeps=4)}
+
+
+def _seed_ocp(robot: Robot, objective: str, seed_settings: bool = False, **overrides: Any) -> OptimalControlProblem:
     from .presets import seed_problem
 
+    if not seed_settings:
+        overrides = {**ROBUST_ARM_SETTINGS.get(objective, {}), **overrides}
     return seed_problem(objective, robot=robot, **overrides)
 
 
-def _seed_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False) -> OptimalControlProblem:
+def _seed_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False,
+              **overrides: Any) -> OptimalControlProblem:
     from .presets import seed_mpc_problem
 
-    return seed_mpc_problem(robot, seed_settings=seed_settings, horizon=horizon, sampling=sampling)
+    return seed_mpc_problem(robot, seed_settings=seed_settings, horizon=horizon, sampling=sampling, **overrides)
 
 
 def _joint_ocp(robot: Robot, objective: str, **overrides: Any) -> OptimalControlProblem:
@@ -135,11 +152,29 @@ def _joint_ocp(robot: Robot, objective: str, **overrides: Any) -> OptimalControl
     return joint_space_problem(robot, objective, **overrides)
 
 
-def _joint_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False) -> OptimalControlProblem:
+def _joint_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False,
+               **overrides: Any) -> OptimalControlProblem:
     from .presets import joint_space_mpc_problem
 
-    steps = max(1, int(round(horizon / sampling)))
-    return joint_space_mpc_problem(robot, steps=steps, sampling=sampling)
+    steps = as_periods(horizon, sampling, "horizon", error=ProblemError)
+    return joint_space_mpc_problem(robot, steps=steps, sampling=sampling, **overrides)
+
+
+def _reach_ocp(robot: Robot, objective: str, *, position: Any = None, rotation: Any = None, frame: str | None = None,
+               **overrides: Any) -> OptimalControlProblem:
+    from .presets import reach_problem
+
+    if position is None:
+        raise ProblemError("the reach problem needs a target position (pinmpc: --position \"X Y Z\", in m)")
+    return reach_problem(robot, position, rotation, frame=frame, **overrides)
+
+
+def _reach_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False, *, position: Any = None,
+               rotation: Any = None, frame: str | None = None, **overrides: Any) -> OptimalControlProblem:
+    steps = as_periods(horizon, sampling, "horizon", error=ProblemError)
+    # A receding horizon cannot end on the task: its terminal cost holds the task residual.
+    return _reach_ocp(robot, "frame", position=position, rotation=rotation, frame=frame, horizon=steps * sampling,
+                      steps=steps, terminal="cost", terminal_weight=1.0, **overrides)
 
 
 _ARM_PRESETS = {"seed": _seed_arm_mismatch}
@@ -147,14 +182,22 @@ _ARM_PRESETS = {"seed": _seed_arm_mismatch}
 SEED_ARM = Setup(
     load=load_robot, ocp=_seed_ocp, mpc=_seed_mpc,
     mismatch=lambda robot, spec: _scaled_robot(robot, spec, _ARM_PRESETS),
-    plant=_joint_space_plant, frames=_joint_frames, horizon=1.0, sampling=0.1, duration=10.0,
-    mismatch_presets={"seed": "seed 001's controller model, b1 = 180, b2 = 45 (plant: 200, 50)"},
-    seed_settings=True, replay_hint=" (seed min-time-energy, RK4 N=50, needs --substeps 14)")
+    plant=_joint_space_plant, frames=_joint_frames, positions=_robot_positions, horizon=1.0, sampling=0.1,
+    duration=10.0, mismatch_presets={"seed": "seed 001's controller model, b1 = 180, b2 = 45 (plant: 200, 50)"},
+    seed_settings=True)
 
 JOINT_SPACE = Setup(
     load=load_robot, ocp=_joint_ocp, mpc=_joint_mpc,
     mismatch=lambda robot, spec: _scaled_robot(robot, spec, {}),
-    plant=_joint_space_plant, frames=_joint_frames, horizon=1.0, sampling=0.05, duration=10.0)
+    plant=_joint_space_plant, frames=_joint_frames, positions=_robot_positions, horizon=1.0, sampling=0.05,
+    duration=10.0)
+
+
+REACH = Setup(
+    load=load_robot, ocp=_reach_ocp, mpc=_reach_mpc,
+    mismatch=lambda robot, spec: _scaled_robot(robot, spec, {}),
+    plant=_joint_space_plant, frames=_joint_frames, positions=_robot_positions, horizon=0.5, sampling=0.05,
+    duration=5.0, cartesian=True)
 
 
 # -- the 6-PGK platform -------------------------------------------------------------
@@ -175,11 +218,30 @@ def _pgk6_ocp(model: Any, objective: str, **overrides: Any) -> OptimalControlPro
     return pgk6_problem(objective, model=model, **overrides)
 
 
-def _pgk6_mpc(model: Any, horizon: float, sampling: float, seed_settings: bool = False) -> OptimalControlProblem:
+def _pgk6_mpc(model: Any, horizon: float, sampling: float, seed_settings: bool = False,
+              **overrides: Any) -> OptimalControlProblem:
     from .pgk6 import mpc_problem
 
-    steps = max(1, int(round(horizon / sampling)))
-    return mpc_problem(model, horizon=steps * sampling, steps=steps)
+    steps = as_periods(horizon, sampling, "horizon", error=ProblemError)
+    return mpc_problem(model, horizon=steps * sampling, steps=steps, **_platform_overrides(overrides))
+
+
+def _pgk6_ocp_overrides(model: Any, objective: str, **overrides: Any) -> OptimalControlProblem:
+    return _pgk6_ocp(model, objective, **_platform_overrides(overrides))
+
+
+def _platform_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
+    """x0 / xf / u_max of the command line as the platform problems' start / target / force_limit."""
+    out = dict(overrides)
+    for key, name in (("x0", "start"), ("xf", "target")):
+        if key in out:
+            out[name] = np.asarray(out.pop(key))[:6]
+    if "u_max" in out:
+        u = np.asarray(out.pop("u_max"), dtype=np.float64)
+        if not np.allclose(u, u.flat[0]):
+            raise ProblemError(f"the 6-PGK takes one force limit for its six actuators, got {u}")
+        out["force_limit"] = float(u.flat[0])
+    return out
 
 
 def platform_mass_factor(spec: Mismatch) -> float:
@@ -214,8 +276,8 @@ def _pgk6_frames(model: Any, X: np.ndarray) -> tuple[Robot, np.ndarray]:
 
 
 PLATFORM = Setup(
-    load=_pgk6_load, ocp=_pgk6_ocp, mpc=_pgk6_mpc, mismatch=_pgk6_mismatch, plant=_pgk6_plant,
-    frames=_pgk6_frames, horizon=0.5, sampling=0.05, duration=2.0, simulators=("tree", "reduced"),
+    load=_pgk6_load, ocp=_pgk6_ocp_overrides, mpc=_pgk6_mpc, mismatch=_pgk6_mismatch, plant=_pgk6_plant,
+    frames=_pgk6_frames, positions=lambda model: 6, horizon=0.5, sampling=0.05, duration=2.0, simulators=("tree", "reduced"),
     mismatch_presets=PLATFORM_MISMATCHES, noise=False,
     plot_labels=(("t [s]", "q_p [m, rad]"), ("t [s]", "q̇_p [m/s, rad/s]"), ("t [s]", "τ_a [N]"), ("x [m]", "y [m]")))
 
@@ -224,6 +286,9 @@ CATALOGUE: dict[str, ProblemEntry] = {
     "rest-to-rest": ProblemEntry(
         "rest-to-rest", "joint-space rest to rest: seed 001's arm, or any fixed-base robot within its URDF limits",
         {"planar_2dof": SEED_ARM, "*": JOINT_SPACE}, default_robot="planar_2dof"),
+    "reach": ProblemEntry(
+        "reach", "move a frame (default: the end effector) of any fixed-base robot to a position [and orientation] "
+        "and stop", {"*": REACH}, default_robot="panda"),
     "pgk6-rest-to-rest": ProblemEntry(
         "pgk6-rest-to-rest", "the 6-PGK parallel robot's platform, rest to rest under its actuator limits",
         {"pgk6": PLATFORM}, default_robot="pgk6"),

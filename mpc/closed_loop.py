@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from toolkit.loop import run_loop
@@ -80,7 +81,9 @@ class ClosedLoopResult:
 
     def summary(self) -> str:
         st = self.step_solve_time_s
-        text = (f"closed loop {self.t[-1]:.1f} s, {len(st)} steps: final error {self.final_error:.2e}, "
+        task = (f" (task; RMS {self.settings['task_rms_error']:.2e}, max {self.settings['task_max_error']:.2e})"
+                if "task_rms_error" in self.settings else "")
+        text = (f"closed loop {self.t[-1]:.1f} s, {len(st)} steps: final error {self.final_error:.2e}{task}, "
                 f"cost {self.cost:.5g}\n"
                 f"  step solve time median {np.median(st) * 1e3:.2f} ms, max {np.max(st) * 1e3:.2f} ms; "
                 f"{self.failed_steps} failed steps, {int(np.sum(self.step_fallback))} fallbacks"
@@ -93,7 +96,11 @@ class ClosedLoopResult:
 
 
 def _target(controller: Any, t_final: float) -> np.ndarray | None:
-    """x_f of the controller's problem, else its reference's state at t_final, else None."""
+    """The controller's state reference at t_final (its set point or trajectory), else x_f of
+    its problem, else its reference's state at t_final, else None."""
+    target_at = getattr(controller, "target_at", None)
+    if target_at is not None:
+        return np.asarray(target_at(t_final), dtype=np.float64)
     problem = getattr(controller, "problem", None)
     if problem is not None:
         return problem.xf
@@ -109,7 +116,8 @@ def run_closed_loop(controller: ControllerProtocol, plant: PlantProtocol, x0: np
     """Run ``controller`` (make_step(y) -> u) on ``plant`` from x0 for ``duration`` s.
 
     The closed-loop cost is the controller problem's stage cost summed over the sampling
-    instants, Σ Δt l(x_k, u_k), on the true states (any objective).
+    instants, Σ Δt l(x_k, u_k; r(t_k)), on the true states (any objective), against the
+    references the controller tracked at each instant.
     """
     duration = as_positive(duration, "duration (s)", error=ProblemError)
     dt = float(plant.dt)
@@ -117,12 +125,26 @@ def run_closed_loop(controller: ControllerProtocol, plant: PlantProtocol, x0: np
     trace = run_loop(controller, plant, x0, steps, progress=progress)
     x, u = trace.x, trace.u
     pb = getattr(controller, "problem", None)
+    task_errors: dict[str, float] = {}
     if pb is None:
         cost = float("nan")
     else:
-        cost = float(dt * np.sum(pb.stage_costs(x[:-1], u.reshape(steps, pb.nu))))
+        refs = getattr(controller, "references_at", None)
+        if refs is None:
+            cost = float(dt * np.sum(pb.stage_costs(x[:-1], u.reshape(steps, pb.nu))))
+        else:
+            Xr, Ur, Yr = (np.array(a) for a in zip(*(refs(tk) for tk in trace.t)))
+            cost = float(dt * np.sum(pb.stage_costs(x[:-1], u.reshape(steps, pb.nu), Xr[:-1], Ur[:-1])))
+            if pb.objective.task_size:  # the task's own error (e.g. a frame's, m) along the loop
+                task = np.array([np.linalg.norm(np.array(pb.objective.task_error(ca.DM(xk), ca.DM(yk), pb.nq)))
+                                 for xk, yk in zip(x, Yr)])
+                task_errors = {"task_error": float(task[-1]), "task_rms_error": float(np.sqrt(np.mean(task**2))),
+                               "task_max_error": float(task.max())}
     target = _target(controller, float(trace.t[-1]))
     final_error = float(np.linalg.norm(x[-1] - target)) if target is not None else float("nan")
+    if task_errors:  # a task's error is the loop's error, in the task's units (a frame's: m)
+        task_errors["joint_space_error"] = final_error
+        final_error = task_errors["task_error"]
     rec = list(getattr(controller, "records", None) or [])
     phases = {}
     if rec and hasattr(rec[0], "solve_time_s"):
@@ -149,6 +171,6 @@ def run_closed_loop(controller: ControllerProtocol, plant: PlantProtocol, x0: np
         final_error=final_error,
         cost=cost,
         build_time_s=float(getattr(controller, "build_time_s", 0.0)),
-        settings=settings or {},
+        settings={**(settings or {}), **task_errors},
         **phases,
     )

@@ -44,6 +44,8 @@ from typing import Any, TypeVar
 
 import casadi as ca
 
+from toolkit.compiler import run_compiler
+
 from .exceptions import SolverError
 
 logger = logging.getLogger(__name__)
@@ -376,29 +378,13 @@ def compile_shared_object(source: str, name: str, *, link: tuple[str | Path, ...
             raise CacheUnwritableError(f"cannot write the C source to {tmp} ({exc.strerror or exc})") from None
         out = Path(tmp) / f"{name}.so"
         rpaths = [f"-Wl,-rpath,{Path(lib).parent}" for lib in libs]
-        proc = _run_compiler([cc, *flags, str(c_file), "-o", str(out), *libs, *rpaths, "-lm"])
+        proc = run_compiler([cc, *flags, str(c_file), "-o", str(out), *libs, *rpaths, "-lm"])
         if proc.returncode != 0:
             if os.strerror(errno.ENOSPC) in proc.stderr:
                 raise CacheUnwritableError(f"compiling {name}: {os.strerror(errno.ENOSPC)} in {tmp}")
             raise SolverError(f"compiling {name} with {cc} failed: {proc.stderr.strip()[:500]}")
         _install(out, target, flags)
     return target, False
-
-
-def _run_compiler(cmd: list[str]) -> subprocess.CompletedProcess:
-    """Run gcc in its own process group, so that an interrupt stops the driver and its
-    cc1/as/ld children alike (killing the driver alone leaves cc1 running)."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        out, err = proc.communicate()
-    except BaseException:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except OSError:
-            pass
-        proc.wait()
-        raise
-    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
 
 
 def _load_error(exc: Exception, path: Path) -> str:

@@ -4,7 +4,9 @@
 reads like the block diagram (see :func:`mpc.closed_loop.run_closed_loop`). Each step
 is warm-started from the previous plan shifted by one interval; if the solver fails,
 the controller applies the shifted previous plan's next control and says so in the
-step record.
+step record. Targets, reference trajectories and the offset-free disturbance estimate
+are parameters of the compiled NLP (:mod:`mpc.reference`, :mod:`mpc.offset_free`):
+:meth:`NMPC.set_target` and :meth:`NMPC.set_reference` never recompile.
 """
 
 from __future__ import annotations
@@ -15,11 +17,14 @@ from typing import Any
 
 import numpy as np
 
+from toolkit import threads
 from toolkit.validation import as_vector
 
 from .exceptions import ProblemError
+from .offset_free import DisturbanceEstimator
 from .plan import Plan
 from .problem import OptimalControlProblem
+from .reference import ReferenceSchedule, Trajectory
 from .solvers import OCPSolver
 
 logger = logging.getLogger(__name__)
@@ -59,17 +64,29 @@ class NMPC:
         problem: the prediction problem (its x0 is ignored: each step starts at the
             measurement); sampling period = horizon / steps.
         solver: as for :class:`~mpc.solvers.OCPSolver` ('auto': FATROP).
+        offset_free: estimate an input disturbance d (:class:`~mpc.offset_free.DisturbanceEstimator`)
+            and predict with f(x, u + d): no steady error under a constant model error.
+        disturbance_gain: the estimator's gain κ ∈ (0, 1].
+        reference: a :class:`~mpc.reference.Trajectory` to track (default: the problem's set point).
+        blas_threads: BLAS/OpenMP threads inside :meth:`make_step` (:mod:`toolkit.threads`;
+            default 1 or ``PINMPC_BLAS_THREADS``; None leaves them alone).
     """
 
     def __init__(self, problem: OptimalControlProblem, solver: str = "auto", *, compile: bool = True,
-                 **options: Any):
+                 offset_free: bool = False, disturbance_gain: float = 0.5, reference: Trajectory | None = None,
+                 blas_threads: Any = threads.DEFAULT, **options: Any):
         if not isinstance(problem, OptimalControlProblem):
             raise ProblemError(f"problem must be an mpc.problem.OptimalControlProblem, got {type(problem).__name__}")
         if problem.free_time:
             raise ProblemError("NMPC needs a fixed prediction horizon (horizon=None given)")
         self.problem = problem
+        self.threads = threads.blas_threads(blas_threads)
         self.ocp = OCPSolver(problem, solver, compile=compile, warm_start=True, **options)
         self.dt = float(problem.horizon) / problem.steps
+        self.schedule = ReferenceSchedule(problem)
+        if reference is not None:
+            self.schedule.set_trajectory(reference)
+        self.estimator = DisturbanceEstimator(problem, disturbance_gain, self.ocp.dynamics) if offset_free else None
         self.records: list[StepRecord] = []
         self.plan: Plan | None = None
         self._next_u: list[np.ndarray] = []
@@ -82,9 +99,36 @@ class NMPC:
 
     def reset(self) -> None:
         self.records, self.plan, self._next_u, self.t = [], None, [], 0.0
+        if self.estimator is not None:
+            self.estimator.reset()
+
+    def set_target(self, xf: np.ndarray) -> None:
+        """Steer to a new set point x_f from the next step on (no recompilation)."""
+        self.schedule.set_target(as_vector(xf, self.problem.nx, "xf", error=ProblemError))
+
+    def set_reference(self, reference: Trajectory) -> None:
+        """Track a reference :class:`~mpc.reference.Trajectory` (time 0 = the controller's t = 0)."""
+        self.schedule.set_trajectory(reference)
+
+    def target_at(self, t: float) -> np.ndarray:
+        """The state reference at time t (s)."""
+        return self.schedule.target_at(t)
+
+    def references_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x_ref, u_ref, task_ref) at time t (s)."""
+        return self.schedule.references_at(t)
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """The current input-disturbance estimate (N m; zeros without offset-free MPC)."""
+        return np.zeros(self.problem.nu) if self.estimator is None else self.estimator.d.copy()
 
     def make_step(self, y: np.ndarray) -> np.ndarray:
-        """The torque to apply now (N m), given the measured state y."""
+        """The torque to apply now (N m), given the measured state y (BLAS threads: :attr:`threads`)."""
+        with self.threads:
+            return self._make_step(y)
+
+    def _make_step(self, y: np.ndarray) -> np.ndarray:
         ms = self.ocp.transcription
         y = as_vector(y, self.problem.nx, "the measured state y", error=ProblemError)
         if self.plan is None:
@@ -93,11 +137,14 @@ class NMPC:
             warm = Plan(**{**self.plan.__dict__})
             warm.w = ms.layout.shift(self.plan.w)
             warm.lam_w = ms.layout.shift(self.plan.lam_w)
+        d = None if self.estimator is None else self.estimator.update(y)
+        p = self.schedule.parameters(self.t, d)
+        reference = self.schedule.layout.unpack(p)
         if self._cost_scale is None:
-            w0 = ms.initial_guess("interpolation", y)
-            self._cost_scale = self.ocp.cost_scale(w0, ms.parameters(y, self.problem.xf, 1.0))
+            w0 = ms.initial_guess("interpolation", y, reference.x[-1])
+            self._cost_scale = self.ocp.cost_scale(w0, ms.parameters(y, reference=reference, disturbance=d))
         plan = self.ocp.solve(y, initial_guess="interpolation", warm_start=warm, cost_scale=self._cost_scale,
-                              replay_controls=False)
+                              replay_controls=False, reference=reference, disturbance=d)
         fallback = False
         if plan.success or not self._next_u:
             self.plan = plan
@@ -106,6 +153,8 @@ class NMPC:
             fallback = True
             logger.warning("t = %.2f s: %s failed (%s); applying the previous plan", self.t, plan.solver, plan.status)
         u = self._next_u.pop(0) if self._next_u else np.zeros(self.problem.nu)
+        if self.estimator is not None:
+            self.estimator.record(y, u)
         rescued = plan.solver if "fallback_from" in plan.extra else ""
         self.records.append(StepRecord(self.t, plan.success, plan.status, plan.iterations, plan.solve_time_s, fallback,
                                        rescued))

@@ -198,9 +198,15 @@ def robot_model(robot: Robot, *, u_max: Any = None, v_max: Any = None, q_min: An
     """
     if not isinstance(robot, Robot):
         raise ProblemError(f"robot must be a toolkit.robot.Robot, got {type(robot).__name__}")
-    if robot.nq != robot.nv:
-        raise ProblemError(f"robot '{robot.name}' has nq = {robot.nq} != nv = {robot.nv}: the state x = (q, v) "
-                           "must live in a vector space")
-    u_max = np.asarray(robot.model.effortLimit, dtype=np.float64) if u_max is None else u_max
+    if robot.nq != robot.nv:  # continuous joints are already in their angle chart (toolkit.continuous_joints)
+        raise ProblemError(f"robot '{robot.name}' has nq = {robot.nq} != nv = {robot.nv}, joints "
+                           f"{', '.join(robot.non_vector_joints)}: the state x = (q, v) must live in a vector space "
+                           "(fixed-base robots only; free flyers and spherical joints are not supported)")
+    if u_max is None:
+        u_max = np.asarray(robot.model.effortLimit, dtype=np.float64)
+        missing = [name for name, u in zip(robot.joint_names, u_max) if not (np.isfinite(u) and u > 0)]
+        if missing:
+            raise ProblemError(f"robot '{robot.name}' has no effort limit for joint(s) {', '.join(missing)} in its "
+                               "URDF: give the torque bounds (u_max=..., pinmpc: --u-max)")
     return DynamicModel(name=robot.name, f=continuous_dynamics(robot), u_max=u_max, v_max=v_max, q_min=q_min,
                         q_max=q_max, acceleration_derivatives=robot_acceleration_derivatives(robot), source=robot)

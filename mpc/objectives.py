@@ -5,13 +5,15 @@ symbolic or numeric), its least-squares residual r with l = ‖r‖² where it h
 (:meth:`Objective.residual`; Gauss-Newton Hessians and the RTI use it), and whether the
 horizon must be free. :class:`~mpc.transcription.MultipleShooting` integrates l with the
 rectangle rule over the shooting intervals. ``x`` = (q, v) is the state, ``u`` the input
-(N m), ``xf`` the target state, ``nq`` the number of positions.
+(N m), ``ref`` the node's references (:class:`StageReference`: the state reference, the
+input reference, the task reference; a bare vector is the state reference with u_ref = 0),
+``nq`` the number of positions.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -28,35 +30,72 @@ def psd_sqrt(M: np.ndarray, name: str) -> np.ndarray:
     return (V * np.sqrt(np.clip(lam, 0.0, None))) @ V.T
 
 
+class StageReference(NamedTuple):
+    """The references an objective reads at one node (CasADi expressions or numbers):
+    x the state reference (nx), u the input reference (nu, N m), task the task
+    reference (:attr:`Objective.task_size`)."""
+
+    x: Any
+    u: Any
+    task: Any
+
+
+def stage_reference(ref: Any, nu: int) -> StageReference:
+    """A :class:`StageReference`; a bare vector is a state reference with u_ref = 0."""
+    if isinstance(ref, StageReference):
+        return ref
+    return StageReference(ref, ca.DM.zeros(nu), ca.DM.zeros(0))
+
+
 @dataclass(frozen=True)
 class Objective:
-    """Base class: ``stage_cost(x, u, xf, nq)`` is the integrand; ``residual`` its
+    """Base class: ``stage_cost(x, u, ref, nq)`` is the integrand; ``residual`` its
     least-squares form (None: it has none); ``needs_free_time`` says whether the horizon
-    must be a decision variable."""
+    must be a decision variable; ``task_size`` the length of its task reference (0: it
+    tracks the state reference only)."""
 
     needs_free_time = False
     #: Whether l = ‖r‖² with r = :meth:`residual` (the Gauss-Newton Hessian 2 J_rᵀ J_r applies).
     least_squares = False
+    task_size = 0
     name = "objective"
 
-    def stage_cost(self, x: Any, u: Any, xf: Any, nq: int) -> Any:
+    def stage_cost(self, x: Any, u: Any, ref: Any, nq: int) -> Any:
         raise NotImplementedError
 
-    def residual(self, x: Any, u: Any, xf: Any, nq: int) -> Any | None:
+    def residual(self, x: Any, u: Any, ref: Any, nq: int) -> Any | None:
         """r(x, u) with l(x, u) = ‖r‖² (CasADi expression), or None when l is not a sum of squares."""
         return None
 
+    def task_reference(self) -> np.ndarray:
+        """The task reference the objective was given (task_size,), e.g. a frame target."""
+        return np.zeros(self.task_size)
 
-    def stage_cost_values(self, X: np.ndarray, U: np.ndarray, xf: np.ndarray, nq: int) -> np.ndarray:
-        """l(x_k, u_k) for states X (K, nx) and inputs U (K, nu), as a float64 (K,) array."""
+    def task_error(self, x: Any, task_ref: Any, nq: int) -> Any | None:
+        """The task's residual at a state (zero on the task), or None without a task."""
+        return None
+
+    def terminal_residual(self, x: Any, ref: Any, nq: int) -> Any | None:
+        """The objective's own part of the terminal cost's residual (None: none)."""
+        return None
+
+    def stage_cost_values(self, X: np.ndarray, U: np.ndarray, xf: np.ndarray, nq: int,
+                          u_ref: np.ndarray | None = None, task: np.ndarray | None = None) -> np.ndarray:
+        """l(x_k, u_k) for states X (K, nx) and inputs U (K, nu), as a float64 (K,) array;
+        references xf (nx,) or (K, nx), u_ref (nu,) or (K, nu) (default 0), task likewise."""
         X, U = np.atleast_2d(np.asarray(X, dtype=np.float64)), np.atleast_2d(np.asarray(U, dtype=np.float64))
-        if X.shape[0] != U.shape[0]:
-            raise ProblemError(f"stage_cost_values needs as many states as inputs, got {X.shape[0]} and {U.shape[0]}")
-        if X.shape[0] == 0:
+        K, nx, nu = X.shape[0], X.shape[1], U.shape[1]
+        if U.shape[0] != K:
+            raise ProblemError(f"stage_cost_values needs as many states as inputs, got {K} and {U.shape[0]}")
+        if K == 0:
             return np.zeros(0)
-        x, u = ca.SX.sym("x", X.shape[1]), ca.SX.sym("u", U.shape[1])
-        ell = ca.Function("l", [x, u], [self.stage_cost(x, u, ca.DM(np.asarray(xf, dtype=np.float64)), nq)])
-        return np.array(ell.map(X.shape[0])(X.T, U.T), dtype=np.float64).reshape(-1)
+        rows = [np.broadcast_to(np.asarray(a, dtype=np.float64), (K, n)).T
+                for a, n in ((xf, nx), (np.zeros(nu) if u_ref is None else u_ref, nu),
+                             (self.task_reference() if task is None else task, self.task_size))]
+        x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
+        xr, ur, yr = ca.SX.sym("xr", nx), ca.SX.sym("ur", nu), ca.SX.sym("yr", self.task_size)
+        ell = ca.Function("l", [x, u, xr, ur, yr], [self.stage_cost(x, u, StageReference(xr, ur, yr), nq)])
+        return np.array(ell.map(K)(X.T, U.T, *rows), dtype=np.float64).reshape(-1)
 
 
 @dataclass(frozen=True)
@@ -71,16 +110,19 @@ class Tracking(Objective):
         if not (np.isfinite(self.weight) and self.weight >= 0):
             raise ProblemError(f"tracking weight must be finite and >= 0, got {self.weight}")
 
-    def stage_cost(self, x, u, xf, nq):
-        return self.weight * ca.sumsqr(x[:nq] - xf[:nq])
+    def stage_cost(self, x, u, ref, nq):
+        xr = stage_reference(ref, u.shape[0]).x
+        return self.weight * ca.sumsqr(x[:nq] - xr[:nq])
 
-    def residual(self, x, u, xf, nq):
-        return float(np.sqrt(self.weight)) * (x[:nq] - xf[:nq])
+    def residual(self, x, u, ref, nq):
+        xr = stage_reference(ref, u.shape[0]).x
+        return float(np.sqrt(self.weight)) * (x[:nq] - xr[:nq])
 
 
 @dataclass(frozen=True)
 class LQR(Objective):
-    """l = δxᵀ Q δx + uᵀ R u with δx = x − x_f (seed: Q = I₄, R = I₂, u in N m)."""
+    """l = δxᵀ Q δx + δuᵀ R δu with δx = x − x_ref, δu = u − u_ref (seed: Q = I₄, R = I₂,
+    u_ref = 0, u in N m)."""
 
     Q: Any = None
     R: Any = None
@@ -102,14 +144,17 @@ class LQR(Objective):
             raise ProblemError("LQR needs Q positive semi-definite and R positive definite")
         return Q, R
 
-    def stage_cost(self, x, u, xf, nq):
+    def stage_cost(self, x, u, ref, nq):
         Q, R = self.matrices(x.shape[0], u.shape[0])
-        dx = x - xf
-        return ca.bilin(ca.DM(Q), dx, dx) + ca.bilin(ca.DM(R), u, u)
+        ref = stage_reference(ref, u.shape[0])
+        dx, du = x - ref.x, u - ref.u
+        return ca.bilin(ca.DM(Q), dx, dx) + ca.bilin(ca.DM(R), du, du)
 
-    def residual(self, x, u, xf, nq):
+    def residual(self, x, u, ref, nq):
         Q, R = self.matrices(x.shape[0], u.shape[0])
-        return ca.vertcat(ca.mtimes(ca.DM(psd_sqrt(Q, "Q")), x - xf), ca.mtimes(ca.DM(psd_sqrt(R, "R")), u))
+        ref = stage_reference(ref, u.shape[0])
+        return ca.vertcat(ca.mtimes(ca.DM(psd_sqrt(Q, "Q")), x - ref.x),
+                          ca.mtimes(ca.DM(psd_sqrt(R, "R")), u - ref.u))
 
 
 @dataclass(frozen=True)
@@ -119,7 +164,7 @@ class MinTime(Objective):
     needs_free_time = True
     name = "min-time"
 
-    def stage_cost(self, x, u, xf, nq):
+    def stage_cost(self, x, u, ref, nq):
         return ca.DM(1.0)
 
 
@@ -135,7 +180,7 @@ class MinTimeEnergy(Objective):
         if not (np.isfinite(self.energy_weight) and self.energy_weight >= 0):
             raise ProblemError(f"energy_weight must be finite and >= 0, got {self.energy_weight}")
 
-    def stage_cost(self, x, u, xf, nq):
+    def stage_cost(self, x, u, ref, nq):
         return 1.0 + self.energy_weight * ca.sumsqr(u)
 
 

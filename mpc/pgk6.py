@@ -158,8 +158,9 @@ def mpc_problem(model: PGK6 | None = None, *, horizon: float = 0.5, steps: int =
                 position_weight: float = 1e3, velocity_weight: float = 1.0, force_weight: float = 1e-3,
                 **overrides: Any) -> OptimalControlProblem:
     """The prediction problem of a receding-horizon NMPC of the platform: the LQR stage cost
-    δxᵀQδx + uᵀRu with Q = diag(position_weight (1/m², 1/rad²) ×6, velocity_weight ×6),
-    R = force_weight I (1/N²), x_N = x_f, under the actuator limits of :func:`pgk6_problem`;
+    δxᵀQδx + δuᵀRδu with Q = diag(position_weight (1/m², 1/rad²) ×6, velocity_weight ×6),
+    R = force_weight I (1/N²) on δu = u − u_ref (default u_ref = 'hold': the forces that
+    hold the target pose), x_N = x_f, under the actuator limits of :func:`pgk6_problem`;
     sampling period horizon / steps (s)."""
     from .objectives import LQR
 
@@ -168,6 +169,7 @@ def mpc_problem(model: PGK6 | None = None, *, horizon: float = 0.5, steps: int =
         if not (np.isfinite(value) and value > 0):
             raise ProblemError(f"{name} must be positive, got {value}")
     Q = np.diag([position_weight] * 6 + [velocity_weight] * 6)
+    overrides.setdefault("u_ref", "hold")  # the cost on τ − τ_hold: holding the target costs nothing
     return pgk6_problem(LQR(Q=Q, R=force_weight * np.eye(6)), model=model, horizon=horizon, steps=steps, **overrides)
 
 

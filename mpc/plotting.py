@@ -21,10 +21,12 @@ def _figure(nrows: int, ncols: int, size=(11, 7)):
 def plot_trajectory(t: np.ndarray, x: np.ndarray, u: np.ndarray, path: str | Path, *, title: str = "",
                     xf: np.ndarray | None = None, t_u: np.ndarray | None = None, replay_x: np.ndarray | None = None,
                     u_max: np.ndarray | None = None, v_max: np.ndarray | None = None,
-                    labels: list[tuple[str, str]] | None = None) -> Path:
+                    labels: list[tuple[str, str]] | None = None, feedback_x: np.ndarray | None = None) -> Path:
     """2x2 grid: q(t), q̇(t), u(t) (steps), and the q1-q2 plane. Returns the PNG path.
 
-    ``labels``: the four (x, y) axis labels (default: a joint-space arm's, rad and N m)."""
+    ``replay_x``: an open-loop replay (grey dashes); ``feedback_x``: the replay with the
+    plan's feedback (black dots). ``labels``: the four (x, y) axis labels (default: a
+    joint-space arm's, rad and N m)."""
     n = u.shape[1]
     plt, fig, ax = _figure(2, 2)
     t_u = t[:-1] if t_u is None else t_u
@@ -33,7 +35,9 @@ def plot_trajectory(t: np.ndarray, x: np.ndarray, u: np.ndarray, path: str | Pat
         ax[0, 1].plot(t, x[:, n + i], label=f"q̇{i + 1}")
         ax[1, 0].step(t_u, u[:, i], where="post", label=f"u{i + 1}")
         if replay_x is not None:
-            ax[0, 0].plot(t, replay_x[:, i], "--", color="grey", lw=1, label="replay" if i == 0 else None)
+            ax[0, 0].plot(t, replay_x[:, i], "--", color="grey", lw=1, label="open-loop replay" if i == 0 else None)
+        if feedback_x is not None:
+            ax[0, 0].plot(t, feedback_x[:, i], ":", color="k", lw=1, label="with feedback" if i == 0 else None)
     if xf is not None:
         for i in range(n):
             ax[0, 0].axhline(xf[i], color="k", ls=":", lw=0.8)
@@ -57,9 +61,15 @@ def plot_trajectory(t: np.ndarray, x: np.ndarray, u: np.ndarray, path: str | Pat
 
 
 def plot_plan(plan, path: str | Path, *, xf: np.ndarray | None = None, **bounds) -> Path:
-    """The grid for a :class:`~mpc.plan.Plan`, with the replay on the plant dashed."""
+    """The grid for a :class:`~mpc.plan.Plan`, with its replays on the plant: open loop
+    (dashed) and with the plan's feedback (dotted)."""
+    replay = f"open-loop replay error {plan.replay_terminal_error:.1e}"
+    if plan.feedback_replay_terminal_error is not None:
+        replay = (f"replay error {plan.feedback_replay_terminal_error:.1e} with feedback, "
+                  f"{plan.replay_terminal_error:.1e} open loop")
     title = (f"{plan.objective}, {plan.integrator} N={plan.steps}, {plan.solver}: T = {plan.T:.3f} s, "
-             f"cost {plan.cost:.4g}, replay error {plan.replay_terminal_error:.1e}")
+             f"cost {plan.cost:.4g}, {replay}")
     if not plan.success:  # a failed solve must not look like a result
         title = f"FAILED ({plan.status}): {title}"
-    return plot_trajectory(plan.t, plan.x, plan.u, path, title=title, xf=xf, replay_x=plan.replay_x, **bounds)
+    return plot_trajectory(plan.t, plan.x, plan.u, path, title=title, xf=xf, replay_x=plan.replay_x,
+                           feedback_x=plan.feedback_replay_x, **bounds)

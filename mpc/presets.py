@@ -87,13 +87,61 @@ def joint_space_problem(robot: Robot, objective: str | Objective = "tracking", *
     x0 = np.concatenate([mid + 0.3 * (lo - mid), np.zeros(n)]) if x0 is None else x0
     xf = np.concatenate([mid + 0.3 * (hi - mid), np.zeros(n)]) if xf is None else xf
     obj = _objective(objective)
-    v = np.asarray(robot.model.velocityLimit, dtype=np.float64)
-    defaults = dict(v_max=v if np.all(np.isfinite(v)) and np.all(v > 0) else None,
-                    q_min=np.asarray(robot.model.lowerPositionLimit), q_max=np.asarray(robot.model.upperPositionLimit))
-    model, rest = _split_limits(robot, defaults, dict(overrides))
-    settings = dict(horizon=None if obj.needs_free_time else 2.0, steps=40, integrator="rk4")
+    model, rest = _split_limits(robot, _urdf_limits(robot), dict(overrides))
+    horizon = None if obj.needs_free_time else _rest_to_rest_horizon(model, x0, xf)
+    settings = dict(horizon=horizon, steps=40, integrator="rk4")
     settings.update(rest)
     return OptimalControlProblem(model=model, x0=x0, xf=xf, objective=obj, **settings)
+
+
+def _urdf_limits(robot: Robot) -> dict[str, Any]:
+    v = np.asarray(robot.model.velocityLimit, dtype=np.float64)
+    return dict(v_max=v if np.all(np.isfinite(v)) and np.all(v > 0) else None,
+                q_min=np.asarray(robot.model.lowerPositionLimit), q_max=np.asarray(robot.model.upperPositionLimit))
+
+
+def _rest_to_rest_horizon(model: Any, x0: np.ndarray, xf: np.ndarray, minimum: float = 2.0) -> float:
+    """A horizon the velocity bounds allow: 2.5 times the time at full speed (at least ``minimum`` s)."""
+    n = model.nq
+    if model.v_max is None:
+        return minimum
+    travel = float(np.max(np.abs(np.asarray(xf)[:n] - np.asarray(x0)[:n]) / model.v_max))
+    return float(max(minimum, round(2.5 * travel, 1)))
+
+
+def reach_problem(robot: Robot, position: Any, rotation: Any = None, *, frame: str | None = None,
+                  x0: np.ndarray | None = None, **overrides: Any) -> OptimalControlProblem:
+    """Move a frame (default: the end effector) to a position (m) [and orientation] and stop.
+
+    The objective is a :class:`~mpc.tasks.FrameTask` (torques Bryson-scaled, relative to the
+    holding torque of the final posture) and the problem ends on the task exactly
+    (terminal='task': frame on target, at rest). The final posture, which the task's
+    small posture weight and the initial guess use, is an inverse-kinematics solution
+    inside the joint limits (:func:`toolkit.inverse_kinematics.frame_inverse_kinematics`);
+    a target that no configuration inside the limits reaches is refused. Default start:
+    :func:`joint_space_problem`'s.
+    """
+    from toolkit.inverse_kinematics import frame_inverse_kinematics
+
+    from .tasks import FrameTask
+
+    n = _robot(robot).nv
+    if x0 is None:
+        limits = {k: overrides[k] for k in ("u_max", "v_max", "q_min", "q_max") if k in overrides}
+        x0 = joint_space_problem(robot, "tracking", **limits).x0
+    x0 = np.asarray(x0, dtype=np.float64)
+    model, rest = _split_limits(robot, _urdf_limits(robot), dict(overrides))
+    objective = FrameTask(robot, frame, position, rotation).with_torque_scale(model.u_max)
+    ik = frame_inverse_kinematics(robot, objective.position, objective.rotation, frame=objective.frame,
+                                  q_init=x0[:n], q_min=model.q_min, q_max=model.q_max)
+    if not ik.success:
+        raise ProblemError(f"the target {objective.position.tolist()} m is out of reach of {robot.name}'s frame "
+                           f"'{objective.frame}' inside its joint limits (closest configuration: {ik.error:.3g} away)")
+    xf = np.concatenate([ik.q, np.zeros(n)])
+    settings = dict(horizon=_rest_to_rest_horizon(model, x0, xf), steps=40, integrator="rk4", terminal="task",
+                    u_ref="hold")
+    settings.update(rest)
+    return OptimalControlProblem(model=model, x0=x0, xf=xf, objective=objective, **settings)
 
 
 def seed_mpc_problem(robot: Robot, *, seed_settings: bool = False, horizon: float = 1.0, sampling: float = 0.1,
@@ -125,8 +173,10 @@ def joint_space_mpc_problem(robot: Robot, *, steps: int = 20, sampling: float = 
     """Joint-space rest-to-rest MPC for any fixed-base robot with its URDF limits.
 
     :func:`joint_space_problem` (motion and bounds) with the default MPC cost of
-    :func:`seed_mpc_problem`: Q = I, Bryson-scaled R = diag(1/u_max²) and the Riccati
-    terminal cost of the linearisation at x_f; horizon = steps · sampling.
+    :func:`seed_mpc_problem`: Q = I, Bryson-scaled R = diag(1/u_max²) on u − u_ref with
+    u_ref the torque holding the target (gravity), so that a set point is reached
+    exactly, and the Riccati terminal cost of the linearisation at x_f; horizon = steps ·
+    sampling.
     """
     _robot(robot)
     steps = as_int(steps, "steps", minimum=1, error=ProblemError)
@@ -136,7 +186,45 @@ def joint_space_mpc_problem(robot: Robot, *, steps: int = 20, sampling: float = 
     if not np.all(np.isfinite(u_max)) or np.any(u_max <= 0):
         raise ProblemError(f"u_max must be positive and finite for every input, got {u_max}")
     obj = LQR(Q=np.eye(2 * n), R=np.diag(1.0 / np.broadcast_to(u_max, (n,)) ** 2))
-    settings = dict(horizon=steps * sampling, steps=steps, integrator="rk4", terminal="cost", terminal_weight=1.0)
+    # The torque cost is on u − g(q_f): holding the target against gravity costs nothing.
+    settings = dict(horizon=steps * sampling, steps=steps, integrator="rk4", terminal="cost", terminal_weight=1.0,
+                    u_ref="hold")
     settings.update(overrides)
     pb = joint_space_problem(robot, obj, **settings)
     return pb.with_(terminal_weight=riccati_terminal_weight(pb))
+
+
+def circle_problem(robot: Robot, *, radius: float = 0.1, period: float = 4.0, duration: float | None = None,
+                   steps: int = 10, sampling: float = 0.05, frame: str | None = None, x0: np.ndarray | None = None,
+                   **overrides: Any) -> tuple[OptimalControlProblem, Any]:
+    """An MPC that makes a frame (default: the end effector) follow a horizontal circle of
+    ``radius`` (m) in ``period`` (s), starting where the frame is at x0 (default:
+    :func:`joint_space_problem`'s start, at rest): (the prediction problem, the reference
+    :class:`~mpc.reference.Trajectory` for ``duration`` s, default one period).
+
+    The prediction problem is a :class:`~mpc.tasks.FrameTask` with its task residual in the
+    terminal cost, posture x0 (small weight, it keeps a redundant arm's null space put),
+    torques relative to the posture's holding torque.
+    """
+    from toolkit.dynamics import frame_placement
+
+    from .tasks import circle_trajectory
+
+    n = _robot(robot).nv
+    if x0 is None:
+        limits = {k: overrides[k] for k in ("u_max", "v_max", "q_min", "q_max") if k in overrides}
+        x0 = joint_space_problem(robot, "tracking", **limits).x0
+    x0 = np.asarray(x0, dtype=np.float64)
+    steps = as_int(steps, "steps", minimum=1, error=ProblemError)
+    sampling = as_positive(sampling, "sampling (s)", error=ProblemError)
+    start, _ = frame_placement(robot, x0[:n], frame)
+    model, rest = _split_limits(robot, _urdf_limits(robot), dict(overrides))
+    from .tasks import FrameTask
+
+    objective = FrameTask(robot, frame, start).with_torque_scale(model.u_max)
+    settings = dict(horizon=steps * sampling, steps=steps, integrator="rk4", terminal="cost", terminal_weight=1.0,
+                    u_ref="hold")
+    settings.update(rest)
+    problem = OptimalControlProblem(model=model, x0=x0, xf=np.concatenate([x0[:n], np.zeros(n)]),
+                                    objective=objective, **settings)
+    return problem, circle_trajectory(problem, start, radius, period, period if duration is None else duration)

@@ -20,14 +20,16 @@ import numpy as np
 
 from toolkit.integrators import INTEGRATORS
 from toolkit.robot import Robot
-from toolkit.validation import as_int, as_positive, as_vector
+from toolkit.validation import as_int, as_positive, as_rows, as_vector
 
 from .exceptions import ProblemError
 from .layout import NLPLayout
 from .model import LIMITS, DynamicModel, robot_model
-from .objectives import Objective, psd_sqrt
+from .objectives import Objective, StageReference, psd_sqrt, stage_reference
+from .reference import Reference, ReferenceLayout, input_reference
 
-TERMINALS = ("equality", "cost")
+#: x_N = x_ref; a terminal cost; the objective's task met exactly at rest (a Cartesian target).
+TERMINALS = ("equality", "cost", "task")
 GUESSES = ("interpolation", "constant", "gravity")
 
 @dataclass(frozen=True)
@@ -81,6 +83,16 @@ class OptimalControlProblem:
             terminal='cost'.
         time_bounds: (T_min, T_max) for a free horizon (s).
         path_constraint: optional :class:`PathConstraint` on every node (e.g. stroke limits).
+        x_ref: state references (N+1, nx) for the cost on every node (default: x_f on
+            every node, a set point); the terminal condition reads node N's.
+        u_ref: the input reference of the cost on u − u_ref: None or 'zero' (the seed's
+            objectives: the absolute torque), 'hold' (the inputs that hold x_ref: gravity
+            at a rest target, inverse dynamics along a motion; with it a set point is
+            reached without the cost pulling the torque to zero), or numbers (nu,) or
+            (N+1, nu) in N m.
+
+    Targets and references are parameters of every transcription (:meth:`parameters`):
+    changing them (:meth:`with_`, or a controller's ``set_target``) never recompiles.
     """
 
     model: DynamicModel
@@ -95,6 +107,8 @@ class OptimalControlProblem:
     terminal_weight: Any = 1e4
     time_bounds: tuple[float, float] = (0.1, 30.0)
     path_constraint: PathConstraint | None = None
+    x_ref: Any = None
+    u_ref: Any = None
 
     def __post_init__(self) -> None:
         if isinstance(self.model, Robot):
@@ -125,6 +139,9 @@ class OptimalControlProblem:
         object.__setattr__(self, "time_bounds", (lo, hi))
         if self.terminal not in TERMINALS:
             raise ProblemError(f"terminal must be one of {TERMINALS}, got '{self.terminal}'")
+        if self.terminal == "task" and self.objective.task_size == 0:
+            raise ProblemError(f"terminal='task' needs an objective with a task (e.g. mpc.tasks.FrameTask), "
+                               f"'{self.objective.name}' has none")
         object.__setattr__(self, "_terminal_matrix", self._parse_terminal_weight())
         # Infeasible bounds: the start and target must satisfy them.
         for label, x in (("x0", self.x0), ("xf", self.xf)):
@@ -143,9 +160,14 @@ class OptimalControlProblem:
             for label, x in (("x0", self.x0), ("xf", self.xf)):
                 if not pc.violation(x) <= 1e-12:
                     raise ProblemError(f"{label} violates the {pc.name} (by {pc.violation(x):.3g})")
+        if self.x_ref is not None:
+            object.__setattr__(self, "x_ref", as_rows(self.x_ref, nx, "x_ref", error=ProblemError))
+            if self.x_ref.shape[0] != self.steps + 1:
+                raise ProblemError(f"x_ref must have N + 1 = {self.steps + 1} rows, got {self.x_ref.shape[0]}")
+        self.reference()  # refuses a malformed u_ref now
 
     def _parse_terminal_weight(self) -> np.ndarray | None:
-        if self.terminal == "equality":
+        if self.terminal in ("equality", "task"):
             return None
         nx = self.nx
         try:
@@ -216,23 +238,97 @@ class OptimalControlProblem:
         """P (nx, nx) of the terminal cost δx_Nᵀ P δx_N, or None for x_N = x_f."""
         return self._terminal_matrix  # type: ignore[attr-defined]
 
-    def terminal_cost(self, xN: Any, x_target: Any) -> Any:
-        """V_f = δxᵀ P δx with δx = x_N − x_target (CasADi); 0 for an equality terminal."""
+    def terminal_cost(self, xN: Any, ref: Any) -> Any:
+        """V_f = δxᵀ P δx (+ the objective's terminal task cost) with δx = x_N − x_ref,N
+        (CasADi; ``ref``: node N's StageReference or its state reference); 0 for an
+        equality or task terminal."""
+        r = self.terminal_residual(xN, ref)
+        return ca.DM(0.0) if r is None else ca.sumsqr(r)
+
+    def terminal_residual(self, xN: Any, ref: Any) -> Any | None:
+        """r_N with V_f = ‖r_N‖² (S_P δx with SᵀS = P, and the objective's task part), or
+        None for an equality or task terminal."""
         P = self.terminal_matrix
         if P is None:
-            return ca.DM(0.0)
-        dx = xN - x_target
-        return ca.bilin(ca.DM(P), dx, dx)
+            return None
+        ref = stage_reference(ref, self.nu)
+        r = ca.mtimes(ca.DM(psd_sqrt(P, "terminal_weight")), xN - ref.x)
+        task = self.objective.terminal_residual(xN, ref, self.nq)
+        return r if task is None else ca.vertcat(r, task)
 
-    def terminal_residual(self, xN: Any, x_target: Any) -> Any | None:
-        """r_N with V_f = ‖r_N‖² (S_P δx, SᵀS = P), or None for an equality terminal."""
-        P = self.terminal_matrix
-        return None if P is None else ca.mtimes(ca.DM(psd_sqrt(P, "terminal_weight")), xN - x_target)
+    def terminal_error(self, x: np.ndarray, x_target: np.ndarray | None = None) -> float:
+        """How far a final state is from the terminal target, in the task's units:
+        ‖x − x_target‖₂ (default x_target: node N's state reference; rad, rad/s), or for
+        terminal='task' the norm of (v, the task's error), e.g. metres for a frame target."""
+        x = np.asarray(x, dtype=np.float64).reshape(-1)
+        ref = self.reference()
+        if self.terminal == "task":
+            e = np.array(self.terminal_constraints(ca.DM(x), StageReference(ca.DM(ref.x[-1]), ca.DM(ref.u[-1]),
+                                                                             ca.DM(ref.task[-1])))).reshape(-1)
+            return float(np.linalg.norm(e))
+        target = ref.x[-1] if x_target is None else np.asarray(x_target, dtype=np.float64)
+        return float(np.linalg.norm(x - target))
+
+    def terminal_constraints(self, xN: Any, ref: Any) -> Any | None:
+        """h_N(x_N) = 0 of the terminal condition: x_N − x_ref (equality), (v_N, task error)
+        (task), None (cost)."""
+        ref = stage_reference(ref, self.nu)
+        if self.terminal == "equality":
+            return xN - ref.x
+        if self.terminal == "task":
+            return ca.vertcat(xN[self.nq:] - ref.x[self.nq:], self.objective.task_error(xN, ref.task, self.nq))
+        return None
+
+    def describe(self) -> dict[str, Any]:
+        """The problem's numbers as JSON-ready data (robot, start, target, limits, discretisation, task)."""
+        def listed(a: Any) -> Any:
+            return None if a is None else np.asarray(a, dtype=np.float64).tolist()
+
+        out = {"model": self.model.name, "objective": self.objective.name, "x0": listed(self.x0),
+               "xf": listed(self.xf), "u_max": listed(self.u_max), "v_max": listed(self.v_max),
+               "q_min": listed(self.q_min), "q_max": listed(self.q_max), "horizon": self.horizon, "steps": self.steps,
+               "integrator": self.integrator, "substeps": self.substeps, "terminal": self.terminal,
+               "u_ref": self.u_ref if isinstance(self.u_ref, str) or self.u_ref is None else listed(self.u_ref)}
+        if self.objective.task_size:
+            out["task"] = {"frame": getattr(self.objective, "frame", None),
+                           "reference": listed(self.objective.task_reference())}
+        return out
+
+    # -- references: the run-time parameters ----------------------------------------
+    @property
+    def reference_layout(self) -> ReferenceLayout:
+        """Layout of the parameter vector of every transcription (:mod:`mpc.reference`)."""
+        return ReferenceLayout(self.nx, self.nu, self.objective.task_size, self.steps)
+
+    def reference(self, xf: np.ndarray | None = None) -> Reference:
+        """The references over the horizon: ``x_ref`` (or x_f, or the given ``xf``, on every
+        node), the input reference ``u_ref`` (the inputs holding them for 'hold') and the
+        objective's task reference."""
+        N = self.steps
+        if xf is not None:
+            X = np.tile(as_vector(xf, self.nx, "x_target", error=ProblemError), (N + 1, 1))
+        else:
+            X = np.tile(self.xf, (N + 1, 1)) if self.x_ref is None else self.x_ref
+        U = input_reference(self.model, self.u_ref, X, self.horizon_guess() / N)
+        task = np.tile(self.objective.task_reference(), (N + 1, 1))
+        return Reference(X, U, task)
+
+    def parameters(self, reference: Reference | None = None, disturbance: np.ndarray | None = None) -> np.ndarray:
+        """The parameter vector p = [r_0, …, r_N, d] (:class:`~mpc.reference.ReferenceLayout`)
+        of the problem's own references (or the given ones) and an input disturbance d (N m)."""
+        ref = self.reference() if reference is None else reference
+        d = None if disturbance is None else as_vector(disturbance, self.nu, "disturbance (N m)", error=ProblemError)
+        return ref.pack(self.reference_layout, d)
 
     # -- costs on numbers ---------------------------------------------------------
-    def stage_costs(self, X: np.ndarray, U: np.ndarray, xf: np.ndarray | None = None) -> np.ndarray:
-        """l(x_k, u_k) (K,) of the objective on states X (K, nx) and inputs U (K, nu) (N m)."""
-        return self.objective.stage_cost_values(X, U, self.xf if xf is None else xf, self.nq)
+    def stage_costs(self, X: np.ndarray, U: np.ndarray, xf: np.ndarray | None = None,
+                    u_ref: np.ndarray | None = None) -> np.ndarray:
+        """l(x_k, u_k) (K,) of the objective on states X (K, nx) and inputs U (K, nu) (N m),
+        against the problem's set point (node 0 of :meth:`reference`) unless ``xf``/``u_ref``
+        ((nx,) / (nu,), or one row per state) are given."""
+        ref = self.reference()
+        return self.objective.stage_cost_values(X, U, ref.x[0] if xf is None else xf, self.nq,
+                                                ref.u[0] if u_ref is None else u_ref, ref.task[0])
 
     # -- decision vector ----------------------------------------------------------
     @property
@@ -250,30 +346,35 @@ class OptimalControlProblem:
             hi.append([self.time_bounds[1]])
         return np.concatenate(lo), np.concatenate(hi)
 
-    def horizon_guess(self) -> float:
+    def horizon_guess(self, x_init: np.ndarray | None = None, x_target: np.ndarray | None = None) -> float:
         """T for the initial guess: the fixed horizon, or a velocity-limited estimate."""
         if not self.free_time:
             return float(self.horizon)
         n = self.nq
-        dq = np.abs(self.xf[:n] - self.x0[:n])
+        x0 = self.x0 if x_init is None else x_init
+        xf = self.xf if x_target is None else x_target
+        dq = np.abs(xf[:n] - x0[:n])
         vref = self.v_max if self.v_max is not None else np.full(n, np.pi)
         T = float(np.max(2.0 * dq / vref)) if np.any(dq > 0) else 1.0
         return float(np.clip(T, *self.time_bounds))
 
-    def initial_guess(self, strategy: str = "interpolation", x_init: np.ndarray | None = None) -> np.ndarray:
-        """A decision vector: 'interpolation' (linear in q, matching constant v, u = 0),
-        'constant' (x = x0, u = 0) or 'gravity' (interpolation with the holding input)."""
+    def initial_guess(self, strategy: str = "interpolation", x_init: np.ndarray | None = None,
+                      x_target: np.ndarray | None = None) -> np.ndarray:
+        """A decision vector from x_init (default x0) towards x_target (default x_f):
+        'interpolation' (linear in q, matching constant v, u = 0), 'constant' (x = x0,
+        u = 0) or 'gravity' (interpolation with the holding input)."""
         if strategy not in GUESSES:
             raise ProblemError(f"unknown initial guess '{strategy}': choose one of {', '.join(GUESSES)}")
         n, N = self.nq, self.steps
         x0 = self.x0 if x_init is None else as_vector(x_init, self.nx, "x_init", error=ProblemError)
-        T = self.horizon_guess()
+        xf = self.xf if x_target is None else as_vector(x_target, self.nx, "x_target", error=ProblemError)
+        T = self.horizon_guess(x0, xf)
         if strategy == "constant":
             X = np.tile(x0, (N + 1, 1))
         else:
             s = np.linspace(0.0, 1.0, N + 1)[:, None]
-            q = (1 - s) * x0[:n] + s * self.xf[:n]
-            v = np.tile((self.xf[:n] - x0[:n]) / T, (N + 1, 1))
+            q = (1 - s) * x0[:n] + s * xf[:n]
+            v = np.tile((xf[:n] - x0[:n]) / T, (N + 1, 1))
             if self.v_max is not None:
                 v = np.clip(v, -self.v_max, self.v_max)
             X = np.hstack([q, v])

@@ -32,6 +32,7 @@ from toolkit.validation import as_int, as_positive, as_vector
 
 from .codegen import compiled_nlpsol, compiler_available
 from .exceptions import ProblemError, SolverError
+from .feedback import check_plan
 from .plan import Plan
 from .policy import (
     HESSIANS,
@@ -41,6 +42,7 @@ from .policy import (
     resolve_hessian,
 )
 from .problem import GUESSES, OptimalControlProblem
+from .reference import Reference
 from .transcription import MultipleShooting
 
 __all__ = ["HESSIANS", "LARGE_DYNAMICS_INSTRUCTIONS", "OCPSolver", "SOLVERS", "large_dynamics", "resolve_hessian",
@@ -207,15 +209,24 @@ class OCPSolver:
         warm_start: Plan | np.ndarray | None = None,
         cost_scale: float | None = None,
         replay_controls: bool = True,
+        reference: Reference | None = None,
+        disturbance: np.ndarray | None = None,
     ) -> Plan:
         """Solve from ``x_init`` (default: the problem's x0) to ``x_target`` (default xf).
 
         ``warm_start`` is a previous Plan (primal and dual) or a decision vector.
+        ``reference``: the references over the horizon (:class:`~mpc.reference.Reference`,
+        default: the problem's for ``x_target``); ``disturbance``: the input disturbance d
+        (nu,) of the prediction model f(x, u + d), N m. Neither recompiles anything.
         """
         pb, ms = self.problem, self.transcription
         t_start = time.perf_counter()
         x_init = pb.x0 if x_init is None else as_vector(x_init, pb.nx, "x_init", error=ProblemError)
-        x_target = pb.xf if x_target is None else as_vector(x_target, pb.nx, "x_target", error=ProblemError)
+        if reference is None:
+            reference = pb.reference(x_target)
+        elif not isinstance(reference, Reference):
+            raise ProblemError(f"reference must be an mpc.reference.Reference, got {type(reference).__name__}")
+        x_target = reference.x[-1]
         if initial_guess not in GUESSES:
             raise ProblemError(f"unknown initial guess '{initial_guess}': choose one of {', '.join(GUESSES)}")
         if cost_scale is not None:
@@ -232,10 +243,11 @@ class OCPSolver:
         elif warm_start is not None:
             args["x0"] = as_vector(warm_start, n_w, "warm_start (decision vector)", error=ProblemError)
         else:
-            args["x0"] = ms.initial_guess(initial_guess, x_init)
-        p1 = ms.parameters(x_init, x_target, 1.0)
+            args["x0"] = ms.initial_guess(initial_guess, x_init, x_target)
+        p1 = ms.parameters(x_init, reference=reference, disturbance=disturbance)
         scale = cost_scale if cost_scale is not None else self.cost_scale(args["x0"], p1)
-        args["p"] = ms.parameters(x_init, x_target, scale)
+        args["p"] = p1.copy()
+        args["p"][-1] = scale
 
         t0 = time.perf_counter()
         try:
@@ -259,6 +271,10 @@ class OCPSolver:
             float(np.max(np.maximum(w - ms.ubw, 0.0))),
         )
         xr = self._replay_model.replay(x_init, U, T / pb.steps, self.replay_substeps) if replay_controls else X.copy()
+        # The plan's check: its feedback gains, their replay on the plant, its discretisation (mpc.feedback).
+        check = {} if not replay_controls else check_plan(
+            pb, X, U, T, x_init=x_init, x_target=x_target, plant=self._replay_model, substeps=self.replay_substeps,
+            dynamics=self.dynamics).plan_fields()
         success = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w)))
         status = stats.get("return_status", stats.get("unified_return_status", "unknown"))
         if isinstance(status, (int, np.integer)):  # fatrop reports an integer code
@@ -286,8 +302,9 @@ class OCPSolver:
             u=U,
             constraint_violation=viol,
             replay_x=xr,
-            replay_terminal_error=float(np.linalg.norm(xr[-1] - x_target)),
-            terminal_error=float(np.linalg.norm(X[-1] - x_target)),
+            replay_terminal_error=pb.terminal_error(xr[-1], x_target),
+            **check,
+            terminal_error=pb.terminal_error(X[-1], x_target),
             initial_guess="warm start" if warm_start is not None else initial_guess,
             robot=pb.model.name,
             extra={"codegen": self.codegen, "cost_scale": scale, "hessian": self.hessian},
@@ -301,8 +318,9 @@ class OCPSolver:
                 # 'auto' falls back to IPOPT (general sparse KKT) from the same start.
                 if self._fallback is None:
                     self._fallback = OCPSolver(pb, "ipopt", **self._options)
-                retry = self._fallback.solve(x_init, x_target, initial_guess=initial_guess, warm_start=warm_start,
-                                             cost_scale=cost_scale, replay_controls=replay_controls)
+                retry = self._fallback.solve(x_init, initial_guess=initial_guess, warm_start=warm_start,
+                                             cost_scale=cost_scale, replay_controls=replay_controls,
+                                             reference=reference, disturbance=disturbance)
                 retry.extra["fallback_from"] = {"solver": "fatrop", "status": status, "iterations": plan.iterations,
                                                 "solve_time_s": plan.solve_time_s}
                 retry.solve_time_s += plan.solve_time_s

@@ -4,12 +4,14 @@ Decision vector ``w = [x_0, ũ_0, x_1, ũ_1, …, x_N, T]`` (stage-wise, as
 structure-exploiting solvers such as FATROP need): x_k the shooting nodes,
 ũ_k = u_k / u_max piecewise-constant scaled torques in [-1, 1], and T the horizon when
 it is free (time scaling t = τ T, dt = T / N). Parameters
-``p = [x_init, x_target, cost_scale]`` let one compiled NLP serve any start and target.
+``p = [x_init, r_0 … r_N, d, cost_scale]`` (the references per node and the input
+disturbance, :mod:`mpc.reference`) let one compiled NLP serve any start, target,
+reference trajectory and disturbance estimate.
 
 .. math::
-    \min_w\; s\,\Big(\sum_{k<N} \Delta t\, \ell(x_k, u_k) + V_f(x_N)\Big)
-    \;\text{s.t.}\; x_0 = x_\text{init},\; x_{k+1} = F(x_k, u_k, \Delta t),\;
-    [x_N = x_\text{target}],\; |u| \le u_\text{max},\; |v| \le v_\text{max}
+    \min_w\; s\,\Big(\sum_{k<N} \Delta t\, \ell(x_k, u_k; r_k) + V_f(x_N; r_N)\Big)
+    \;\text{s.t.}\; x_0 = x_\text{init},\; x_{k+1} = F(x_k, u_k + d, \Delta t),\;
+    [x_N = x^\text{ref}_N],\; |u| \le u_\text{max},\; |v| \le v_\text{max}
 
 F is ``substeps`` Euler or RK4 steps of the model's ẋ = f(x, u) (a robot's
 (v, ABA(q, v, u)) generated from Pinocchio through the bridge, or e.g. the reduced dynamics
@@ -26,7 +28,9 @@ from toolkit.integrators import discrete_dynamics
 
 from .layout import NLPLayout
 from .model import continuous_dynamics
+from .objectives import StageReference
 from .problem import GUESSES, OptimalControlProblem
+from .reference import Reference
 
 __all__ = ["GUESSES", "MultipleShooting", "NLPLayout", "continuous_dynamics", "discrete_dynamics"]
 
@@ -51,28 +55,34 @@ class MultipleShooting:
         self.f = dynamics if dynamics is not None else pb.model.f
         self.F = discrete_dynamics(self.f, pb.integrator, pb.substeps)
 
-        # Stage cost dt * l(x, u) on scaled controls.
-        xs, us, xfs, dts = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("xf", nx), ca.SX.sym("dt")
+        # Stage cost dt * l(x, u; r_k) on scaled controls, r_k the node's references.
+        rl = pb.reference_layout
+        xs, us, dts = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("dt")
+        xr, ur, yr = ca.SX.sym("x_ref", nx), ca.SX.sym("u_ref", nu), ca.SX.sym("y_ref", rl.ny)
         umax = ca.DM(pb.u_max)
-        L = ca.Function("L", [xs, us, xfs, dts], [dts * pb.objective.stage_cost(xs, umax * us, xfs, pb.nq)])
+        ell = pb.objective.stage_cost(xs, umax * us, StageReference(xr, ur, yr), pb.nq)
+        L = ca.Function("L", [xs, us, xr, ur, yr, dts], [dts * ell])
 
-        # Scaled torques enter the dynamics as u = u_max * ũ.
+        # Scaled torques enter the dynamics as u = u_max * ũ, plus the input disturbance d.
         sym = ca.SX.sym if self.F.is_a("SXFunction") else ca.MX.sym
-        xd, ud, dtd = sym("x", nx), sym("u", nu), sym("dt")
-        Fs = ca.Function("Fs", [xd, ud, dtd], [self.F(xd, umax * ud, dtd)])
+        xd, ud, dd, dtd = sym("x", nx), sym("u", nu), sym("d", nu), sym("dt")
+        Fs = ca.Function("Fs", [xd, ud, dd, dtd], [self.F(xd, umax * ud + dd, dtd)])
 
         w = ca.MX.sym("w", self.layout.n_w)
-        p = ca.MX.sym("p", 2 * nx + 1)
+        p = ca.MX.sym("p", nx + rl.size + 1)
         Xk, xN, U, T = self.layout.symbolic(w)
         dt = (T if pb.free_time else ca.MX(pb.horizon)) / N
-        x_init, x_target, scale = p[:nx], p[nx : 2 * nx], p[2 * nx]
+        x_init, scale = p[:nx], p[nx + rl.size]
+        Xr, Ur, Yr, d = rl.symbolic(p[nx: nx + rl.size])
+        ref_N = StageReference(Xr[:, N], Ur[:, N], Yr[:, N])
 
-        x_next = Fs.map(N, "serial")(Xk, U, dt)
-        cost = ca.sum2(L.map(N, "serial")(Xk, U, x_target, dt)) + pb.terminal_cost(xN, x_target)
+        x_next = Fs.map(N, "serial")(Xk, U, ca.repmat(d, 1, N), dt)
+        cost = ca.sum2(L.map(N, "serial")(Xk, U, Xr[:, :N], Ur[:, :N], Yr[:, :N], dt)) + pb.terminal_cost(xN, ref_N)
         # Stage order: x_0 = x_init, then x_{k+1} = F(x_k, u_k), then the terminal condition.
         g = [Xk[:, 0] - x_init, ca.vec(ca.horzcat(Xk[:, 1:], xN) - x_next)]
-        if pb.terminal == "equality":
-            g.append(xN - x_target)
+        h_N = pb.terminal_constraints(xN, ref_N)
+        if h_N is not None:
+            g.append(h_N)
         n_eq = sum(gi.shape[0] for gi in g)  # equalities first, then the path constraint's bounds
         pc = pb.path_constraint
         if pc is not None:
@@ -102,9 +112,16 @@ class MultipleShooting:
                            ["triu_hess_gamma_x_x"])
 
     # -- parameters and guesses ---------------------------------------------------
-    def parameters(self, x_init: np.ndarray, x_target: np.ndarray, cost_scale: float) -> np.ndarray:
-        return np.concatenate([x_init, x_target, [cost_scale]])
+    def parameters(self, x_init: np.ndarray, x_target: np.ndarray | None = None, cost_scale: float = 1.0, *,
+                   reference: Reference | None = None, disturbance: np.ndarray | None = None) -> np.ndarray:
+        """p = [x_init, the problem's parameters (:meth:`~mpc.problem.OptimalControlProblem.parameters`:
+        references for ``x_target`` or ``reference``, the disturbance d), cost scale]."""
+        pb = self.problem
+        if reference is None and x_target is not None:
+            reference = pb.reference(x_target)
+        return np.concatenate([x_init, pb.parameters(reference, disturbance), [cost_scale]])
 
-    def initial_guess(self, strategy: str = "interpolation", x_init: np.ndarray | None = None) -> np.ndarray:
+    def initial_guess(self, strategy: str = "interpolation", x_init: np.ndarray | None = None,
+                      x_target: np.ndarray | None = None) -> np.ndarray:
         """The problem's :meth:`~mpc.problem.OptimalControlProblem.initial_guess`."""
-        return self.problem.initial_guess(strategy, x_init)
+        return self.problem.initial_guess(strategy, x_init, x_target)

@@ -64,6 +64,27 @@ def test_ctrl_c_during_a_build_leaves_no_compiler_and_no_partial_cache(tmp_path)
     assert not (tmp_path / "plan.json").exists()
 
 
+def test_the_first_ctrl_c_stops_the_cost_study_while_gcc_compiles(tmp_path):
+    """The cost study JIT-compiles its timing functions: the first Ctrl-C during gcc stops it."""
+    import os
+
+    proc = subprocess.Popen([PINMPC, "cost-study", "--max-n", "16", "--compiled", "--json", "cost.json"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        if subprocess.run(["pgrep", "-f", "pinmpc_jit_"], capture_output=True).returncode == 0:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the cost study ended before gcc ran"
+    os.kill(proc.pid, signal.SIGINT)  # once
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and err.strip().splitlines()[-1] == "pinmpc: interrupted"
+    time.sleep(0.5)
+    assert subprocess.run(["pgrep", "-f", "pinmpc_jit_"], capture_output=True).returncode != 0
+    assert not (tmp_path / "cost.json").exists()
+
+
 def test_a_registered_stop_request_raises_keyboard_interrupt(monkeypatch):
     monkeypatch.setattr(interrupts, "_checks", [])
     interrupts.check()  # nothing registered: nothing happens

@@ -105,9 +105,10 @@ def test_numpy_condensing_equals_generated_condensing(problem, terminal):
     w = MultipleShooting(pb).initial_guess("interpolation", pb.x0)
     w = w + 0.01 * np.random.default_rng(0).standard_normal(w.size)
     stages = stage_function(pb)
-    flat = [np.array(o, dtype=float).reshape(-1, order="F") for o in stages(w)]
-    expected = condensing_function(pb)(*stages(w), w)
-    condenser = NumpyCondenser(pb, flat, w)
+    p = pb.parameters()
+    flat = [np.array(o, dtype=float).reshape(-1, order="F") for o in stages(w, p)]
+    expected = condensing_function(pb)(*stages(w, p), w, p)
+    condenser = NumpyCondenser(pb, flat, w, p)
     condenser()
     for name, got, ref in zip(CONDENSED_OUTPUTS, condenser.outputs, expected):
         ref = np.array(ref, dtype=float).reshape(-1, order="F")
@@ -269,7 +270,7 @@ D0 = np.array([0.01, -0.02, 0.05, 0.0])  # a measured offset from the predicted 
 def _protocol_qp(cls, pb, funs, x=X_TEST):
     w = pb.initial_guess("interpolation", x)
     w[: pb.nx] = x  # the iterate starts at the measurement (as RTIController.iterate)
-    qp = cls(pb, funs, w, np.zeros(pb.nx * pb.steps), hessian="gauss-newton", regularization=0.0,
+    qp = cls(pb, funs, w, np.zeros(pb.nx * pb.steps), pb.parameters(), hessian="gauss-newton", regularization=0.0,
              warm_start=True, eps_abs=1e-10, max_iter=1000)
     qp.linearise()
     qp.load()

@@ -188,7 +188,7 @@ def test_rollout_is_the_problems_discrete_dynamics(problem):
     X, U, _ = problem.layout.unpack(w)
     U = rng.uniform(-1.0, 1.0, U.shape)
     w = problem.layout.pack(X, U, None)
-    got = np.array(rollout(w)).T
+    got = np.array(rollout(w, problem.parameters())).T
     x = X[0]
     for k in range(problem.steps):
         x = np.array(F(x, problem.u_max * U[k], problem.dt)).reshape(-1)

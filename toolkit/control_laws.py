@@ -43,10 +43,11 @@ class RobotDynamics:
     def __init__(self, robot: Robot) -> None:
         if not isinstance(robot, Robot):
             raise ParameterError(f"robot must be a toolkit Robot, got {type(robot).__name__}")
-        if robot.nq != robot.nv:
+        if robot.nq != robot.nv:  # continuous joints are in their angle chart already
             raise ParameterError(
-                f"robot '{robot.name}' has nq = {robot.nq} != nv = {robot.nv}: the joint-space controllers "
-                "need a vector configuration (no free flyer, no spherical joints)"
+                f"robot '{robot.name}' has nq = {robot.nq} != nv = {robot.nv}, joints "
+                f"{', '.join(robot.non_vector_joints)}: the joint-space controllers need a vector configuration "
+                "(no free flyer, no spherical joints)"
             )
         self.robot = robot
         self.name = robot.name

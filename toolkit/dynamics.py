@@ -296,11 +296,11 @@ def state_derivative(
     wrench: ExternalWrench | Sequence[ExternalWrench] | None = None,
 ) -> Any:
     """ẋ = (v, a) of the state x = (q, v) for robots whose configuration space is a vector
-    space (nq == nv); a = forward_dynamics(q, v, τ)."""
+    space (nq == nv, which continuous joints in their angle chart satisfy); a = forward_dynamics(q, v, τ)."""
     if robot.nq != robot.nv:
         raise ParameterError(
-            f"robot '{robot.name}' has nq={robot.nq} != nv={robot.nv}: the state x = (q, v) "
-            "is not a vector; integrate q with toolkit.dynamics.integrate"
+            f"robot '{robot.name}' has nq={robot.nq} != nv={robot.nv}, joints {', '.join(robot.non_vector_joints)}: "
+            "the state x = (q, v) is not a vector; integrate q with toolkit.dynamics.integrate"
         )
     n = robot.nv
     if _symbolic(x, tau):

@@ -7,6 +7,10 @@ the measurements, the inputs and the controllers' step times. Computed-torque tr
 and MPC (``mpc.closed_loop.run_closed_loop``) are thin layers over it that add their own
 metrics. :func:`replay` applies piecewise-constant inputs to any plant.
 
+The closed loop runs with the BLAS/OpenMP libraries limited to one thread
+(:class:`toolkit.threads.blas_threads`; ``$PINMPC_BLAS_THREADS`` or the ``blas_threads``
+argument change or lift the limit): their threads slow the loops' small dense algebra.
+
 Units: SI (s; the plant's state and input units).
 """
 
@@ -20,6 +24,8 @@ import numpy as np
 
 from .exceptions import ParameterError
 from .protocols import ControllerProtocol, PlantProtocol
+from .threads import DEFAULT
+from .threads import blas_threads as limit_threads
 from .validation import as_int, as_per_component, as_positive, as_rows
 
 __all__ = ["LoopTrace", "replay", "run_loop"]
@@ -50,12 +56,16 @@ def _label(controller: Any) -> str:
 
 
 def run_loop(controller: ControllerProtocol, plant: PlantProtocol, x0: Any, steps: int, *,
-             final_input: bool = False, progress: bool = False) -> LoopTrace:
+             final_input: bool = False, progress: bool = False, blas_threads: int | None = DEFAULT) -> LoopTrace:
     """Run ``controller`` on ``plant`` from the true state ``x0`` for ``steps`` periods.
 
     The controller is reset, then called at t_k = k dt for k = 0 … K−1 (and at t_K too with
     ``final_input``, so that a tracking result has an input at every sample); its input is
     held over [t_k, t_k+1) by ``plant.make_step``.
+
+    ``blas_threads``: thread limit of the BLAS/OpenMP libraries while the loop runs
+    (reset, steps, plant), the previous counts restored after; None leaves them alone;
+    default ``$PINMPC_BLAS_THREADS``, else 1 (:mod:`toolkit.threads`).
 
     Raises:
         ParameterError: ``steps`` negative, the controller's and the plant's sampling
@@ -68,6 +78,13 @@ def run_loop(controller: ControllerProtocol, plant: PlantProtocol, x0: Any, step
     if abs(controller_dt - dt) > 1e-9 * dt:
         raise ParameterError(f"controller.dt = {controller_dt:.6g} s differs from the plant's dt = {dt:.6g} s: "
                              "the controller's clock would drift from the plant's time")
+    with limit_threads(blas_threads):
+        return _run(controller, plant, x0, steps, dt, final_input, progress)
+
+
+def _run(controller: ControllerProtocol, plant: PlantProtocol, x0: Any, steps: int, dt: float, final_input: bool,
+         progress: bool) -> LoopTrace:
+    """The loop of :func:`run_loop`, arguments checked."""
     controller.reset()
     y = np.asarray(plant.reset(x0), dtype=np.float64)
     xs, ys, us, times = [np.array(plant.x, dtype=np.float64)], [y], [], []

@@ -4,7 +4,9 @@ A :class:`Robot` pairs a Pinocchio ``Model`` with where it came from. Every URDF
 checked before Pinocchio sees it: strict XML, the physical consistency of every link's
 inertial numbers as written, yourdfpy's structural validation, and that every moving joint
 carries some mass or inertia; the Pinocchio model is checked again after the build (rigid
-body inertias, a positive-definite M(q) at the neutral configuration).
+body inertias, a positive-definite M(q) at the neutral configuration). Continuous joints
+are loaded in their angle chart (:mod:`toolkit.continuous_joints`), so a fixed-base robot
+always has nq = nv.
 """
 
 from __future__ import annotations
@@ -15,11 +17,13 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
 
+from .continuous_joints import angle_chart_model, chart_configuration, manifold_configuration, manifold_nq, \
+    non_vector_joints
 from .exceptions import InvalidURDFError, RobotLoadError, UnknownRobotError
 from .side_data import apply_side_data, read_side_data
 
@@ -67,7 +71,7 @@ EXAMPLE_ROBOTS: dict[str, _ExampleRobot] = {
     ),
     "xarm7": _ExampleRobot("xarm_description/urdf/xarm7.urdf"),
     "z1": _ExampleRobot("z1_description/urdf/z1.urdf"),
-    "kinova": _ExampleRobot("kinova_description/robots/kinova.urdf"),
+    "kinova": _ExampleRobot("kinova_description/robots/kinova.urdf", end_effector="j2s6s200_end_effector"),
     "so100": _ExampleRobot("so_arm_description/urdf/so100.urdf"),
     "finger_edu": _ExampleRobot("finger_edu_description/robots/finger_edu.urdf"),
     "solo12": _ExampleRobot("solo_description/robots/solo12.urdf", free_flyer=True),
@@ -84,13 +88,26 @@ EXAMPLE_ROBOTS: dict[str, _ExampleRobot] = {
 class Robot:
     """A Pinocchio model with its origin and side data.
 
+    Continuous joints (URDF ``continuous``, which Pinocchio builds as unbounded revolute
+    joints with q = (cos θ, sin θ), nq 2, nv 1) are held in their angle chart: ``model``
+    has them as revolute joints about the same axis without position limits, q = θ (rad),
+    with the same joints, frames, inertias and limits, so M(q), RNEA, ABA and every frame
+    placement are those of Pinocchio's own model at (cos θ, sin θ), and a fixed-base robot
+    has nq = nv (a vector state x = (q, v) for the integrators, controllers and MPC). θ and
+    θ + 2π are the same posture. :meth:`configuration_on_manifold` and
+    :meth:`configuration_in_chart` convert to and from the configuration of Pinocchio's
+    URDF model (docs/design.md, section 'Continuous joints'). Free flyers and spherical
+    joints stay on their Lie groups (nq != nv; :attr:`non_vector_joints` names them).
+
     Attributes:
         name: robot name (bundled or example-robot-data name, else the URDF stem).
-        model: Pinocchio model (SI units; armature and gravity already applied).
+        model: Pinocchio model (SI units; armature and gravity already applied; continuous
+            joints in the angle chart).
         urdf_path: the URDF it was built from.
         package_dirs: folders that resolve ``package://`` mesh paths.
         end_effector: name of the default end-effector frame, if any.
         free_flyer: whether the root joint is a free flyer.
+        continuous_joints: names of the continuous joints held in the angle chart.
     """
 
     name: str
@@ -101,6 +118,7 @@ class Robot:
     free_flyer: bool = False
     description: str = ""
     side_data: dict = field(default_factory=dict)
+    continuous_joints: tuple[str, ...] = ()
 
     @property
     def nq(self) -> int:
@@ -111,6 +129,30 @@ class Robot:
     def nv(self) -> int:
         """Size of the velocity vector v (= number of DoF)."""
         return self.model.nv
+
+    @property
+    def non_vector_joints(self) -> list[str]:
+        """The joints whose configuration is not a vector (free flyer, spherical...), each
+        as ``"'name' (type, nq, nv)"``; empty when nq = nv."""
+        return non_vector_joints(self.model)
+
+    @property
+    def manifold_nq(self) -> int:
+        """Size of the configuration of Pinocchio's URDF model: nq plus one per continuous joint."""
+        return manifold_nq(self.model, self.continuous_joints)
+
+    def configuration_on_manifold(self, theta: Any) -> np.ndarray:
+        """The configuration of Pinocchio's URDF model at chart configuration ``theta``
+        ((nq,) or (N, nq), rad): (cos θ, sin θ) = integrate(q_neutral, θ) for each
+        continuous joint, every other coordinate unchanged; (manifold_nq,) or (N, manifold_nq)."""
+        return manifold_configuration(self.model, self.continuous_joints, theta)
+
+    def configuration_in_chart(self, q: Any, reference: Any = None) -> np.ndarray:
+        """The chart configuration θ (rad) of a configuration ``q`` of Pinocchio's URDF model
+        ((manifold_nq,) or (N, manifold_nq)): θ = difference(q_neutral, q), the principal
+        angle in (−π, π], or the lift nearest ``reference`` (chart, (nq,)); the rows of a
+        trajectory are unwrapped against each other so that θ(t) is continuous."""
+        return chart_configuration(self.model, self.continuous_joints, q, reference)
 
     @property
     def joint_names(self) -> list[str]:
@@ -129,11 +171,17 @@ class Robot:
     def with_model(self, model: pin.Model, name: str | None = None) -> "Robot":
         """A fresh robot of the same origin (URDF, meshes, side data) on another Pinocchio
         ``model``, e.g. one with changed inertial parameters (a mismatched controller
-        model); its cached Data and symbolic functions belong to the new model."""
+        model); its cached Data and symbolic functions belong to the new model. Continuous
+        joints of ``model`` are moved to the angle chart as at load time."""
         if not isinstance(model, pin.Model):
             raise RobotLoadError(f"model must be a pinocchio.Model, got {type(model).__name__}")
+        model, replaced = angle_chart_model(model)
+        # This robot's chart joints stay continuous where the new model has them as 1-DoF joints.
+        kept = tuple(n for n in self.continuous_joints if n not in replaced and model.existJointName(n)
+                     and model.nqs[model.getJointId(n)] == model.nvs[model.getJointId(n)] == 1)
         check_model_physics(model, f"model of '{self.name if name is None else name}'", RobotLoadError)
-        return replace(self, model=model, name=self.name if name is None else name)
+        return replace(self, model=model, name=self.name if name is None else name,
+                       continuous_joints=kept + replaced)
 
     @property
     def symbolic(self) -> "SymbolicDynamics":
@@ -415,6 +463,7 @@ def load_urdf(
             model = pin.buildModelFromUrdf(str(path))
     except Exception as exc:  # Pinocchio raises ValueError/RuntimeError from C++
         raise InvalidURDFError(f"{path}: Pinocchio could not build a model: {exc}") from None
+    model, continuous = angle_chart_model(model)
     apply_side_data(model, side, path)
     check_model_physics(model, path)
     ee = end_effector or side.get("end_effector")
@@ -429,6 +478,7 @@ def load_urdf(
         free_flyer=free_flyer,
         description=side.get("description", ""),
         side_data=side,
+        continuous_joints=continuous,
     )
 
 

@@ -129,8 +129,10 @@ class Scenario:
     def __post_init__(self) -> None:
         if not isinstance(self.plant, Robot):
             raise ParameterError(f"plant must be a toolkit Robot, got {type(self.plant).__name__}")
-        if self.plant.nq != self.plant.nv:
-            raise ParameterError(f"plant '{self.plant.name}' has nq != nv: the simulator needs a vector state")
+        if self.plant.nq != self.plant.nv:  # continuous joints are in their angle chart already
+            raise ParameterError(f"plant '{self.plant.name}' has nq = {self.plant.nq} != nv = {self.plant.nv}, joints "
+                                 f"{', '.join(self.plant.non_vector_joints)}: the simulator needs a vector state "
+                                 "(fixed-base robots; free flyers and spherical joints are not supported)")
         for name in ("duration", "dt"):
             value = getattr(self, name)
             if not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) or value <= 0:

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import os
 import re
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -209,12 +211,25 @@ def symbolic_dynamics(model: pin.Model) -> SymbolicDynamics:
 
 
 def jit_compiled(f: ca.Function, directory: str, flags: Sequence[str] = ("-O2",)) -> ca.Function:
-    """``f`` rebuilt as a Function JIT-compiled to C by gcc (CasADi's "shell" compiler).
+    """``f`` compiled to C by gcc and loaded back (``casadi.external``), same inputs and outputs.
 
-    ``directory`` holds gcc's temporary files (it must exist; the loaded library stays in
-    memory after it is removed). Inputs and outputs keep their names.
+    ``directory`` holds the source and the library (it must exist; the loaded library
+    stays in memory after it is removed). gcc runs in its own process group
+    (:func:`toolkit.compiler.run_compiler`), so Ctrl-C stops it at once: CasADi's own JIT
+    runs it through ``system()``, which swallows the first Ctrl-C.
     """
+    from .compiler import run_compiler
+
+    name = f"{f.name()}_jit"
+    folder = Path(directory)
+    c_file, so_file = folder / f"{name}.c", folder / f"{name}.so"
     ins = f.sx_in() if f.is_a("SXFunction") else f.mx_in()
-    opts = {"jit": True, "compiler": "shell",
-            "jit_options": {"compiler": "gcc", "flags": list(flags), "directory": str(directory).rstrip("/") + "/"}}
-    return ca.Function(f"{f.name()}_jit", ins, f.call(ins), f.name_in(), f.name_out(), opts)
+    g = ca.Function(name, ins, f.call(ins), f.name_in(), f.name_out())
+    gen = ca.CodeGenerator(c_file.name, {"with_header": False})
+    gen.add(g)
+    c_file.write_text(gen.dump())
+    cc = os.environ.get("CC", "gcc")
+    proc = run_compiler([cc, *flags, "-fPIC", "-shared", str(c_file), "-o", str(so_file), "-lm"])
+    if proc.returncode != 0:
+        raise ParameterError(f"{cc} failed on {c_file.name}: {(proc.stderr or '').strip().splitlines()[-1:]}")
+    return ca.external(name, str(so_file))

@@ -67,8 +67,18 @@ def visual_model(robot: Robot) -> pin.GeometryModel:
         ) from None
 
 
+def _in_chart(robot: Robot, q: Any, ndim: int) -> Any:
+    """``q`` in the robot's chart: configurations of Pinocchio's URDF model (continuous
+    joints as (cos θ, sin θ), ``robot.manifold_nq`` columns) are mapped to their angles,
+    unwrapped along a motion; anything else is returned as given (checked by the caller)."""
+    if robot.manifold_nq != robot.nq and np.ndim(q) == ndim and np.shape(q)[-1] == robot.manifold_nq:
+        return robot.configuration_in_chart(q)
+    return q
+
+
 def _trajectory(robot: Robot, t: Any, q: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Check a timed motion: t (N,) strictly increasing seconds, q (N, nq)."""
+    """Check a timed motion: t (N,) strictly increasing seconds, q (N, nq) (or (N, manifold_nq),
+    see :func:`_in_chart`)."""
     try:
         times = np.asarray(t, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -83,7 +93,7 @@ def _trajectory(robot: Robot, t: Any, q: Any) -> tuple[np.ndarray, np.ndarray]:
         raise ParameterError(
             f"t must be strictly increasing: t[{i + 1}] = {times[i + 1]} <= t[{i}] = {times[i]}"
         )
-    configs = as_matrix(q, (times.size, robot.nq), "q")
+    configs = as_matrix(_in_chart(robot, q, 2), (times.size, robot.nq), "q")
     return times, configs
 
 
@@ -159,8 +169,9 @@ class Viewer:
         return str(self._viz.viewer.url())
 
     def display(self, q: Any) -> None:
-        """Show the robot at configuration ``q`` (nq,)."""
-        self._viz.display(as_vector(q, self.robot.nq, "q"))
+        """Show the robot at configuration ``q`` (nq,), or (manifold_nq,) with the continuous
+        joints as (cos θ, sin θ)."""
+        self._viz.display(as_vector(_in_chart(self.robot, q, 1), self.robot.nq, "q"))
 
     def play(self, t: Any, q: Any, *, speed: float = 1.0) -> None:
         """Play a motion in real time: ``q[k]`` (N, nq) is shown at time ``t[k]`` (N,) s.
@@ -350,10 +361,13 @@ def animate(
     Args:
         robot: the robot to animate.
         t: (N,) strictly increasing times in seconds.
-        q: (N, nq) configurations, ``q[k]`` at ``t[k]``.
+        q: (N, nq) configurations, ``q[k]`` at ``t[k]``; for a robot with continuous joints
+            also (N, manifold_nq), Pinocchio's (cos θ, sin θ) layout, unwrapped into the
+            angle chart (:meth:`~toolkit.robot.Robot.configuration_in_chart`).
         path: the HTML file to write (parent folders are created).
         fps: resample the motion at this rate (Hz), interpolating on the configuration
-            manifold; default: one key per sample of ``t`` (the browser interpolates).
+            manifold (in the angle chart for continuous joints, so a joint turning past π
+            keeps turning); default: one key per sample of ``t`` (the browser interpolates).
         loop: repeat the motion forever; else play it once.
         title: shown above the viewer and as the page title (e.g. a failed run says
             FAILED there); default: the robot's name.

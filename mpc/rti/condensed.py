@@ -44,22 +44,22 @@ class CondensedQP(RTIQP):
     supports_affine = True
 
     def __init__(self, problem: OptimalControlProblem, funs: dict[str, ca.Function], w: np.ndarray,
-                 Y: np.ndarray, *, hessian: str, regularization: float, warm_start: bool, eps_abs: float,
-                 max_iter: int):
-        super().__init__(problem, w, Y, hessian=hessian, warm_start=warm_start, eps_abs=eps_abs,
+                 Y: np.ndarray, p: np.ndarray, *, hessian: str, regularization: float, warm_start: bool,
+                 eps_abs: float, max_iter: int):
+        super().__init__(problem, w, Y, p, hessian=hessian, warm_start=warm_start, eps_abs=eps_abs,
                          max_iter=max_iter)
         pb = problem
         nx, nu, N, nz = self.nx, self.nu, self.N, self.nz
         nU = N * nu
         self.numpy_condensing = numpy_condensing(pb)
-        self.stages = st = LinearisedStages(pb, funs, w, Y, hessian=hessian, regularization=regularization,
+        self.stages = st = LinearisedStages(pb, funs, w, Y, p, hessian=hessian, regularization=regularization,
                                             evaluate_stages=hessian == "exact" or self.numpy_condensing)
         if self.numpy_condensing:
-            self._condense: NumpyCondenser | BufferedFunction = NumpyCondenser(pb, list(st.fun.outputs), w)
+            self._condense: NumpyCondenser | BufferedFunction = NumpyCondenser(pb, list(st.fun.outputs), w, p)
         elif st.fun is not None:
-            self._condense = BufferedFunction(funs["rti_condense"], list(st.fun.outputs) + [w])
+            self._condense = BufferedFunction(funs["rti_condense"], list(st.fun.outputs) + [w, p])
         else:
-            self._condense = BufferedFunction(funs["rti_prep"], [w])
+            self._condense = BufferedFunction(funs["rti_prep"], [w, p])
         # rti_prep's Hessian is regularised after the condensing (H's diagonal).
         self._H_regularization = float(regularization) if st.fun is None else 0.0
         self._diag = np.arange(nU)

@@ -64,7 +64,8 @@ def condensing_function(problem: OptimalControlProblem,
 
     Outputs: H (nU, nU), g0 (nU), G (nU, nx), C = [Γ_rows; I] (n_in, nU), l0, u0 (n_in),
     Phi (n_in, nx) (l = l0 − Phi δ0), T ((N+1) nx, 1 + nx + nU) (the affine state map),
-    Aeq = Γ_N, b0 = x_f − x̄_N − d_N, PhiN = Φ_N (terminal equality), and the feedback's
+    Aeq = Γ_N, b0 = x_N^ref − x̄_N − d_N (x_N^ref from the parameters p), PhiN = Φ_N
+    (terminal equality), and the feedback's
     affine map of δ0 in one: [g; l; u; b] = e0 + E δ0. ``sym``: ca.SX
     (unrolled scalar code, small problems) or ca.MX (matrix operations); default by size.
     """
@@ -78,6 +79,8 @@ def condensing_function(problem: OptimalControlProblem,
     grad, hess = sym.sym("grad", nz, N), sym.sym("hess", nz, nz * N)
     gN, HN = sym.sym("gN", nx), sym.sym("HN", nx, nx)
     w = sym.sym("w", pb.layout.n_w)
+    p = sym.sym("p", pb.reference_layout.size)
+    x_ref_N = pb.reference_layout.symbolic(p)[0][:, N]
     X, xN, U, _ = pb.layout.symbolic(w)
     A = [J[:, k * nz: k * nz + nx] for k in range(N)]
     B = [J[:, k * nz + nx: (k + 1) * nz] for k in range(N)]
@@ -122,15 +125,15 @@ def condensing_function(problem: OptimalControlProblem,
         C, Phi = sym.eye(nU), sym.zeros(nU, nx)
         l0, u0 = -1.0 - ca.vec(U), 1.0 - ca.vec(U)
     Aeq, PhiN = T[N][:, 1 + nx:], T[N][:, 1: 1 + nx]
-    b0 = ca.DM(pb.xf) - xN - d[N]
+    b0 = x_ref_N - xN - d[N]
     g0, G = ca.vertcat(*g_blocks), ca.vertcat(*G_blocks)
     E, e0 = [G, -Phi, -Phi], [g0, l0, u0]
     if pb.terminal == "equality":
         E.append(-PhiN)
         e0.append(b0)
     outs = [ca.densify(e) for e in (H, g0, G, C, l0, u0, Phi, Tfull, Aeq, b0, PhiN, ca.vertcat(*E), ca.vertcat(*e0))]
-    return ca.Function("rti_condense", [c, J, grad, hess, gN, HN, w], outs,
-                       list(STAGE_OUTPUTS) + ["w"], list(CONDENSED_OUTPUTS))
+    return ca.Function("rti_condense", [c, J, grad, hess, gN, HN, w, p], outs,
+                       list(STAGE_OUTPUTS) + ["w", "p"], list(CONDENSED_OUTPUTS))
 
 
 def numpy_condensing(problem: OptimalControlProblem) -> bool:
@@ -154,7 +157,8 @@ class NumpyCondenser:
     (column-major) layout, in the order of :data:`CONDENSED_OUTPUTS`.
     """
 
-    def __init__(self, problem: OptimalControlProblem, stage_outputs: list[np.ndarray], w: np.ndarray):
+    def __init__(self, problem: OptimalControlProblem, stage_outputs: list[np.ndarray], w: np.ndarray,
+                 p: np.ndarray):
         pb = problem
         lbw, ubw = pb.decision_bounds()
         nx, nu, N = pb.nx, pb.nu, pb.steps
@@ -176,7 +180,7 @@ class NumpyCondenser:
         self.lo, self.hi = lbw[xsel], ubw[xsel]
         self.u_idx = np.concatenate([k * nz + nx + np.arange(nu) for k in range(N)])
         self.xN = slice(N * nz, N * nz + nx)
-        self.xf = pb.xf.copy()
+        self.x_ref_N = pb.reference_layout.nodes(p)[N, :nx]  # a view: the parameters change
         self.eq = pb.terminal == "equality"
         n_rows = rows.size
         n_in = n_rows + nU
@@ -247,7 +251,7 @@ class NumpyCondenser:
         np.subtract(1.0, U, out=self.u0[nr:])
         self.Aeq[:] = T[N, :, 1 + nx:]
         self.PhiN[:] = T[N, :, 1: 1 + nx]
-        np.subtract(self.xf - self.w[self.xN], d[N], out=self.b0)
+        np.subtract(self.x_ref_N - self.w[self.xN], d[N], out=self.b0)
         n_in = self.n_in
         self.E[:nU] = self.G
         np.negative(self.Phi, out=self.E[nU: nU + n_in])

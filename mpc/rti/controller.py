@@ -29,10 +29,14 @@ from typing import Any
 
 import numpy as np
 
+from toolkit import threads
+
 from ..controller import StepRecord
 from ..exceptions import ProblemError
+from ..offset_free import DisturbanceEstimator
 from ..policy import resolve_hessian
 from ..problem import OptimalControlProblem
+from ..reference import ReferenceSchedule, Trajectory
 from .condensed import CondensedQP
 from .functions import BufferedFunction, compiled_rti_functions
 from .qp import RTIQP
@@ -120,6 +124,14 @@ class RTIController:
             seed arm's multipliers stay below 10 even under measurement noise: the default
             1e4 leaves three orders of magnitude; 1e2 is already too small there (the soft
             solution of an infeasible QP then trades violation for cost).
+        offset_free, disturbance_gain, reference: as for :class:`~mpc.controller.NMPC`
+            (the disturbance estimate and the references are parameters of the compiled
+            functions: a new target or reference never recompiles). The estimate updated
+            at a measurement enters the QP prepared after it (one sample later).
+        blas_threads: BLAS/OpenMP threads inside :meth:`make_step` (default 1, or the
+            ``PINMPC_BLAS_THREADS`` environment variable; None leaves them alone): see
+            :mod:`toolkit.threads`. Calls of :meth:`preparation`, :meth:`feedback` or
+            :meth:`iterate` from outside can be wrapped in ``with controller.threads:``.
 
     Attributes:
         problem, dt, build_time_s, records (list of :class:`RTIStepRecord`),
@@ -146,10 +158,19 @@ class RTIController:
         compile: bool = True,
         recovery: str = "relinearise",
         soft_penalty: float = 1e4,
+        offset_free: bool = False,
+        disturbance_gain: float = 0.5,
+        reference: Trajectory | None = None,
+        blas_threads: Any = threads.DEFAULT,
     ):
         start = time.perf_counter()
+        # Small dense algebra: BLAS threads cost more than they give (toolkit.threads).
+        self.threads = threads.blas_threads(blas_threads)
         if problem.free_time:
             raise ProblemError("the RTI controller needs a fixed prediction horizon (horizon=None given)")
+        if problem.terminal == "task":
+            raise ProblemError("the RTI controller takes terminal='equality' or 'cost', not 'task': use "
+                               "terminal='cost' (the objective's task residual is in the terminal cost)")
         hessian = resolve_hessian(hessian, problem.model.f, solver="rti")
         if qp not in QP_FORMS:
             raise ProblemError(f"unknown QP form '{qp}': choose one of {', '.join(QP_FORMS)}")
@@ -175,9 +196,15 @@ class RTIController:
         self.nx, self.nu, self.N = nx, nu, N
 
         funs, self.codegen = compiled_rti_functions(pb, hessian, compile=compile)
+        self.schedule = ReferenceSchedule(pb)
+        if reference is not None:
+            self.schedule.set_trajectory(reference)
+        self.estimator = DisturbanceEstimator(pb, disturbance_gain) if offset_free else None
+        self.p = self.schedule.p  # the parameters the compiled functions read (references, d)
         self.w = np.zeros(self.layout.n_w)
         self.Y = np.zeros(nx * N)  # dynamics multipliers (column k: constraint x_{k+1} = F(x_k, u_k))
-        self.qp = _QP_CLASSES[qp](pb, funs, self.w, self.Y, hessian=hessian, regularization=self.regularization,
+        self.qp = _QP_CLASSES[qp](pb, funs, self.w, self.Y, self.p, hessian=hessian,
+                                  regularization=self.regularization,
                                   warm_start=self.warm_start, eps_abs=qp_eps_abs, max_iter=qp_max_iter)
         self.numpy_condensing = self.qp.numpy_condensing
         self.affine_feedback = bool(affine_feedback) and self.predictor and self.qp.supports_affine
@@ -187,7 +214,7 @@ class RTIController:
         self._d0, self._u_new = np.zeros(nx), np.zeros(nu)
         self._w_x0, self._w_u0 = self.w[:nx], self.w[nx: nx + nu]  # views of x̄₀ and ū₀
         self._u_max, self._neg_u_max = pb.u_max.copy(), -pb.u_max
-        self._rollout = BufferedFunction(funs["rti_rollout"], [self.w])
+        self._rollout = BufferedFunction(funs["rti_rollout"], [self.w, self.p])
         nz = nx + nu
         self._w_x1N = np.concatenate([k * nz + np.arange(nx) for k in range(1, N + 1)])
         self._w_saved, self._Y_saved = np.zeros_like(self.w), np.zeros_like(self.Y)
@@ -214,6 +241,37 @@ class RTIController:
         self.qp.clear_warm_start()
         self.last_qp_iterations = 0
         self._last_status: Any = None
+        if self.estimator is not None:
+            self.estimator.reset()
+        self.schedule.parameters(0.0)
+
+    def set_target(self, xf: np.ndarray) -> None:
+        """Steer to a new set point x_f (no recompilation; the QP prepared next reads it)."""
+        self.schedule.set_target(self._check_state(xf))
+        self._refresh_parameters()
+
+    def set_reference(self, reference: Trajectory) -> None:
+        """Track a reference :class:`~mpc.reference.Trajectory` (time 0 = the controller's t = 0)."""
+        self.schedule.set_trajectory(reference)
+        self._refresh_parameters()
+
+    def target_at(self, t: float) -> np.ndarray:
+        """The state reference at time t (s)."""
+        return self.schedule.target_at(t)
+
+    def references_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x_ref, u_ref, task_ref) at time t (s)."""
+        return self.schedule.references_at(t)
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """The current input-disturbance estimate (N m; zeros without offset-free MPC)."""
+        return np.zeros(self.nu) if self.estimator is None else self.estimator.d.copy()
+
+    def _refresh_parameters(self) -> None:
+        """New parameters for the sampling instant the iterate is prepared for: re-prepare."""
+        self.schedule.parameters(self.t, None if self.estimator is None else self.estimator.d)
+        self._prepared = self._predicted = self._affine_ready = self._loaded = False
 
     @property
     def last_qp_status(self) -> str:
@@ -233,8 +291,12 @@ class RTIController:
         First call: SQP iterations to convergence from the interpolation guess. Then per
         call: feedback (embed y, solve the prepared QP, u₀ is ready), then the
         preparation of the next sampling instant (fold the QP step into the iterate,
-        shift, linearise, load and predict the next QP).
+        shift, linearise, load and predict the next QP). BLAS threads: :attr:`threads`.
         """
+        with self.threads:
+            return self._make_step(y)
+
+    def _make_step(self, y: np.ndarray) -> np.ndarray:
         t0 = time.perf_counter()
         y = self._check_state(y)
         if not self._initialised:
@@ -261,8 +323,13 @@ class RTIController:
                 self._last_status = failed_status
             t1 = time.perf_counter()
         qp_status = self.last_qp_status  # the feedback's (the preparation below solves the next QP)
+        d = None
+        if self.estimator is not None:  # after the feedback: its estimate enters the next QP only
+            d = self.estimator.update(y)
+            self.estimator.record(y, u)
         self.commit()
         self._shift()
+        self.schedule.parameters(self.t + self.dt, d)
         self.preparation()
         t2 = time.perf_counter()
         self.records.append(RTIStepRecord(self.t, bool(success), status, int(qp_iters), t2 - t0, bool(fallback),

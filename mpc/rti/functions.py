@@ -8,7 +8,8 @@ state (``rti_rollout``, the recovery's re-initialisation after a state jump).
 :func:`compiled_rti_functions` compiles them into one shared object with
 :func:`mpc.codegen.load_compiled` (verified before it is loaded, rebuilt if damaged, on
 CasADi's VM if the cache cannot be written; the cache key is the hash of the C source,
-which embeds the model's inertial parameters and the problem's Δt, weights and target)
+which embeds the model's inertial parameters and the problem's Δt and weights, not its
+targets or references: those are the functions' parameter input p)
 and loads them with ``casadi.external``; :class:`BufferedFunction` evaluates one through a
 ``casadi.FunctionBuffer`` into preallocated NumPy arrays (no allocation per call).
 """
@@ -35,7 +36,7 @@ from .linearisation import stage_function
 logger = logging.getLogger(__name__)
 
 # Version of the generated functions' layout: part of the source, hence of the cache key.
-_LAYOUT_VERSION = "rti-v3"
+_LAYOUT_VERSION = "rti-v4"
 
 
 def path_rows(problem: OptimalControlProblem) -> np.ndarray:
@@ -68,9 +69,9 @@ def path_function(problem: OptimalControlProblem) -> ca.Function:
 
 
 def rollout_function(problem: OptimalControlProblem, dynamics: ca.Function | None = None) -> ca.Function:
-    r"""The iterate's torques simulated from its first state: w̄ -> [x_1 … x_N] (n_x, N).
+    r"""The iterate's torques simulated from its first state: (w̄, p) -> [x_1 … x_N] (n_x, N).
 
-    x_{k+1} = F(x_k, u_max ũ_k, Δt) with the problem's integrator (the QP's own discrete
+    x_{k+1} = F(x_k, u_max ũ_k + d, Δt) (d the parameters' input disturbance) with the problem's integrator (the QP's own discrete
     dynamics), x_0 = w̄'s first state: a dynamically consistent trajectory (zero defects)
     through the measured state once the controller has written it into w̄. One interval's
     code, looped N times (``mapaccum``): the source does not grow with N. ``dynamics``: an
@@ -80,12 +81,15 @@ def rollout_function(problem: OptimalControlProblem, dynamics: ca.Function | Non
     f = dynamics if dynamics is not None else pb.model.f
     F = discrete_dynamics(f, pb.integrator, pb.substeps)
     sym = ca.SX if F.is_a("SXFunction") else ca.MX
-    x, us = sym.sym("x", pb.nx), sym.sym("u", pb.nu)
-    step = ca.Function("rti_interval", [x, us], [F(x, ca.DM(pb.u_max) * us, pb.dt)])
+    x, us, ds = sym.sym("x", pb.nx), sym.sym("u", pb.nu), sym.sym("d", pb.nu)
+    step = ca.Function("rti_interval", [x, us, ds], [F(x, ca.DM(pb.u_max) * us + ds, pb.dt)])
     w = ca.MX.sym("w", pb.layout.n_w)
+    rl = pb.reference_layout
+    p = ca.MX.sym("p", rl.size)
     X, _, U, _ = pb.layout.symbolic(w)
-    Xn = step.mapaccum("rti_rollout_acc", pb.steps)(X[:, 0], U)
-    return ca.Function("rti_rollout", [w], [ca.densify(Xn)], ["w"], ["X"])
+    d = ca.repmat(rl.symbolic(p)[3], 1, pb.steps)
+    Xn = step.mapaccum("rti_rollout_acc", pb.steps)(X[:, 0], U, d)
+    return ca.Function("rti_rollout", [w, p], [ca.densify(Xn)], ["w", "p"], ["X"])
 
 
 def rti_functions(problem: OptimalControlProblem, hessian: str = "gauss-newton",
@@ -103,9 +107,9 @@ def rti_functions(problem: OptimalControlProblem, hessian: str = "gauss-newton",
     condense = condensing_function(problem)
     funs = [stages, condense]
     if hessian == "gauss-newton":
-        w = ca.MX.sym("w", stages.size1_in(0))
-        outs = condense(*stages(w), w)
-        funs.append(ca.Function("rti_prep", [w], list(outs), ["w"], list(CONDENSED_OUTPUTS)))
+        w, p = ca.MX.sym("w", stages.size1_in(0)), ca.MX.sym("p", stages.size1_in(1))
+        outs = condense(*stages(w, p), w, p)
+        funs.append(ca.Function("rti_prep", [w, p], list(outs), ["w", "p"], list(CONDENSED_OUTPUTS)))
     return funs + extra
 
 
@@ -116,7 +120,8 @@ def compiled_rti_functions(problem: OptimalControlProblem, hessian: str = "gauss
 
     Returns ({name: function}, info) with info = {generate_s, compile_s, cached, path,
     compiled, source_bytes, source_sha256[, dynamics]}. The cache key is the hash of the
-    generated source, which holds every number of the model and the problem the functions use.
+    generated source, which holds every number of the model and the problem the functions use
+    except the targets, references and disturbance (the parameter input p).
 
     How f enters the code is :func:`mpc.policy.rti_dynamics`'s decision: large custom
     dynamics (more than :data:`~mpc.policy.LARGE_DYNAMICS_INSTRUCTIONS`, e.g. the 6-PGK's

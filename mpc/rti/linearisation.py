@@ -14,6 +14,7 @@ import casadi as ca
 import numpy as np
 
 from ..exceptions import ProblemError
+from ..objectives import StageReference
 from ..problem import OptimalControlProblem
 from ..transcription import discrete_dynamics
 
@@ -22,26 +23,34 @@ STAGE_OUTPUTS = ("c", "jac", "grad", "hess", "gN", "HN")
 
 
 def least_squares_residuals(problem: OptimalControlProblem) -> tuple[ca.Function, ca.Function | None]:
-    r"""Residuals with Δt·l(x, u) = ‖r(x, ũ)‖² and V_f(x_N) = ‖r_N(x_N)‖², on scaled inputs.
+    r"""Residuals with Δt·l(x, u; r_k) = ‖r(x, ũ, r_k)‖² and V_f(x_N; r_N) = ‖r_N(x_N, r_N)‖²,
+    on scaled inputs, r_k the node's references (:mod:`mpc.reference`).
 
-    r(x, ũ) = √Δt · r_l(x, u_max ũ) with r_l the objective's own residual
+    r(x, ũ, r_k) = √Δt · r_l(x, u_max ũ; r_k) with r_l the objective's own residual
     (:meth:`~mpc.objectives.Objective.residual`), r_N the problem's terminal residual.
-    Returns (r(x, ũ), r_N(x) or None for an equality terminal).
+    Returns (r(x, ũ, r_k), r_N(x, r_N) or None for an equality terminal).
     """
     pb = problem
-    x, us = ca.SX.sym("x", pb.nx), ca.SX.sym("u", pb.nu)
-    xf = ca.DM(pb.xf)
-    r = pb.objective.residual(x, ca.DM(pb.u_max) * us, xf, pb.nq)
+    x, us, rk = ca.SX.sym("x", pb.nx), ca.SX.sym("u", pb.nu), ca.SX.sym("r", pb.reference_layout.n_node)
+    ref = node_reference(pb, rk)
+    r = pb.objective.residual(x, ca.DM(pb.u_max) * us, ref, pb.nq)
     if r is None:
         raise ProblemError(f"the Gauss-Newton RTI needs a least-squares objective (lqr or tracking), got "
                            f"'{pb.objective.name}'; use hessian='exact'")
-    r_stage = ca.Function("r", [x, us], [float(np.sqrt(pb.dt)) * r], ["x", "u"], ["r"])
-    rN = pb.terminal_residual(x, xf)
-    return r_stage, (None if rN is None else ca.Function("rN", [x], [rN], ["x"], ["r"]))
+    r_stage = ca.Function("r", [x, us, rk], [float(np.sqrt(pb.dt)) * r], ["x", "u", "ref"], ["r"])
+    rN = pb.terminal_residual(x, ref)
+    return r_stage, (None if rN is None else ca.Function("rN", [x, rk], [rN], ["x", "ref"], ["r"]))
+
+
+def node_reference(problem: OptimalControlProblem, rk: ca.SX) -> StageReference:
+    """The :class:`~mpc.objectives.StageReference` views of one node's parameter r_k."""
+    nx, nu = problem.nx, problem.nu
+    return StageReference(rk[:nx], rk[nx: nx + nu], rk[nx + nu:])
 
 
 def sensitivity_dynamics(problem: OptimalControlProblem, dynamics: ca.Function | None = None) -> ca.Function:
-    """x⁺, [∂x⁺/∂x, ∂x⁺/∂ũ] = G(x, ũ) for one shooting interval.
+    """x⁺, [∂x⁺/∂x, ∂x⁺/∂ũ] = G(x, ũ, d) for one shooting interval, u = u_max ũ + d with d
+    the input disturbance (a parameter).
 
     The problem's integrator (``substeps`` steps, via :func:`~toolkit.integrators.discrete_dynamics`)
     applied to the state augmented with its sensitivity S = ∂x/∂(x₀, u), Ṡ = ∂f/∂x S + ∂f/∂u:
@@ -57,9 +66,10 @@ def sensitivity_dynamics(problem: OptimalControlProblem, dynamics: ca.Function |
     dt = pb.dt
     umax = ca.DM(pb.u_max)
     if dynamics is not None:
-        xm, um = ca.MX.sym("x", nx), ca.MX.sym("u", nu)
-        xn = discrete_dynamics(dynamics, pb.integrator, pb.substeps)(xm, umax * um, dt)
-        return ca.Function("G", [xm, um], [xn, ca.jacobian(xn, ca.vertcat(xm, um))], ["x", "u"], ["x_next", "jac"])
+        xm, um, dm = ca.MX.sym("x", nx), ca.MX.sym("u", nu), ca.MX.sym("d", nu)
+        xn = discrete_dynamics(dynamics, pb.integrator, pb.substeps)(xm, umax * um + dm, dt)
+        return ca.Function("G", [xm, um, dm], [xn, ca.jacobian(xn, ca.vertcat(xm, um))], ["x", "u", "d"],
+                           ["x_next", "jac"])
     jac = pb.model.derivatives()
     z, u = ca.SX.sym("z", nx + nx * nz), ca.SX.sym("u", nu)
     x, S = z[:nx], ca.reshape(z[nx:], nx, nz)
@@ -67,36 +77,38 @@ def sensitivity_dynamics(problem: OptimalControlProblem, dynamics: ca.Function |
     dS = ca.vertcat(S[n:, :], ca.mtimes(Jqv, S) + ca.horzcat(ca.SX.zeros(n, nx), Minv))
     f_aug = ca.Function("f_aug", [z, u], [ca.vertcat(x[n:], a, ca.vec(dS))])
     F_aug = discrete_dynamics(f_aug, pb.integrator, pb.substeps)
-    xs, us = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
+    xs, us, ds = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("d", nu)
     z0 = ca.vertcat(xs, ca.vec(ca.horzcat(ca.DM.eye(nx), ca.DM.zeros(nx, nu))))
-    z1 = F_aug(z0, umax * us, dt)
+    z1 = F_aug(z0, umax * us + ds, dt)
     J = ca.reshape(z1[nx:], nx, nz)
     J = ca.horzcat(J[:, :nx], ca.mtimes(J[:, nx:], ca.diag(umax)))
-    return ca.Function("G", [xs, us], [z1[:nx], J], ["x", "u"], ["x_next", "jac"])
+    return ca.Function("G", [xs, us, ds], [z1[:nx], J], ["x", "u", "d"], ["x_next", "jac"])
 
 
 def _stage_functions(problem: OptimalControlProblem, hessian: str,
                      dynamics: ca.Function | None = None) -> tuple[ca.Function, ca.Function]:
-    """Per-interval (x, ũ[, y]) -> (x⁺, J, ∇ℓ, ∇²) and terminal x_N -> (∇V_f, ∇²V_f) (SX;
-    MX around a given ``dynamics`` implementation, Gauss-Newton only)."""
+    """Per-interval (x, ũ, r_k, d[, y]) -> (x⁺, J, ∇ℓ, ∇²) and terminal (x_N, r_N) -> (∇V_f,
+    ∇²V_f) (SX; MX around a given ``dynamics`` implementation, Gauss-Newton only)."""
     pb = problem
     nx, nu, n = pb.nx, pb.nu, pb.nq
+    n_node = pb.reference_layout.n_node
     dt = pb.dt
     sym = ca.MX.sym if dynamics is not None else ca.SX.sym
-    x, us, xN = sym("x", nx), sym("u", nu), ca.SX.sym("xN", nx)
+    x, us, rk, d = sym("x", nx), sym("u", nu), sym("r", n_node), sym("d", nu)
+    xN, rN_sym = ca.SX.sym("xN", nx), ca.SX.sym("rN", n_node)
     z = ca.vertcat(x, us)
     if hessian == "gauss-newton":
         r_stage, r_term = least_squares_residuals(pb)
         G = sensitivity_dynamics(pb, dynamics)
-        xn, J = G(x, us)
-        r = r_stage(x, us)
+        xn, J = G(x, us, d)
+        r = r_stage(x, us, rk)
         Jr = ca.jacobian(r, z)
         grad, hess = 2.0 * ca.mtimes(Jr.T, r), 2.0 * ca.mtimes(Jr.T, Jr)
-        stage = ca.Function("stage", [x, us], [xn, J, grad, ca.densify(hess)])
+        stage = ca.Function("stage", [x, us, rk, d], [xn, J, grad, ca.densify(hess)])
         if r_term is None:
             gN, HN = ca.DM.zeros(nx), ca.DM.zeros(nx, nx)
         else:
-            rN = r_term(xN)
+            rN = r_term(xN, rN_sym)
             JN = ca.jacobian(rN, xN)
             gN, HN = 2.0 * ca.mtimes(JN.T, rN), 2.0 * ca.mtimes(JN.T, JN)
     else:
@@ -105,44 +117,45 @@ def _stage_functions(problem: OptimalControlProblem, hessian: str,
         # Exact Hessian of the Lagrangian ℓ + yᵀ(x_{k+1} − F(x, u)) on the inlined SX dynamics.
         y = ca.SX.sym("y", nx)
         umax = ca.DM(pb.u_max)
-        ell = dt * pb.objective.stage_cost(x, umax * us, ca.DM(pb.xf), n)
-        xn = discrete_dynamics(pb.model.f, pb.integrator, pb.substeps)(x, umax * us, dt)
+        ell = dt * pb.objective.stage_cost(x, umax * us, node_reference(pb, rk), n)
+        xn = discrete_dynamics(pb.model.f, pb.integrator, pb.substeps)(x, umax * us + d, dt)
         J = ca.jacobian(xn, z)
         grad = ca.gradient(ell, z)
         hess = ca.hessian(ell - ca.dot(y, xn), z)[0]
-        stage = ca.Function("stage", [x, us, y], [xn, J, grad, ca.densify(hess)])
-        P = pb.terminal_matrix
-        if P is None:
-            gN, HN = ca.DM.zeros(nx), ca.DM.zeros(nx, nx)
-        else:
-            dxN = xN - ca.DM(pb.xf)
-            gN, HN = 2.0 * ca.mtimes(ca.DM(P), dxN), ca.DM(2.0 * P)
-    terminal = ca.Function("terminal", [xN], [ca.densify(ca.SX(gN)), ca.densify(ca.SX(HN))])
+        stage = ca.Function("stage", [x, us, rk, d, y], [xn, J, grad, ca.densify(hess)])
+        VN = pb.terminal_cost(xN, node_reference(pb, rN_sym))
+        gN, HN = ca.gradient(VN, xN), ca.hessian(VN, xN)[0]
+    terminal = ca.Function("terminal", [xN, rN_sym], [ca.densify(ca.SX(gN)), ca.densify(ca.SX(HN))])
     return stage, terminal
 
 
 def stage_function(problem: OptimalControlProblem, hessian: str = "gauss-newton",
                    dynamics: ca.Function | None = None) -> ca.Function:
     """The linearisation over the horizon in one call: w̄ (and the dynamics multipliers Y
-    (nx, N) for the exact Hessian) -> defects c (nx, N), Jacobians [A_k B_k] (nx, nz N),
-    stage gradients (nz, N), stage Hessians (nz, nz N), terminal gradient (nx) and
-    Hessian (nx, nx). The stage function is mapped over the horizon (a loop in C).
+    (nx, N) for the exact Hessian) and the parameters p (references and disturbance,
+    :class:`~mpc.reference.ReferenceLayout`) -> defects c (nx, N), Jacobians [A_k B_k]
+    (nx, nz N), stage gradients (nz, N), stage Hessians (nz, nz N), terminal gradient (nx)
+    and Hessian (nx, nx). The stage function is mapped over the horizon (a loop in C).
     ``dynamics``: as for :func:`sensitivity_dynamics`.
     """
     pb = problem
     nx, N = pb.nx, pb.steps
     stage, terminal = _stage_functions(pb, hessian, dynamics)
     w = ca.MX.sym("w", pb.layout.n_w)
+    rl = pb.reference_layout
+    p = ca.MX.sym("p", rl.size)
+    R = ca.reshape(p[: rl.n_node * (N + 1)], rl.n_node, N + 1)
+    d = ca.repmat(rl.symbolic(p)[3], 1, N)
     X, xN, U, _ = pb.layout.symbolic(w)
     inputs, names = [w], ["w"]
     if hessian == "gauss-newton":
-        xn, J, grad, hess = stage.map(N, "serial")(X, U)
+        xn, J, grad, hess = stage.map(N, "serial")(X, U, R[:, :N], d)
     else:
         Y = ca.MX.sym("Y", nx, N)
         inputs.append(Y)
         names.append("Y")
-        xn, J, grad, hess = stage.map(N, "serial")(X, U, Y)
+        xn, J, grad, hess = stage.map(N, "serial")(X, U, R[:, :N], d, Y)
     c = xn - ca.horzcat(X[:, 1:], xN)
-    gN, HN = terminal(xN)
+    gN, HN = terminal(xN, R[:, N])
     outs = [ca.densify(e) for e in (c, J, grad, hess, gN, HN)]
-    return ca.Function("rti_stages", inputs, outs, names, list(STAGE_OUTPUTS))
+    return ca.Function("rti_stages", inputs + [p], outs, names + ["p"], list(STAGE_OUTPUTS))

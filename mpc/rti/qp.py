@@ -78,12 +78,12 @@ class RTIQP(ABC):
     numpy_condensing: bool = False
     supports_affine: bool = False
 
-    def __init__(self, problem: OptimalControlProblem, w: np.ndarray, Y: np.ndarray, *, hessian: str,
-                 warm_start: bool, eps_abs: float, max_iter: int):
+    def __init__(self, problem: OptimalControlProblem, w: np.ndarray, Y: np.ndarray, p: np.ndarray, *,
+                 hessian: str, warm_start: bool, eps_abs: float, max_iter: int):
         self.problem = problem
         self.nx, self.nu, self.N = problem.nx, problem.nu, problem.steps
         self.nz = self.nx + self.nu
-        self.w, self.Y = w, Y
+        self.w, self.Y, self.p = w, Y, p
         self.hessian, self.warm_start = hessian, bool(warm_start)
         self.eps_abs, self.max_iter = float(eps_abs), int(max_iter)
         self.terminal_eq = problem.terminal == "equality"

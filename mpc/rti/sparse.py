@@ -28,16 +28,17 @@ class SparseQP(RTIQP):
     form = "sparse"
 
     def __init__(self, problem: OptimalControlProblem, funs: dict[str, ca.Function], w: np.ndarray,
-                 Y: np.ndarray, *, hessian: str, regularization: float, warm_start: bool, eps_abs: float,
-                 max_iter: int):
-        super().__init__(problem, w, Y, hessian=hessian, warm_start=warm_start, eps_abs=eps_abs,
+                 Y: np.ndarray, p: np.ndarray, *, hessian: str, regularization: float, warm_start: bool,
+                 eps_abs: float, max_iter: int):
+        super().__init__(problem, w, Y, p, hessian=hessian, warm_start=warm_start, eps_abs=eps_abs,
                          max_iter=max_iter)
         nx, nu, N, nz = self.nx, self.nu, self.N, self.nz
         n_w = problem.layout.n_w
         self.u0_step = slice(nx, nx + nu)
-        self.stages = st = LinearisedStages(problem, funs, w, Y, hessian=hessian, regularization=regularization,
+        self.stages = st = LinearisedStages(problem, funs, w, Y, p, hessian=hessian, regularization=regularization,
                                             evaluate_stages=True)
         self._lbw, self._ubw = problem.decision_bounds()
+        self._x_ref_N = problem.reference_layout.nodes(p)[N, :nx]  # a view: the parameters change
         # H: stage blocks and the terminal block (full symmetric, fixed pattern).
         rows, cols, src = [], [], []
         for k in range(N):
@@ -131,7 +132,7 @@ class SparseQP(RTIQP):
         self._bs[:nx] = 0.0  # the predicted state; the feedback writes Δx₀ = y − x̄₀
         self._bs[nx: nx * (N + 1)] = st.c.reshape(-1)
         if self.terminal_eq:
-            self._bs[nx * (N + 1):] = self.problem.xf - self.w[N * nz:]
+            self._bs[nx * (N + 1):] = self._x_ref_N - self.w[N * nz:]
         wb = self.w[self._bounded]
         n_b = self._n_b
         np.subtract(self._lbw[self._bounded], wb, out=self._ls[:n_b])

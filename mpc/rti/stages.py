@@ -24,7 +24,7 @@ class LinearisedStages:
         problem: the controlled problem.
         funs: the compiled RTI functions by name (:func:`~mpc.rti.functions.compiled_rti_functions`).
         w: the iterate (read at every call). Y: the dynamics multipliers (nx N), the
-            exact Hessian's second input.
+            exact Hessian's second input. p: the parameters (references, disturbance).
         hessian: 'gauss-newton' or 'exact'.
         regularization: added to the Gauss-Newton Hessian's diagonal, or the floor of the
             exact Hessian's stage-block eigenvalues.
@@ -39,7 +39,7 @@ class LinearisedStages:
     """
 
     def __init__(self, problem: OptimalControlProblem, funs: dict[str, ca.Function], w: np.ndarray,
-                 Y: np.ndarray, *, hessian: str, regularization: float, evaluate_stages: bool):
+                 Y: np.ndarray, p: np.ndarray, *, hessian: str, regularization: float, evaluate_stages: bool):
         pb = problem
         nx, nu, N = pb.nx, pb.nu, pb.steps
         nz = nx + nu
@@ -48,7 +48,7 @@ class LinearisedStages:
         self.terminal_eq = pb.terminal == "equality"
         self.fun: BufferedFunction | None = None
         if evaluate_stages:
-            self.fun = BufferedFunction(funs["rti_stages"], [w] + ([Y] if hessian == "exact" else []))
+            self.fun = BufferedFunction(funs["rti_stages"], [w] + ([Y] if hessian == "exact" else []) + [p])
             c, J, grad, hess, gN, HN = self.fun.outputs
             # Stage-major views of CasADi's column-major outputs.
             self.c = c.reshape(N, nx)

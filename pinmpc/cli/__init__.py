@@ -15,6 +15,7 @@ import warnings
 from toolkit.exceptions import PinmpcError
 
 from . import (
+    campaign_commands,
     dynamics_commands,
     interrupt,
     mpc_commands,
@@ -33,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     for module in (dynamics_commands, track_commands, pgk6_commands, solve_commands, mpc_commands):
         module.register(sub)
+    campaign_commands.register(sub)
     return parser
 
 

@@ -56,6 +56,63 @@ def add_problem(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", default=None, help="robot name or URDF path (default: the problem's)")
 
 
+def add_motion(p: argparse.ArgumentParser) -> None:
+    """--q0, --qf (rest configurations) and --u-max (torque bounds) of a problem."""
+    p.add_argument("--q0", type=floats, default=None, metavar="Q",
+                   help="start configuration, at rest (rad or m, one number per joint; default: the problem's)")
+    p.add_argument("--qf", type=floats, default=None, metavar="Q",
+                   help="target configuration, at rest (default: the problem's, inside the URDF's limits)")
+    p.add_argument("--u-max", type=floats, default=None, metavar="U",
+                   help="torque bounds |u| <= U (N m; one number, or one per joint; default: the URDF's "
+                        "effort limits)")
+
+
+def add_frame_target(p: argparse.ArgumentParser) -> None:
+    """--position, --orientation, --frame of a Cartesian problem (reach)."""
+    p.add_argument("--position", type=floats, default=None, metavar="XYZ",
+                   help="reach: the frame's target position in the world frame (m), e.g. \"0.5 0.2 0.4\"")
+    p.add_argument("--orientation", type=floats, default=None, metavar="RPY",
+                   help="reach: the frame's target orientation as roll, pitch, yaw (rad); default: position only")
+    p.add_argument("--frame", default=None, help="reach: the frame (default: the robot's end effector)")
+
+
+def frame_target_overrides(args: argparse.Namespace, cartesian: bool, problem: str) -> dict[str, Any]:
+    """position / rotation / frame for a Cartesian problem; refused for the others."""
+    if not cartesian:
+        refuse(args, ["position", "orientation", "frame"], f"{problem} has no frame target")
+        return {}
+    out: dict[str, Any] = {"frame": args.frame}
+    if args.position is not None:
+        if len(args.position) != 3:
+            raise ParameterError(f"--position: expected 3 numbers (x y z, m), got {len(args.position)}")
+        out["position"] = np.asarray(args.position, dtype=np.float64)
+    if args.orientation is not None:
+        import pinocchio as pin
+
+        if len(args.orientation) != 3:
+            raise ParameterError(f"--orientation: expected 3 numbers (roll pitch yaw, rad), got {len(args.orientation)}")
+        out["rotation"] = pin.rpy.rpyToMatrix(*args.orientation)
+    return out
+
+
+def motion_overrides(args: argparse.Namespace, nq: int) -> dict[str, Any]:
+    """The problem fields given by --q0, --qf, --u-max (x0 and xf at rest), checked for size."""
+    out: dict[str, Any] = {}
+    for option, key in (("q0", "x0"), ("qf", "xf")):
+        q = getattr(args, option, None)
+        if q is None:
+            continue
+        if len(q) != nq:
+            raise ParameterError(f"--{option}: expected {nq} numbers (one per joint), got {len(q)}")
+        out[key] = np.concatenate([np.asarray(q, dtype=np.float64), np.zeros(nq)])
+    u = getattr(args, "u_max", None)
+    if u is not None:
+        if len(u) not in (1, nq) or not all(np.isfinite(u)) or min(u) <= 0:
+            raise ParameterError(f"--u-max: expected 1 or {nq} positive numbers (N m), got {' '.join(map(str, u))}")
+        out["u_max"] = np.broadcast_to(np.asarray(u, dtype=np.float64), (nq,)).copy()
+    return out
+
+
 def add_outputs(p: argparse.ArgumentParser, what: str = "the result", *, html: bool = True) -> None:
     """--json FILE, --plot FILE.png and (3-D) --html FILE.html."""
     p.add_argument("--json", metavar="FILE", help=f"write {what} as JSON")

@@ -17,10 +17,14 @@ from .common import (
     DeprecatedAlias,
     add_command,
     add_mismatch,
+    add_frame_target,
+    add_motion,
     add_outputs,
     add_problem,
     check_outputs,
     failure,
+    frame_target_overrides,
+    motion_overrides,
     nonnegative_float,
     nonnegative_int,
     positive_float,
@@ -37,8 +41,8 @@ def _controller(args: argparse.Namespace, problem: Any) -> tuple[Any, str]:
         from mpc.rti import RTIController
 
         qp = args.qp or "condensed"
-        return RTIController(problem, qp=qp), f"rti ({qp})"
-    controller = NMPC(problem, args.solver)
+        return RTIController(problem, qp=qp, offset_free=args.offset_free), f"rti ({qp})"
+    controller = NMPC(problem, args.solver, offset_free=args.offset_free)
     return controller, f"{controller.ocp.solver_name} ({controller.ocp.hessian} Hessian)"
 
 
@@ -72,20 +76,24 @@ def cmd_mpc(args: argparse.Namespace) -> int:
 
     system = setup.load(robot_name)
     model = system if args.mismatch is None else setup.mismatch(system, args.mismatch)
-    problem = setup.mpc(model, horizon, sampling, seed_settings=args.seed_settings)
+    problem = setup.mpc(model, horizon, sampling, seed_settings=args.seed_settings,
+                        **motion_overrides(args, setup.positions(system)),
+                        **frame_target_overrides(args, setup.cartesian, args.problem))
     controller, solver = _controller(args, problem)
     plant = setup.plant(system, controller.dt, simulator, args.noise_std, args.seed)
     noise_var = None if args.noise_std is None else args.noise_std**2
     settings = {"problem": args.problem, "robot": robot_name, "seed_settings": args.seed_settings,
                 "mismatch": args.mismatch, "noise_std": args.noise_std, "noise_var": noise_var, "seed": args.seed,
                 "horizon": problem.horizon, "sampling": controller.dt, "steps": problem.steps,
-                "simulator": simulator, "solver": solver}
+                "simulator": simulator, "solver": solver, "offset_free": args.offset_free,
+                "problem_numbers": problem.describe()}
     result = run_closed_loop(controller, plant, problem.x0, duration, progress=not args.no_progress,
                              settings=settings)
     residual = getattr(plant, "loop_residual", None)
     if residual is not None:
         result.settings["loop_residual_m"] = residual
-    print(f"{args.problem} on {robot_name}: {solver}, {simulator} plant"
+    print(f"{args.problem} on {robot_name}: {solver}" + (" offset-free" if args.offset_free else "")
+          + f", {simulator} plant"
           + (", seed settings" if args.seed_settings else "")
           + (f", controller model: {_mismatch_text(setup, args.mismatch)}" if args.mismatch is not None else "")
           + (f", noise std {args.noise_std} rad on q" if args.noise_std else ""))
@@ -120,6 +128,10 @@ def cmd_mpc(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     p = add_command(sub, "mpc", help="run a closed-loop NMPC experiment")
     add_problem(p)
+    add_motion(p)
+    add_frame_target(p)
+    p.add_argument("--offset-free", action="store_true",
+                   help="estimate an input disturbance and predict with it: no steady error under a wrong model")
     p.add_argument("--seed-settings", action="store_true",
                    help="seed 001's MPC exactly: Q = I, R = I (N m), beta = 1e4 terminal weight")
     add_mismatch(p, "seed: b1 = 180, b2 = 45 for the arm, platform mass +20 %% for pgk6")

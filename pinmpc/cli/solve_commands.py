@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from mpc.catalogue import problem_entry
 from mpc.objectives import OBJECTIVES
+from mpc.plan import Plan
 from mpc.policy import HESSIANS
 from mpc.problem import GUESSES
 from mpc.solvers import MAX_VARIABLES, SOLVERS
@@ -15,17 +17,67 @@ from .common import (
     EXIT_OK,
     add_command,
     add_outputs,
+    add_frame_target,
+    add_motion,
     add_problem,
     check_outputs,
     failure,
+    frame_target_overrides,
+    motion_overrides,
     positive_float,
     positive_int,
+    refuse,
     wrote,
 )
 
 #: Replay terminal error ‖x(T) − x_f‖ on the fine plant above which ``solve`` warns: a plan
 #: that satisfies its own discrete dynamics but not the robot's is not a solution.
 REPLAY_WARN = 1e-3
+
+
+def _substeps_flags(plan: Plan) -> str:
+    """The options that make a too coarse plan fine, from its discretisation check."""
+    options = []
+    if plan.substeps_needed is not None:
+        options.append(f"--integrator {plan.integrator} --substeps {plan.substeps_needed}")
+    if plan.rk4_substeps_needed is not None:
+        options.append(f"--integrator rk4 --substeps {plan.rk4_substeps_needed}")
+    return " or ".join(options) or "more --steps (the substeps needed exceed a thousand)"
+
+
+def replay_notes(plan: Plan) -> list[str]:
+    """Notes on a solved plan's replay on the plant, each naming its cause.
+
+    The plan's check is its feedback replay (the plan's gains K on the fine plant); the
+    discretisation check says whether the transcription is too coarse. The open-loop replay
+    (the controls alone) diverges on an unstable plant however fine the transcription: it
+    is reported, never blamed on the transcription.
+    """
+    notes = []
+    d = plan.discretisation
+    coarse = bool(plan.discretisation_too_coarse)
+    if coarse:
+        effect = "" if d["terminal_effect"] is None else f", which moves the replay's end by {d['terminal_effect']:.2g}"
+        notes.append(f"note: the transcription is too coarse: its intervals differ from fine RK4 by up to "
+                     f"{d['error']:.2g} (tolerance {d['tolerance']:.0e}){effect}; use {_substeps_flags(plan)}")
+    feedback, open_loop = plan.feedback_replay_terminal_error, plan.replay_terminal_error
+    if feedback is None or not math.isfinite(feedback):  # no gains: only the open-loop replay to go by
+        if open_loop is not None and open_loop > REPLAY_WARN:
+            notes.append(f"note: the controls replayed open loop on the plant end {open_loop:.2g} from x_f "
+                         f"(> {REPLAY_WARN:g}); the plan has no feedback gains to tell why")
+    elif feedback > REPLAY_WARN:
+        n_sat = plan.feedback_saturated_intervals or 0
+        saturated = f"the feedback was clipped at u_max on {n_sat} of {plan.steps} intervals"
+        why = ("the coarse transcription explains it" if coarse else "the transcription is fine: "
+               + (f"{saturated}, the plan leaves it no margin" if n_sat else "the deviations outgrow the "
+                  "linearisation the gains are designed on"))
+        notes.append(f"note: the plan with its feedback gains, replayed on the plant, ends {feedback:.2g} from x_f "
+                     f"(> {REPLAY_WARN:g}): {why}")
+    elif open_loop is not None and open_loop > REPLAY_WARN and not coarse:
+        notes.append(f"note: the controls alone (open loop) end {open_loop:.2g} from x_f, the plan with its feedback "
+                     f"gains {feedback:.1e}, and the transcription is fine: the plant's open loop amplifies small "
+                     "errors (unstable), so apply the plan with its gains K (in --json)")
+    return notes
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
@@ -36,19 +88,25 @@ def cmd_solve(args: argparse.Namespace) -> int:
     entry = problem_entry(args.problem)
     robot_name, setup = entry.setup(args.robot)
     system = setup.load(robot_name)
-    overrides = {"substeps": args.substeps}
-    for key in ("integrator", "steps", "horizon"):
+    if setup.cartesian:
+        refuse(args, ["objective"], f"{args.problem} has its own objective (a frame task)")
+    if not setup.seed_settings:
+        refuse(args, ["seed_settings"], f"the seed's settings exist for seed 001's arm, not for {robot_name}")
+    overrides = {**motion_overrides(args, setup.positions(system)),
+                 **frame_target_overrides(args, setup.cartesian, args.problem)}
+    for key in ("integrator", "steps", "substeps", "horizon"):
         if getattr(args, key) is not None:
             overrides[key] = getattr(args, key)
-    problem = setup.ocp(system, args.objective, **overrides)
+    if args.seed_settings:
+        overrides["seed_settings"] = True
+    problem = setup.ocp(system, args.objective or "tracking", **overrides)
     plan = solve(problem, args.solver, initial_guess=args.guess, compile=not args.no_compile, hessian=args.hessian,
                  max_variables=args.max_variables)
+    plan.extra["problem"] = problem.describe()
     print(plan.summary())
-    replay = plan.replay_terminal_error
-    if plan.success and replay is not None and replay > REPLAY_WARN:
-        print(f"note: the controls replayed on the plant end {replay:.2g} from x_f (> {REPLAY_WARN:g}): the "
-              f"transcription is too coarse; use --integrator rk4 and more --steps or --substeps{setup.replay_hint}",
-              file=sys.stderr)
+    if plan.success:
+        for note in replay_notes(plan):
+            print(note, file=sys.stderr)
     if args.json:
         wrote(plan.save_json(args.json))
     if args.plot:
@@ -67,11 +125,17 @@ def cmd_solve(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     p = add_command(sub, "solve", help="solve an optimal-control problem")
     add_problem(p)
-    p.add_argument("--objective", choices=list(OBJECTIVES), default="tracking")
+    add_motion(p)
+    add_frame_target(p)
+    p.add_argument("--objective", choices=list(OBJECTIVES), default=None, help="default: tracking")
+    p.add_argument("--seed-settings", action="store_true",
+                   help="seed 001's discretisation per objective (Euler for lqr and min-time, RK4 x1 for "
+                        "min-time-energy) instead of the robust default (RK4, enough substeps)")
     p.add_argument("--integrator", choices=["euler", "rk4"], default=None,
                    help="default: the problem's choice for the objective")
     p.add_argument("--steps", type=positive_int, default=None, help="shooting intervals N")
-    p.add_argument("--substeps", type=positive_int, default=1, help="integrator steps per interval")
+    p.add_argument("--substeps", type=positive_int, default=None,
+                   help="integrator steps per interval (default: the problem's)")
     p.add_argument("--horizon", type=positive_float, default=None, help="T in s (fixed-horizon objectives)")
     p.add_argument("--solver", choices=SOLVERS, default="auto")
     p.add_argument("--guess", choices=GUESSES, default="interpolation")

@@ -1,0 +1,135 @@
+"""Campaign throughput: scenarios per second on 1 and 2 Dask workers against a plain loop.
+
+The same scenarios (seed 001's arm, NMPC by default, controller model exact and the seed's
+mismatch b1 = 180, b2 = 45, measurement noise sigma = sqrt(pi/25) rad, ``--scenarios``
+noise draws in all, ``--duration`` s each) run
+
+``sequential``  one after another in this process with one reused controller per
+                (controller, mismatch) (``mpc.campaign.worker.run_scenario``, the honest
+                baseline: no Dask, no files, controller builds included, imports not);
+``N workers``   ``mpc.campaign.run_campaign`` on a LocalCluster of N processes, the wall
+                time from the call to the compacted table: cluster start, worker imports,
+                one controller build per worker and key, part files and the compaction all
+                included.
+
+Per row: wall time, scenarios/s, speed-up over the sequential loop, time to the first
+result (start-up), and the overhead per scenario, (wall x workers - sum of the
+scenarios' own wall times) / scenarios: what a scenario costs beyond its closed loop
+(dispatch, idle workers at start and end, start-up spread over the campaign). No speed
+is asserted anywhere; on a shared machine compare the rows of one run.
+
+Run::
+
+    PYTHONPATH=. .venv/bin/python benchmarks/campaign.py [--scenarios 200] [--duration 10] [--quick]
+
+Writes ``out/bench/campaign.json``.
+
+A multi-machine cluster: start ``dask scheduler`` on one host and ``dask worker
+tcp://HOST:8786 --nworkers K --nthreads 1`` on each machine, then
+``pinmpc campaign run SPEC.toml --out DIR --scheduler tcp://HOST:8786``. Every worker needs
+the same pinmpc installed (``pip install .`` with the compiled bridge, the same pinned
+pin/casadi and ``dask[distributed]``), ``OPENBLAS_NUM_THREADS=1`` in its environment, and
+its own compile cache (``PINMPC_CACHE_DIR``; the first scenario on each machine compiles or
+loads the controllers). Only the driver writes DIR: the workers need no shared file system.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+DEFAULT_JSON = Path(__file__).resolve().parent.parent / "out" / "bench" / "campaign.json"
+NOISE_STD = 0.3545  # sqrt(pi / 25) rad: seed 001's noise experiment
+
+
+def _spec(scenarios: int, duration: float, controller: str) -> Any:
+    from mpc.campaign import parse_spec
+
+    return parse_spec({
+        "name": "bench-campaign", "problem": "rest-to-rest", "duration": duration,
+        "controllers": [{"name": controller, "kind": controller}],
+        "grid": {"mismatch": [0, "seed"], "noise_std": [NOISE_STD]},
+        "draws": {"count": max(1, scenarios // 2), "seed": 0},
+    }, "benchmark")
+
+
+def bench_sequential(spec: Any) -> dict[str, Any]:
+    from mpc.campaign import expand
+    from mpc.campaign.worker import clear_cache, run_scenario
+
+    scenarios = expand(spec)
+    clear_cache()
+    start = time.perf_counter()
+    rows = [run_scenario(sc)[0] for sc in scenarios]
+    wall = time.perf_counter() - start
+    busy = sum(r["wall_time_s"] for r in rows)
+    return {"label": "sequential", "workers": 1, "scenarios": len(rows), "wall_s": wall,
+            "scenarios_per_s": len(rows) / wall, "first_result_s": rows[0]["wall_time_s"],
+            "overhead_per_scenario_s": (wall - busy) / len(rows),
+            "errors": sum(r["status"] != "ok" for r in rows), "busy_s": busy}
+
+
+def bench_campaign(spec: Any, workers: int) -> dict[str, Any]:
+    from mpc.campaign import ResultStore, run_campaign
+
+    with tempfile.TemporaryDirectory() as tmp:
+        summary = run_campaign(spec, Path(tmp) / "out", workers=workers)
+        rows = ResultStore(Path(tmp) / "out").read().to_pylist()
+    busy = sum(r["wall_time_s"] for r in rows)
+    return {"label": f"{workers} worker{'s' if workers > 1 else ''}", "workers": workers, "scenarios": len(rows),
+            "wall_s": summary.wall_time_s, "scenarios_per_s": len(rows) / summary.wall_time_s,
+            "first_result_s": summary.first_result_s,
+            "overhead_per_scenario_s": (summary.wall_time_s * workers - busy) / len(rows),
+            "errors": sum(r["status"] != "ok" for r in rows), "busy_s": busy}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenarios", type=int, default=200, help="scenarios (noise draws x 2 models), default 200")
+    p.add_argument("--duration", type=float, default=10.0, help="closed-loop time per scenario (s), default 10")
+    p.add_argument("--controller", choices=["nmpc", "rti", "ctc"], default="nmpc", help="default nmpc")
+    p.add_argument("--workers", default="1,2", help="worker counts to measure, comma-separated (default 1,2)")
+    p.add_argument("--quick", action="store_true", help="40 scenarios of 3 s")
+    p.add_argument("--json", type=Path, default=DEFAULT_JSON, help=f"output (default {DEFAULT_JSON})")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.scenarios, args.duration = 40, 3.0
+    import logging
+
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+    spec = _spec(args.scenarios, args.duration, args.controller)
+    print(f"{args.scenarios} scenarios of {args.duration:g} s ({args.controller} on the arm, mismatch 0 / seed, "
+          f"noise {NOISE_STD} rad); {os.cpu_count()} cores", flush=True)
+    rows = [bench_sequential(spec)]
+    print(f"  sequential: {rows[0]['wall_s']:.1f} s", flush=True)
+    for w in (int(x) for x in args.workers.split(",")):
+        rows.append(bench_campaign(spec, w))
+        print(f"  {rows[-1]['label']}: {rows[-1]['wall_s']:.1f} s", flush=True)
+    base = rows[0]["wall_s"]
+    print(f"\n{'run':<12}{'wall s':>9}{'scen/s':>9}{'speed-up':>10}{'first s':>9}{'overhead ms/scen':>18}"
+          f"{'errors':>8}")
+    for r in rows:
+        r["speedup_vs_sequential"] = base / r["wall_s"]
+        print(f"{r['label']:<12}{r['wall_s']:>9.1f}{r['scenarios_per_s']:>9.2f}{r['speedup_vs_sequential']:>9.2f}x"
+              f"{r['first_result_s']:>9.2f}{1e3 * r['overhead_per_scenario_s']:>18.1f}{r['errors']:>8d}")
+    payload = {"scenarios": args.scenarios, "duration_s": args.duration, "controller": args.controller,
+               "cores": os.cpu_count(), "rows": rows}
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(payload, indent=1) + "\n")
+    print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
