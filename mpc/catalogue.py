@@ -52,6 +52,8 @@ class Setup:
         plot_labels: the four (x, y) axis labels of the trajectory plots (None: a joint-space
             arm's, rad and N m).
         cartesian: whether the problem takes a frame target (position, rotation, frame).
+        reference: (MPC problem, duration (s), radius (m), period (s)) -> the reference
+            trajectory the controller tracks (None: the problem's set point).
     """
 
     load: Callable[[str], Any]
@@ -70,6 +72,7 @@ class Setup:
     noise: bool = True
     plot_labels: tuple[tuple[str, str], ...] | None = None
     cartesian: bool = False
+    reference: Callable[..., Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -200,6 +203,34 @@ REACH = Setup(
     duration=5.0, cartesian=True)
 
 
+def _circle_ocp(robot: Robot, objective: str, **overrides: Any) -> OptimalControlProblem:
+    raise ProblemError("the circle is a tracking MPC problem: run it with 'pinmpc mpc circle'")
+
+
+def _circle_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False, *,
+                frame: str | None = None, **overrides: Any) -> OptimalControlProblem:
+    from .presets import circle_problem
+
+    for key in ("position", "rotation"):
+        if overrides.pop(key, None) is not None:
+            raise ProblemError(f"the circle starts where the frame is at x0: it takes no target {key}")
+    steps = as_periods(horizon, sampling, "horizon", error=ProblemError)
+    return circle_problem(robot, steps=steps, sampling=sampling, frame=frame, **overrides)[0]
+
+
+def _circle_reference(problem: OptimalControlProblem, duration: float, radius: float, period: float) -> Any:
+    from .tasks import circle_trajectory
+
+    return circle_trajectory(problem, problem.objective.position, radius, period, duration)
+
+
+CIRCLE = Setup(
+    load=load_robot, ocp=_circle_ocp, mpc=_circle_mpc,
+    mismatch=lambda robot, spec: _scaled_robot(robot, spec, {}),
+    plant=_joint_space_plant, frames=_joint_frames, positions=_robot_positions, horizon=0.5, sampling=0.05,
+    duration=4.0, cartesian=True, reference=_circle_reference)
+
+
 # -- the 6-PGK platform -------------------------------------------------------------
 #: The 6-PGK's named controller-model error: the platform 20 % heavier.
 PGK6_MASS_FACTOR = 1.2
@@ -289,6 +320,9 @@ CATALOGUE: dict[str, ProblemEntry] = {
     "reach": ProblemEntry(
         "reach", "move a frame (default: the end effector) of any fixed-base robot to a position [and orientation] "
         "and stop", {"*": REACH}, default_robot="panda"),
+    "circle": ProblemEntry(
+        "circle", "MPC: a frame (default: the end effector) of any fixed-base robot follows a horizontal circle "
+        "that starts where it is", {"*": CIRCLE}, default_robot="panda"),
     "pgk6-rest-to-rest": ProblemEntry(
         "pgk6-rest-to-rest", "the 6-PGK parallel robot's platform, rest to rest under its actuator limits",
         {"pgk6": PLATFORM}, default_robot="pgk6"),

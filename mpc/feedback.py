@@ -448,3 +448,27 @@ def saturated_intervals(plan_x: np.ndarray, plan_u: np.ndarray, K: np.ndarray, r
     N = K.shape[0]
     u_fb = np.asarray(plan_u)[:N] + np.einsum("kij,kj->ki", K, np.asarray(replay_x)[:N] - np.asarray(plan_x)[:N])
     return int(np.count_nonzero(np.any(np.abs(u_fb) > np.asarray(u_max) * (1 + 1e-9), axis=1)))
+
+
+def stiffness_substeps(problem: OptimalControlProblem, samples: int = 8, seed: int = 0) -> int:
+    r"""Substeps per interval that keep h ρ ≤ 1 for the problem's integrator step h = Δt/s,
+    ρ the largest |eigenvalue| of ∂f/∂x at the start and the target, under the holding
+    input and ``samples`` random admissible inputs around it: an a-priori choice (a
+    stiff arm, e.g. kinova's wrist of 8e-4 kg m² under 20 N m, needs many), refined after
+    the solve by :func:`discretisation_check`. 1 for a free horizon (Δt unknown)."""
+    pb = problem
+    if pb.free_time:
+        return 1
+    m, n = pb.model, pb.nq
+    x, u = ca.SX.sym("x", m.nx), ca.SX.sym("u", m.nu)
+    J = ca.Function("df_dx", [x, u], [ca.jacobian(m.f(x, u), x)])
+    rng = np.random.default_rng(seed)
+    rho = 0.0
+    for xs in (pb.x0, pb.xf):
+        u_hold = m.holding_control(xs[:n])
+        for k in range(samples + 1):
+            uk = u_hold if k == 0 else np.clip(u_hold + m.u_max * rng.uniform(-1, 1, m.nu), -m.u_max, m.u_max)
+            ev = np.linalg.eigvals(np.array(J(xs, uk), dtype=np.float64))
+            if np.all(np.isfinite(ev)):
+                rho = max(rho, float(np.max(np.abs(ev))))
+    return int(min(MAX_SUBSTEPS, max(1, np.ceil(pb.dt * rho))))

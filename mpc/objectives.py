@@ -100,23 +100,36 @@ class Objective:
 
 @dataclass(frozen=True)
 class Tracking(Objective):
-    """l = w ‖q − q_f‖² (rad² s⁻¹ after integration: J = ∫ w ‖q − q_f‖² dt)."""
+    """l = w ‖q − q_f‖² + Σ_i r_i (u_i − u_ref,i)² (J = ∫ l dt; rad² s after integration).
+
+    ``torque_weight`` r (N⁻² m⁻², a number or one per input; the seed's: 0) regularises
+    the torques: without it, torques that do not change q's cost (a redundant arm's, or
+    any once the motion is saturated) are not determined and interior-point solvers
+    crawl; the any-robot presets give a small Bryson-scaled one."""
 
     weight: float = 1.0
+    torque_weight: Any = 0.0
     name = "tracking"
     least_squares = True
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.weight) and self.weight >= 0):
             raise ProblemError(f"tracking weight must be finite and >= 0, got {self.weight}")
+        r = np.atleast_1d(np.asarray(self.torque_weight, dtype=np.float64))
+        if not (np.all(np.isfinite(r)) and np.all(r >= 0)):
+            raise ProblemError(f"tracking torque_weight must be finite and >= 0, got {self.torque_weight}")
+
+    def _torque_scale(self, nu: int) -> np.ndarray:
+        return np.sqrt(np.broadcast_to(np.asarray(self.torque_weight, dtype=np.float64), (nu,)))
 
     def stage_cost(self, x, u, ref, nq):
-        xr = stage_reference(ref, u.shape[0]).x
-        return self.weight * ca.sumsqr(x[:nq] - xr[:nq])
+        return ca.sumsqr(self.residual(x, u, ref, nq))
 
     def residual(self, x, u, ref, nq):
-        xr = stage_reference(ref, u.shape[0]).x
-        return float(np.sqrt(self.weight)) * (x[:nq] - xr[:nq])
+        ref = stage_reference(ref, u.shape[0])
+        r = float(np.sqrt(self.weight)) * (x[:nq] - ref.x[:nq])
+        s = self._torque_scale(u.shape[0])
+        return r if not np.any(s) else ca.vertcat(r, ca.DM(s) * (u - ref.u))
 
 
 @dataclass(frozen=True)

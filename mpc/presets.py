@@ -17,7 +17,7 @@ from toolkit.validation import as_int, as_per_component, as_periods, as_positive
 
 from .exceptions import ProblemError
 from .model import robot_model
-from .objectives import LQR, Objective, objective_from_name
+from .objectives import LQR, Objective, Tracking, objective_from_name
 from .problem import OptimalControlProblem
 from .terminal import riccati_terminal_weight
 
@@ -25,6 +25,10 @@ SEED_X0 = np.array([-5.0, -4.0, 0.0, 0.0])
 SEED_XF = np.array([np.pi / 2, 0.0, 0.0, 0.0])
 SEED_U_MAX = 1000.0
 SEED_V_MAX = 1.5 * np.pi
+
+#: The torque regularisation of the any-robot tracking problem, relative to (u / u_max)²:
+#: small against the tracking cost (rad²), enough to make the torques unique.
+TRACKING_TORQUE_WEIGHT = 1e-4
 
 #: The seed's horizon per objective (None: free) and discretisation.
 SEED_SETTINGS = {
@@ -75,23 +79,38 @@ def joint_space_problem(robot: Robot, objective: str | Objective = "tracking", *
 
     Default motion: from 0.3 of the way between the neutral pose and the lower joint
     limits to 0.3 of the way toward the upper limits (both clipped to ±π), at rest; a joint
-    whose neutral position lies outside its limits (panda's fourth) starts from the middle
-    of its range instead. Torque, velocity and position bounds: the URDF's.
+    whose neutral position lies outside its limits or within 10 % of their range from one
+    (panda's fourth and sixth) starts from the middle of its range instead. Torque,
+    velocity and position bounds: the URDF's; horizon: 2.5 times the travel at full speed
+    (at least 2 s); RK4 substeps: :func:`mpc.feedback.stiffness_substeps`.
     """
     n = _robot(robot).nv
     lo = np.clip(np.asarray(robot.model.lowerPositionLimit, dtype=np.float64), -np.pi, np.pi)
     hi = np.clip(np.asarray(robot.model.upperPositionLimit, dtype=np.float64), -np.pi, np.pi)
     mid = robot.neutral()
-    outside = (mid < lo) | (mid > hi)
+    # Keep clear of the limits (a start on a bound keeps an RTI's state row active).
+    outside = (mid < lo + 0.1 * (hi - lo)) | (mid > hi - 0.1 * (hi - lo))
     mid[outside] = 0.5 * (lo + hi)[outside]
     x0 = np.concatenate([mid + 0.3 * (lo - mid), np.zeros(n)]) if x0 is None else x0
     xf = np.concatenate([mid + 0.3 * (hi - mid), np.zeros(n)]) if xf is None else xf
     obj = _objective(objective)
     model, rest = _split_limits(robot, _urdf_limits(robot), dict(overrides))
+    if obj == Tracking():  # the default tracking objective: its torques regularised
+        obj = Tracking(torque_weight=TRACKING_TORQUE_WEIGHT / model.u_max**2)
     horizon = None if obj.needs_free_time else _rest_to_rest_horizon(model, x0, xf)
     settings = dict(horizon=horizon, steps=40, integrator="rk4")
     settings.update(rest)
-    return OptimalControlProblem(model=model, x0=x0, xf=xf, objective=obj, **settings)
+    return _with_stiffness_substeps(OptimalControlProblem(model=model, x0=x0, xf=xf, objective=obj, **settings),
+                                    rest)
+
+
+def _with_stiffness_substeps(problem: OptimalControlProblem, overrides: dict[str, Any]) -> OptimalControlProblem:
+    """The problem with :func:`mpc.feedback.stiffness_substeps` unless substeps were given."""
+    from .feedback import stiffness_substeps
+
+    if "substeps" in overrides:
+        return problem
+    return problem.with_(substeps=max(problem.substeps, stiffness_substeps(problem)))
 
 
 def _urdf_limits(robot: Robot) -> dict[str, Any]:
@@ -141,7 +160,8 @@ def reach_problem(robot: Robot, position: Any, rotation: Any = None, *, frame: s
     settings = dict(horizon=_rest_to_rest_horizon(model, x0, xf), steps=40, integrator="rk4", terminal="task",
                     u_ref="hold")
     settings.update(rest)
-    return OptimalControlProblem(model=model, x0=x0, xf=xf, objective=objective, **settings)
+    problem = OptimalControlProblem(model=model, x0=x0, xf=xf, objective=objective, **settings)
+    return problem if problem.terminal != "task" else _with_stiffness_substeps(problem, rest)
 
 
 def seed_mpc_problem(robot: Robot, *, seed_settings: bool = False, horizon: float = 1.0, sampling: float = 0.1,
@@ -187,8 +207,9 @@ def joint_space_mpc_problem(robot: Robot, *, steps: int = 20, sampling: float = 
         raise ProblemError(f"u_max must be positive and finite for every input, got {u_max}")
     obj = LQR(Q=np.eye(2 * n), R=np.diag(1.0 / np.broadcast_to(u_max, (n,)) ** 2))
     # The torque cost is on u − g(q_f): holding the target against gravity costs nothing.
-    settings = dict(horizon=steps * sampling, steps=steps, integrator="rk4", terminal="cost", terminal_weight=1.0,
-                    u_ref="hold")
+    # One substep: the closed loop corrects the prediction, and the RTI's step grows with it.
+    settings = dict(horizon=steps * sampling, steps=steps, integrator="rk4", substeps=1, terminal="cost",
+                    terminal_weight=1.0, u_ref="hold")
     settings.update(overrides)
     pb = joint_space_problem(robot, obj, **settings)
     return pb.with_(terminal_weight=riccati_terminal_weight(pb))

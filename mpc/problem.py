@@ -336,11 +336,16 @@ class OptimalControlProblem:
         return NLPLayout(self.nx, self.nu, self.steps, self.free_time)
 
     def decision_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """(lbw, ubw) of the decision vector: state bounds on every node, |ũ| ≤ 1, T bounds."""
+        """(lbw, ubw) of the decision vector: state bounds on nodes 1..N, |ũ| ≤ 1, T bounds.
+
+        Node 0 is the given start (x_0 = x_init): a bound there could only make the NLP
+        infeasible when a measured state lies a hair outside it (a plant that overshoots
+        the predicted velocity at the bound), never restrict anything."""
         x_lo, x_hi = self.model.state_bounds()
         N, nu = self.steps, self.nu
-        lo = [np.tile(np.concatenate([x_lo, -np.ones(nu)]), N), x_lo]
-        hi = [np.tile(np.concatenate([x_hi, np.ones(nu)]), N), x_hi]
+        free = np.full(self.nx, np.inf)
+        lo = [-free, -np.ones(nu), np.tile(np.concatenate([x_lo, -np.ones(nu)]), N - 1), x_lo]
+        hi = [free, np.ones(nu), np.tile(np.concatenate([x_hi, np.ones(nu)]), N - 1), x_hi]
         if self.free_time:
             lo.append([self.time_bounds[0]])
             hi.append([self.time_bounds[1]])

@@ -56,6 +56,13 @@ SOLVERS = ("auto", "ipopt", "fatrop", "sqp")
 MAX_VARIABLES = 200_000
 BYTES_PER_VARIABLE = 2.3e3
 
+#: Default convergence tolerances of :class:`OCPSolver` by Hessian. The Gauss-Newton
+#: iteration converges linearly (fast only where the residuals are small): to 1e-8 panda's
+#: rest-to-rest took over 1000 IPOPT iterations, to 1e-6 62; the plan is checked by its
+#: feedback replay either way.
+EXACT_TOL = 1e-8
+GAUSS_NEWTON_TOL = 1e-6
+
 #: Solver statuses that mean "interrupted by the user" (CasADi catches SIGINT in its solvers).
 INTERRUPTED = ("User_Requested_Stop", "USER_REQUESTED_STOP")
 def solver_options(solver: str, *, tol: float, max_iter: int, warm_start: bool, n_g: int,
@@ -116,7 +123,8 @@ class OCPSolver:
         compile: run the NLP functions as compiled C (cached on disk); falls back to the
             CasADi virtual machine when no C compiler is found.
         warm_start: configure the solver for warm starts (MPC).
-        tol, max_iter: convergence tolerance and iteration limit.
+        tol, max_iter: convergence tolerance (default :data:`EXACT_TOL`, or :data:`GAUSS_NEWTON_TOL`
+            with the Gauss-Newton Hessian) and iteration limit.
         replay_substeps: RK4 steps per interval when replaying controls on the plant.
         hessian: 'exact' (the Lagrangian's, through the dynamics), 'gauss-newton' (the
             cost's only, :meth:`~mpc.transcription.MultipleShooting.gauss_newton_hessian`:
@@ -135,7 +143,7 @@ class OCPSolver:
         *,
         compile: bool = True,
         warm_start: bool = False,
-        tol: float = 1e-8,
+        tol: float | None = None,
         max_iter: int = 1000,
         replay_substeps: int = 50,
         hessian: str = "auto",
@@ -146,7 +154,7 @@ class OCPSolver:
         if solver not in SOLVERS:
             raise ProblemError(f"unknown solver '{solver}': choose one of {', '.join(SOLVERS)}")
         # A NaN tol reaches IPOPT unchecked and a float max_iter is truncated by the plugin.
-        tol = as_positive(tol, "tol", error=ProblemError)
+        tol = None if tol is None else as_positive(tol, "tol", error=ProblemError)
         max_iter = as_int(max_iter, "max_iter", minimum=1, error=ProblemError)
         replay_substeps = as_int(replay_substeps, "replay_substeps", minimum=1, error=ProblemError)
         max_variables = as_int(max_variables, "max_variables", minimum=1, error=ProblemError)
@@ -159,6 +167,8 @@ class OCPSolver:
         start = time.perf_counter()
         f = problem.model.f
         self.hessian = hessian = resolve_hessian(hessian, f, solver=solver)
+        if tol is None:  # Gauss-Newton converges linearly: 1e-8 can take it thousands of iterations
+            tol = GAUSS_NEWTON_TOL if hessian == "gauss-newton" else EXACT_TOL
         self.auto = solver == "auto"
         if solver == "auto":  # path constraints are appended after the stages: not FATROP's layout
             fatrop_ok = not (problem.free_time or problem.path_constraint is not None or hessian == "gauss-newton")
@@ -328,7 +338,32 @@ class OCPSolver:
         return plan
 
 
+#: Re-solves of :func:`solve` with ``refine=True`` at most.
+MAX_REFINEMENTS = 2
+
+
 def solve(problem: OptimalControlProblem, solver: str = "auto", *, initial_guess: str = "interpolation",
-          compile: bool = True, **options: Any) -> Plan:
-    """Transcribe, build and solve ``problem`` once (see :class:`OCPSolver`)."""
-    return OCPSolver(problem, solver, compile=compile, **options).solve(initial_guess=initial_guess)
+          compile: bool = True, refine: bool = False, **options: Any) -> Plan:
+    """Transcribe, build and solve ``problem`` (see :class:`OCPSolver`).
+
+    ``refine``: when the plan's discretisation check (:func:`mpc.feedback.discretisation_check`)
+    finds the intervals too coarse, solve again with the substeps it found sufficient,
+    warm-started from the plan (at most :data:`MAX_REFINEMENTS` times); the plan's
+    ``extra['refined_from']`` lists the coarser solves.
+    """
+    plan = OCPSolver(problem, solver, compile=compile, **options).solve(initial_guess=initial_guess)
+    history = []
+    while refine and len(history) < MAX_REFINEMENTS:
+        needed = plan.substeps_needed
+        if needed is None or needed <= problem.substeps:
+            break
+        history.append({"substeps": problem.substeps, "status": plan.status, "iterations": plan.iterations,
+                        "discretisation_error": plan.discretisation_error, "solve_time_s": plan.solve_time_s})
+        logger.info("intervals too coarse (%.2g): solving again with %d substeps", plan.discretisation_error, needed)
+        problem = problem.with_(substeps=needed)
+        warm = plan.w if plan.w is not None and np.all(np.isfinite(plan.w)) else None
+        plan = OCPSolver(problem, solver, compile=compile, **options).solve(initial_guess=initial_guess,
+                                                                            warm_start=warm)
+    if history:
+        plan.extra["refined_from"] = history
+    return plan

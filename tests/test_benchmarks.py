@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -19,3 +20,25 @@ def test_benchmark_script_starts(script):
     proc = subprocess.run([sys.executable, str(script), "--help"], capture_output=True, text=True, env=env, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "usage:" in proc.stdout
+
+
+@pytest.mark.slow
+def test_robots_benchmark_quick_runs_and_reports_every_stage(tmp_path):
+    """benchmarks/robots.py --quick (the arm: cold and warm builds, a second target, solve,
+    closed loops) runs to the end and writes its JSON; no time is asserted."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    out = tmp_path / "robots.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "robots.py"), "--quick", "--json", str(out)],
+                          capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "| planar_2dof |" in proc.stdout and "## Failures" in proc.stdout
+    arm = json.loads(out.read_text())["results"]["planar_2dof"]
+    for stage in ("build_ocp", "build_rti", "second_target", "solve", "mpc"):
+        assert "error" not in arm[stage], (stage, arm[stage])
+    assert arm["build_rti"]["cold_codegen"]["cached"] is False  # the cold build had an empty cache
+    assert arm["build_rti"]["warm_all_cached"]
+    assert arm["second_target"]["rti"]["cached"]  # a new target reuses the compiled code
+    assert arm["solve"]["success"]
+    assert arm["mpc"]["rti"]["failed_steps"] == 0 and arm["mpc"]["rti"]["steps_timed"] > 0
+    assert "reach_solve" in arm  # measured, or its failure recorded
+    assert out.with_suffix(".md").exists()

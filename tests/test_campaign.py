@@ -61,6 +61,7 @@ def _spec(tmp_path: Path, text: str, name: str = "spec.toml") -> Path:
     (("count = 2", "count = 0"), "draws.count"),
     (("name = \"low-speed\"", "name = \"ctc\""), "controllers[1].name"),
     (("name = \"ctc-test\"", "name = \"ctc-test\"\nproblem = \"pgk6-rest-to-rest\""), "grid.noise_std"),
+    (("name = \"ctc-test\"", "name = \"ctc-test\"\nrobots = [\"planar_2dof\", \"no_such_robot\"]"), "robots[1]"),
 ])
 def test_a_malformed_spec_is_refused_with_exit_2_naming_the_field(tmp_path, capsys, change, field):
     old, new = change

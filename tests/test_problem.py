@@ -58,8 +58,9 @@ def test_layout_and_bounds_are_the_problems(problem):
     np.testing.assert_array_equal(lbw, ms.lbw)
     assert pb.layout.n_w == lbw.size == 4 * 11 + 2 * 10
     X, U, T = pb.layout.unpack(ubw)
-    np.testing.assert_array_equal(X[:, 2:], np.full((11, 2), 1.5 * np.pi))
-    np.testing.assert_array_equal(X[:, :2], np.full((11, 2), 6.0))
+    np.testing.assert_array_equal(X[1:, 2:], np.full((10, 2), 1.5 * np.pi))
+    np.testing.assert_array_equal(X[1:, :2], np.full((10, 2), 6.0))
+    assert np.all(np.isinf(X[0]))  # node 0 is the given start: no bound that could make it infeasible
     np.testing.assert_array_equal(U, np.ones((10, 2))) and T is None
     w = pb.initial_guess()
     np.testing.assert_array_equal(pb.layout.unpack(pb.layout.shift(w))[0][:-1], pb.layout.unpack(w)[0][1:])

@@ -85,3 +85,40 @@ def test_bad_targets_exit_2_with_one_line_naming_them(argv, message, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
+
+
+@pytest.mark.slow
+def test_too_coarse_intervals_are_solved_again_finer(ur5):
+    """UR5's rest-to-rest at one RK4 substep is flagged by the discretisation check; with
+    refine=True the solve is repeated at the substeps the check found sufficient."""
+    from mpc.presets import joint_space_problem
+
+    pb = joint_space_problem(ur5, substeps=1)
+    plan = solve(pb, refine=True)
+    assert plan.success
+    history = plan.extra["refined_from"]
+    assert history[0]["substeps"] == 1 and history[0]["discretisation_error"] > plan.discretisation_error
+    assert plan.substeps > 1 and not plan.discretisation_too_coarse
+    assert plan.feedback_replay_terminal_error < 1e-3
+
+
+def test_stiffness_substeps_grow_with_the_interval_and_the_arms_stiffness(ur5, planar):
+    from mpc.feedback import stiffness_substeps
+    from mpc.presets import joint_space_problem
+
+    pb = joint_space_problem(ur5, substeps=1)
+    s = stiffness_substeps(pb)
+    assert s >= 2  # UR5's wrist at Δt = 50 ms
+    assert stiffness_substeps(pb.with_(horizon=4 * pb.horizon)) > s
+    assert stiffness_substeps(joint_space_problem(planar, substeps=1)) == 1
+
+
+@pytest.mark.slow
+def test_the_circle_command_reports_its_tracking_error_in_metres(tmp_path):
+    import json
+
+    out = tmp_path / "circle.json"
+    assert main(["mpc", "circle", "--robot", "ur5", "--solver", "rti", "--duration", "2", "--no-progress",
+                 "--json", str(out)]) == 0
+    settings = json.loads(out.read_text())["settings"]
+    assert settings["task_rms_error"] < 2e-3 and settings["problem_numbers"]["task"]["frame"] == "tool0"

@@ -65,8 +65,8 @@ def test_layout_and_constraints_on_hand_computed_case(planar):
     # Tracking cost: sum_k dt * ||q_k - q_f||^2 over k < N.
     J = float(ms.cost_fn(w, p))
     assert J == pytest.approx(0.5 * sum(np.sum((X[k, :2] - pb.xf[:2]) ** 2) for k in range(2)))
-    # Bounds: |v| <= 3π/2 on the nodes, |ũ| <= 1.
-    assert ms.ubw[2] == pytest.approx(1.5 * np.pi) and ms.ubw[4] == 1.0
+    # Bounds: |v| <= 3π/2 on nodes 1..N (node 0 is the given start), |ũ| <= 1.
+    assert ms.ubw[6 + 2] == pytest.approx(1.5 * np.pi) and ms.ubw[4] == 1.0 and np.isinf(ms.ubw[2])
 
 
 @pytest.fixture(scope="module")

@@ -55,6 +55,9 @@ class _ExampleRobot:
     urdf: str
     free_flyer: bool = False
     end_effector: str | None = None
+    #: joints locked at their neutral position by default (a gripper's fingers: not part of
+    #: the arm's dynamics, and their grams under newtons make the arm's NLP stiff)
+    locked_joints: tuple[str, ...] = ()
 
 
 # Robots of example-robot-data by name (the wheel ships data only, no Python loader).
@@ -62,7 +65,8 @@ EXAMPLE_ROBOTS: dict[str, _ExampleRobot] = {
     "ur3": _ExampleRobot("ur_description/urdf/ur3_robot.urdf", end_effector="tool0"),
     "ur5": _ExampleRobot("ur_description/urdf/ur5_robot.urdf", end_effector="tool0"),
     "ur10": _ExampleRobot("ur_description/urdf/ur10_robot.urdf", end_effector="tool0"),
-    "panda": _ExampleRobot("panda_description/urdf/panda.urdf", end_effector="panda_hand_tcp"),
+    "panda": _ExampleRobot("panda_description/urdf/panda.urdf", end_effector="panda_hand_tcp",
+                           locked_joints=("panda_finger_joint1", "panda_finger_joint2")),
     "double_pendulum": _ExampleRobot(
         "double_pendulum_description/urdf/double_pendulum.urdf", end_effector="link2"
     ),
@@ -451,8 +455,10 @@ def load_urdf(
     name: str | None = None,
     package_dirs: tuple[Path, ...] = (),
     end_effector: str | None = None,
+    locked_joints: tuple[str, ...] = (),
 ) -> Robot:
-    """Load any URDF file (checked first); a ``.toml`` beside it supplies side data."""
+    """Load any URDF file (checked first); a ``.toml`` beside it supplies side data.
+    ``locked_joints``: joints fixed at their neutral position (Pinocchio's reduced model)."""
     path = Path(path).expanduser().resolve()
     check_urdf(path)
     side = read_side_data(path)
@@ -463,6 +469,11 @@ def load_urdf(
             model = pin.buildModelFromUrdf(str(path))
     except Exception as exc:  # Pinocchio raises ValueError/RuntimeError from C++
         raise InvalidURDFError(f"{path}: Pinocchio could not build a model: {exc}") from None
+    if locked_joints:
+        missing = [j for j in locked_joints if not model.existJointName(j)]
+        if missing:
+            raise RobotLoadError(f"{path}: cannot lock joint(s) {', '.join(missing)}: no such joint")
+        model = pin.buildReducedModel(model, [model.getJointId(j) for j in locked_joints], pin.neutral(model))
     model, continuous = angle_chart_model(model)
     apply_side_data(model, side, path)
     check_model_physics(model, path)
@@ -482,21 +493,25 @@ def load_urdf(
     )
 
 
-def load_robot(name_or_path: str | Path, *, free_flyer: bool | None = None) -> Robot:
+def load_robot(name_or_path: str | Path, *, free_flyer: bool | None = None,
+               locked_joints: tuple[str, ...] | None = None) -> Robot:
     """Load a robot by bundled name (``planar_2dof``), example-robot-data name (``ur5``), or path.
 
     Args:
         name_or_path: a name from :func:`available_robots` or a path to a ``.urdf`` file.
         free_flyer: add a free-flyer root joint; default: the robot's own setting (False
             for a path).
+        locked_joints: joints fixed at their neutral position; default: the robot's own
+            (panda's two fingers: a 7-DoF arm), none for a path; ``()`` locks none.
     """
     text = str(name_or_path)
     as_path = Path(text).expanduser()
+    locked = tuple(locked_joints or ())
     if text.endswith(".urdf") or as_path.is_file() or "/" in text:
-        return load_urdf(as_path, free_flyer=bool(free_flyer))
+        return load_urdf(as_path, free_flyer=bool(free_flyer), locked_joints=locked)
     bundled = bundled_urdf_dir() / f"{text}.urdf"
     if bundled.is_file():
-        return load_urdf(bundled, free_flyer=bool(free_flyer), name=text)
+        return load_urdf(bundled, free_flyer=bool(free_flyer), name=text, locked_joints=locked)
     if text in EXAMPLE_ROBOTS:
         spec = EXAMPLE_ROBOTS[text]
         erd_dir = example_robot_data_dir()
@@ -509,6 +524,7 @@ def load_robot(name_or_path: str | Path, *, free_flyer: bool | None = None) -> R
             name=text,
             package_dirs=(erd_dir.parent.parent,),  # resolves package://example-robot-data/...
             end_effector=spec.end_effector,
+            locked_joints=spec.locked_joints if locked_joints is None else locked,
         )
     names = available_robots()
     raise UnknownRobotError(

@@ -92,10 +92,14 @@ def _client(stack: ExitStack, workers: int, scheduler: str | None) -> Any:
     if scheduler is not None:
         return stack.enter_context(Client(scheduler, timeout="30s"))
     os.environ.update({k: os.environ.get(k, v) for k, v in WORKER_ENV.items()})  # spawned workers inherit it
+    import dask
+
     quiet = logging.getLogger("mpc").getEffectiveLevel() > logging.INFO
-    cluster = stack.enter_context(LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                               dashboard_address=None, env=dict(WORKER_ENV),
-                                               silence_logs=logging.ERROR if quiet else logging.INFO))
+    # No statistical profiler (a stack sample every 10 ms) in workers that only run closed loops.
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = stack.enter_context(LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                                   dashboard_address=None, env=dict(WORKER_ENV),
+                                                   silence_logs=logging.ERROR if quiet else logging.INFO))
     return stack.enter_context(Client(cluster))
 
 

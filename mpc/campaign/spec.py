@@ -42,7 +42,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field
 
-from toolkit.exceptions import ParameterError
+from toolkit.exceptions import ParameterError, PinmpcError
 from toolkit.side_data import Finite, NonNegative, Positive, Schema, validate
 
 __all__ = ["CTC_KINDS", "CampaignError", "CampaignSpec", "check_spec", "load_spec", "parse_spec"]
@@ -181,6 +181,11 @@ def check_spec(spec: CampaignSpec, source: str | Path = "campaign") -> None:
             _, setup = entry.setup(robot)
         except ParameterError as exc:
             fail(f"robots[{i}]", str(exc))
+        if spec.robots is not None:
+            try:  # a robot name the loader does not know would fail every scenario
+                setup.load(robot)
+            except PinmpcError as exc:
+                fail(f"robots[{i}]", str(exc))
         for j, m in enumerate(spec.grid.mismatch):
             if isinstance(m, str) and m not in setup.mismatch_presets:
                 known = ", ".join(setup.mismatch_presets) or "none"

@@ -56,6 +56,11 @@ _COLD = proxsuite.proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
 _INF = 1e20
 
 
+#: proxqp's inner (Newton) iterations per outer iteration at most, in the RTI's QPs: a QP
+#: that needs more is declared failed and recovered (:meth:`RTIController._recover`)
+#: instead of stalling the control loop.
+QP_MAX_INNER_ITERATIONS = 200
+
 class RTIQP(ABC):
     """One QP form of the RTI on a proxqp solver (see the module's docstring for the protocol).
 
@@ -254,11 +259,14 @@ class RTIQP(ABC):
 
     # -- for the implementations ---------------------------------------------------------
     def _configure(self, qp: Any) -> Any:
-        """proxqp's settings of the RTI: absolute tolerance only, quiet, no timings."""
+        """proxqp's settings of the RTI: absolute tolerance only, quiet, no timings, and a
+        bound on the inner iterations (proxqp's default, 1500 per outer iteration, let one
+        ill-conditioned QP of panda take 1.5 million iterations and minutes)."""
         s = qp.settings
         s.eps_abs = self.eps_abs
         s.eps_rel = 0.0
         s.max_iter = self.max_iter
+        s.max_iter_in = QP_MAX_INNER_ITERATIONS
         s.verbose = False
         s.compute_timings = False
         return qp

@@ -34,15 +34,15 @@ from .common import (
 )
 
 
-def _controller(args: argparse.Namespace, problem: Any) -> tuple[Any, str]:
+def _controller(args: argparse.Namespace, problem: Any, reference: Any = None) -> tuple[Any, str]:
     from mpc.controller import NMPC
 
     if args.solver == "rti":
         from mpc.rti import RTIController
 
         qp = args.qp or "condensed"
-        return RTIController(problem, qp=qp, offset_free=args.offset_free), f"rti ({qp})"
-    controller = NMPC(problem, args.solver, offset_free=args.offset_free)
+        return RTIController(problem, qp=qp, offset_free=args.offset_free, reference=reference), f"rti ({qp})"
+    controller = NMPC(problem, args.solver, offset_free=args.offset_free, reference=reference)
     return controller, f"{controller.ocp.solver_name} ({controller.ocp.hessian} Hessian)"
 
 
@@ -79,7 +79,12 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     problem = setup.mpc(model, horizon, sampling, seed_settings=args.seed_settings,
                         **motion_overrides(args, setup.positions(system)),
                         **frame_target_overrides(args, setup.cartesian, args.problem))
-    controller, solver = _controller(args, problem)
+    if setup.reference is None:
+        refuse(args, ["radius", "period"], f"{args.problem} follows no reference trajectory")
+        reference = None
+    else:
+        reference = setup.reference(problem, duration, args.radius or 0.1, args.period or 4.0)
+    controller, solver = _controller(args, problem, reference)
     plant = setup.plant(system, controller.dt, simulator, args.noise_std, args.seed)
     noise_var = None if args.noise_std is None else args.noise_std**2
     settings = {"problem": args.problem, "robot": robot_name, "seed_settings": args.seed_settings,
@@ -130,6 +135,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_problem(p)
     add_motion(p)
     add_frame_target(p)
+    p.add_argument("--radius", type=positive_float, default=None, help="circle: its radius (m; default 0.1)")
+    p.add_argument("--period", type=positive_float, default=None, help="circle: its period (s; default 4)")
     p.add_argument("--offset-free", action="store_true",
                    help="estimate an input disturbance and predict with it: no steady error under a wrong model")
     p.add_argument("--seed-settings", action="store_true",

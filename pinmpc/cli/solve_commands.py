@@ -100,8 +100,9 @@ def cmd_solve(args: argparse.Namespace) -> int:
     if args.seed_settings:
         overrides["seed_settings"] = True
     problem = setup.ocp(system, args.objective or "tracking", **overrides)
+    # Given substeps are the user's; otherwise too coarse intervals are solved again, finer.
     plan = solve(problem, args.solver, initial_guess=args.guess, compile=not args.no_compile, hessian=args.hessian,
-                 max_variables=args.max_variables)
+                 max_variables=args.max_variables, refine=args.substeps is None and not args.seed_settings)
     plan.extra["problem"] = problem.describe()
     print(plan.summary())
     if plan.success:
