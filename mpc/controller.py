@@ -98,7 +98,10 @@ class NMPC:
         return self.ocp.build_time_s
 
     def reset(self) -> None:
+        """Forget the plan, the records, the cost scale and the disturbance estimate (a
+        reused controller then runs as a new one)."""
         self.records, self.plan, self._next_u, self.t = [], None, [], 0.0
+        self._cost_scale = None
         if self.estimator is not None:
             self.estimator.reset()
 
@@ -109,6 +112,11 @@ class NMPC:
     def set_reference(self, reference: Trajectory) -> None:
         """Track a reference :class:`~mpc.reference.Trajectory` (time 0 = the controller's t = 0)."""
         self.schedule.set_trajectory(reference)
+
+    def set_weights(self, stage: Any = None, terminal: Any = None) -> None:
+        """Multipliers of the least-squares weights from the next step on (no recompilation;
+        :meth:`~mpc.reference.ReferenceSchedule.set_weights`)."""
+        self.schedule.set_weights(stage, terminal)
 
     def target_at(self, t: float) -> np.ndarray:
         """The state reference at time t (s)."""
@@ -139,12 +147,11 @@ class NMPC:
             warm.lam_w = ms.layout.shift(self.plan.lam_w)
         d = None if self.estimator is None else self.estimator.update(y)
         p = self.schedule.parameters(self.t, d)
-        reference = self.schedule.layout.unpack(p)
         if self._cost_scale is None:
-            w0 = ms.initial_guess("interpolation", y, reference.x[-1])
-            self._cost_scale = self.ocp.cost_scale(w0, ms.parameters(y, reference=reference, disturbance=d))
+            w0 = ms.initial_guess("interpolation", y, self.schedule.layout.unpack(p).x[-1])
+            self._cost_scale = self.ocp.cost_scale(w0, ms.parameters(y, problem_parameters=p))
         plan = self.ocp.solve(y, initial_guess="interpolation", warm_start=warm, cost_scale=self._cost_scale,
-                              replay_controls=False, reference=reference, disturbance=d)
+                              replay_controls=False, parameters=p)
         fallback = False
         if plan.success or not self._next_u:
             self.plan = plan

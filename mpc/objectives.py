@@ -67,6 +67,23 @@ class Objective:
         """r(x, u) with l(x, u) = ‖r‖² (CasADi expression), or None when l is not a sum of squares."""
         return None
 
+    def weighted_stage_cost(self, x: Any, u: Any, ref: Any, nq: int, weights: Any = None) -> Any:
+        """l with the least-squares rows weighted, Σ_i w_i r_i² (w: run-time parameters,
+        :mod:`mpc.reference`); the plain :meth:`stage_cost` without weights or residual."""
+        r = self.residual(x, u, ref, nq) if weights is not None and self.least_squares else None
+        if r is None or weights.shape[0] == 0:
+            return self.stage_cost(x, u, ref, nq)
+        return ca.sumsqr(ca.sqrt(weights) * r)
+
+    def residual_size(self, nx: int, nu: int, nq: int) -> int:
+        """Rows of :meth:`residual` (0 without one)."""
+        if not self.least_squares:
+            return 0
+        x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
+        ref = StageReference(ca.SX.sym("xr", nx), ca.SX.sym("ur", nu), ca.SX.sym("yr", self.task_size))
+        r = self.residual(x, u, ref, nq)
+        return 0 if r is None else int(r.shape[0])
+
     def task_reference(self) -> np.ndarray:
         """The task reference the objective was given (task_size,), e.g. a frame target."""
         return np.zeros(self.task_size)

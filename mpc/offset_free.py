@@ -38,12 +38,16 @@ class DisturbanceEstimator:
         gain: κ ∈ (0, 1]: 1 corrects the whole prediction error at once (fast, passes
             measurement noise on), smaller values filter it.
         dynamics: an implementation of the model's f to predict with (e.g. the compiled one).
+        predict: one interval and its Jacobian, (x, ũ = u / u_max, d) -> (x⁺, [∂x⁺/∂x ∂x⁺/∂ũ])
+            (the RTI's compiled ``rti_predict``): used instead of ``dynamics`` and the
+            model's derivatives when given.
 
     Usage per sampling instant: ``d = est.update(y)`` before the controller solves,
     ``est.record(y, u)`` after it returned u.
     """
 
-    def __init__(self, problem, gain: float = 0.5, dynamics: ca.Function | None = None):
+    def __init__(self, problem, gain: float = 0.5, dynamics: ca.Function | None = None,
+                 predict: ca.Function | None = None):
         gain = as_positive(gain, "disturbance gain", error=ProblemError)
         if gain > 1.0:
             raise ProblemError(f"the disturbance gain must be in (0, 1], got {gain}")
@@ -55,6 +59,7 @@ class DisturbanceEstimator:
         F = discrete_dynamics(f, problem.integrator, problem.substeps)
         self._F = ca.Function("predict", [x, u], [F(x, u, self.dt)])
         self._derivatives = problem.model.derivatives()
+        self._predict = predict
         self.d = np.zeros(self.nu)
         self._last: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -72,11 +77,16 @@ class DisturbanceEstimator:
         if self._last is None:
             return self.d
         x_prev, u_prev = self._last
-        ud = u_prev + self.d
-        x_pred = np.array(self._F(x_prev, ud)).reshape(-1)
-        e_v = y[self.nq:] - x_pred[self.nq:]
         n = self.nq
-        Bv = self.dt * np.array(self._derivatives(x_prev[:n], x_prev[n:], ud)[2])
+        if self._predict is not None:
+            x_next, jac = self._predict(x_prev, u_prev / self.u_max, self.d)
+            x_pred = np.array(x_next).reshape(-1)
+            Bv = np.array(jac)[n:, 2 * n:] / self.u_max
+        else:
+            ud = u_prev + self.d
+            x_pred = np.array(self._F(x_prev, ud)).reshape(-1)
+            Bv = self.dt * np.array(self._derivatives(x_prev[:n], x_prev[n:], ud)[2])
+        e_v = y[n:] - x_pred[n:]
         step = np.linalg.lstsq(Bv, e_v, rcond=None)[0]
         if np.all(np.isfinite(step)):
             self.d = np.clip(self.d + self.gain * step, -self.u_max, self.u_max)

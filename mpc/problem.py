@@ -165,6 +165,11 @@ class OptimalControlProblem:
             if self.x_ref.shape[0] != self.steps + 1:
                 raise ProblemError(f"x_ref must have N + 1 = {self.steps + 1} rows, got {self.x_ref.shape[0]}")
         self.reference()  # refuses a malformed u_ref now
+        xs, rs = ca.SX.sym("x", nx), StageReference(ca.SX.sym("xr", nx), ca.SX.sym("ur", m.nu),
+                                                    ca.SX.sym("yr", self.objective.task_size))
+        rN = self.terminal_residual(xs, rs)
+        object.__setattr__(self, "_weight_sizes", (self.objective.residual_size(nx, m.nu, n),
+                                                   0 if rN is None else int(rN.shape[0])))
 
     def _parse_terminal_weight(self) -> np.ndarray | None:
         if self.terminal in ("equality", "task"):
@@ -238,23 +243,24 @@ class OptimalControlProblem:
         """P (nx, nx) of the terminal cost δx_Nᵀ P δx_N, or None for x_N = x_f."""
         return self._terminal_matrix  # type: ignore[attr-defined]
 
-    def terminal_cost(self, xN: Any, ref: Any) -> Any:
+    def terminal_cost(self, xN: Any, ref: Any, weights: Any = None) -> Any:
         """V_f = δxᵀ P δx (+ the objective's terminal task cost) with δx = x_N − x_ref,N
-        (CasADi; ``ref``: node N's StageReference or its state reference); 0 for an
-        equality or task terminal."""
-        r = self.terminal_residual(xN, ref)
+        (CasADi; ``ref``: node N's StageReference or its state reference; ``weights``: the
+        run-time multipliers of the residual's rows); 0 for an equality or task terminal."""
+        r = self.terminal_residual(xN, ref, weights)
         return ca.DM(0.0) if r is None else ca.sumsqr(r)
 
-    def terminal_residual(self, xN: Any, ref: Any) -> Any | None:
-        """r_N with V_f = ‖r_N‖² (S_P δx with SᵀS = P, and the objective's task part), or
-        None for an equality or task terminal."""
+    def terminal_residual(self, xN: Any, ref: Any, weights: Any = None) -> Any | None:
+        """r_N with V_f = ‖r_N‖² (S_P δx with SᵀS = P, and the objective's task part; rows
+        scaled by √w_N when ``weights`` are given), or None for an equality or task terminal."""
         P = self.terminal_matrix
         if P is None:
             return None
         ref = stage_reference(ref, self.nu)
         r = ca.mtimes(ca.DM(psd_sqrt(P, "terminal_weight")), xN - ref.x)
         task = self.objective.terminal_residual(xN, ref, self.nq)
-        return r if task is None else ca.vertcat(r, task)
+        r = r if task is None else ca.vertcat(r, task)
+        return r if weights is None or weights.shape[0] == 0 else ca.sqrt(weights) * r
 
     def terminal_error(self, x: np.ndarray, x_target: np.ndarray | None = None) -> float:
         """How far a final state is from the terminal target, in the task's units:
@@ -298,7 +304,8 @@ class OptimalControlProblem:
     @property
     def reference_layout(self) -> ReferenceLayout:
         """Layout of the parameter vector of every transcription (:mod:`mpc.reference`)."""
-        return ReferenceLayout(self.nx, self.nu, self.objective.task_size, self.steps)
+        return ReferenceLayout(self.nx, self.nu, self.objective.task_size, self.steps,
+                               *self._weight_sizes)  # type: ignore[attr-defined]
 
     def reference(self, xf: np.ndarray | None = None) -> Reference:
         """The references over the horizon: ``x_ref`` (or x_f, or the given ``xf``, on every
@@ -314,8 +321,9 @@ class OptimalControlProblem:
         return Reference(X, U, task)
 
     def parameters(self, reference: Reference | None = None, disturbance: np.ndarray | None = None) -> np.ndarray:
-        """The parameter vector p = [r_0, …, r_N, d] (:class:`~mpc.reference.ReferenceLayout`)
-        of the problem's own references (or the given ones) and an input disturbance d (N m)."""
+        """The parameter vector p = [r_0, …, r_N, d, w, w_N] (:class:`~mpc.reference.ReferenceLayout`)
+        of the problem's own references (or the given ones), an input disturbance d (N m)
+        and unit weights."""
         ref = self.reference() if reference is None else reference
         d = None if disturbance is None else as_vector(disturbance, self.nu, "disturbance (N m)", error=ProblemError)
         return ref.pack(self.reference_layout, d)

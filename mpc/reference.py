@@ -10,8 +10,10 @@ or a disturbance estimate never recompiles. Per node k = 0..N the parameter hold
 
 the state and input references and the objective's task reference (e.g. a frame
 position, n_y = :attr:`~mpc.objectives.Objective.task_size`), followed once by the input
-disturbance d (n_u) of the prediction model ẋ = f(x, u + d) (offset-free MPC). The stage
-cost of interval k reads r_k, the terminal cost and constraint r_N.
+disturbance d (n_u) of the prediction model ẋ = f(x, u + d) (offset-free MPC) and by the
+weights of a least-squares objective: w (one per residual row, l = Σ_i w_i r_i², default
+1) and w_N (one per terminal residual row). The stage cost of interval k reads r_k, the
+terminal cost and constraint r_N.
 
 :class:`ReferenceLayout` is that vector's layout, :class:`Reference` its numbers for one
 horizon, :class:`Trajectory` a reference over time that a controller samples a window of
@@ -45,6 +47,8 @@ class ReferenceLayout:
     nu: int
     ny: int
     steps: int
+    n_weights: int = 0
+    n_terminal_weights: int = 0
 
     @property
     def n_node(self) -> int:
@@ -53,13 +57,27 @@ class ReferenceLayout:
 
     @property
     def size(self) -> int:
-        return self.n_node * (self.steps + 1) + self.nu
+        return self.n_node * (self.steps + 1) + self.nu + self.n_weights + self.n_terminal_weights
+
+    @property
+    def _d_start(self) -> int:
+        return self.n_node * (self.steps + 1)
+
+    def weights_symbolic(self, p: Any) -> tuple[Any, Any]:
+        """(w (n_weights), w_N (n_terminal_weights)) of a symbolic p."""
+        a = self._d_start + self.nu
+        return p[a: a + self.n_weights], p[a + self.n_weights: self.size]
+
+    def weights(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(w, w_N) views of a numeric p."""
+        a = self._d_start + self.nu
+        return p[a: a + self.n_weights], p[a + self.n_weights: self.size]
 
     def symbolic(self, p: Any) -> tuple[Any, Any, Any, Any]:
         """(X_ref (nx, N+1), U_ref (nu, N+1), Y_ref (ny, N+1), d (nu)) views of a symbolic p."""
         nx, nu, N = self.nx, self.nu, self.steps
         R = ca.reshape(p[: self.n_node * (N + 1)], self.n_node, N + 1)
-        return R[:nx, :], R[nx: nx + nu, :], R[nx + nu:, :], p[self.n_node * (N + 1):]
+        return R[:nx, :], R[nx: nx + nu, :], R[nx + nu:, :], p[self._d_start: self._d_start + nu]
 
     def nodes(self, p: np.ndarray) -> np.ndarray:
         """The node block of a numeric p as an (N+1, n_node) view (row k = r_k)."""
@@ -67,7 +85,7 @@ class ReferenceLayout:
 
     def disturbance(self, p: np.ndarray) -> np.ndarray:
         """The disturbance d (nu,) of a numeric p, as a view."""
-        return p[self.n_node * (self.steps + 1):]
+        return p[self._d_start: self._d_start + self.nu]
 
     def unpack(self, p: np.ndarray) -> "Reference":
         """The references of a numeric p (copies)."""
@@ -87,8 +105,14 @@ class Reference:
 
     def pack(self, layout: ReferenceLayout, disturbance: np.ndarray | None = None,
              out: np.ndarray | None = None) -> np.ndarray:
-        """The parameter vector p (layout.size,) with the given disturbance (default 0)."""
-        p = np.zeros(layout.size) if out is None else out
+        """The parameter vector p (layout.size,) with the given disturbance (default 0); a new
+        p gets unit weights, ``out`` keeps its own."""
+        if out is None:
+            p = np.zeros(layout.size)
+            for w in layout.weights(p):
+                w[:] = 1.0
+        else:
+            p = out
         R = layout.nodes(p)
         nx, nu = layout.nx, layout.nu
         R[:, :nx], R[:, nx: nx + nu], R[:, nx + nu:] = self.x, self.u, self.task
@@ -211,13 +235,32 @@ class ReferenceSchedule:
         self._nodes = self.layout.nodes(self.p)
         self._trajectory: Trajectory | None = None
         self._fixed = problem.parameters()
+        np.copyto(self.p, self._fixed)
         self._fixed_u = self.layout.nodes(self._fixed)[:, self.layout.nx: self.layout.nx + self.layout.nu].copy()
 
     def set_target(self, xf: np.ndarray) -> None:
         """A new set point x_f (the problem's input reference for it, e.g. its holding torque)."""
+        w, wN = (a.copy() for a in self.layout.weights(self._fixed))
         self._fixed = self.problem.parameters(self.problem.reference(xf))
+        self.layout.weights(self._fixed)[0][:], self.layout.weights(self._fixed)[1][:] = w, wN
         self._fixed_u = self.layout.nodes(self._fixed)[:, self.layout.nx: self.layout.nx + self.layout.nu].copy()
         self._trajectory = None
+
+    def set_weights(self, stage: Any = None, terminal: Any = None) -> None:
+        """Multipliers of the least-squares weights (one per residual row, > 0 finite; None
+        keeps the current ones): l = Σ_i w_i r_i² (for an LQR with diagonal Q, R the rows are
+        x's then u's, so w scales Q_ii then R_ii), V_f likewise with w_N."""
+        lay = self.layout
+        for value, (n, index, name) in ((stage, (lay.n_weights, 0, "stage weights")),
+                                        (terminal, (lay.n_terminal_weights, 1, "terminal weights"))):
+            if value is None:
+                continue
+            w = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)) if np.ndim(value) == 0 else \
+                np.asarray(value, dtype=np.float64)
+            if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+                raise ProblemError(f"{name} must be {n} finite numbers >= 0 (one per residual row), got {value!r}")
+            lay.weights(self._fixed)[index][:] = w
+            lay.weights(self.p)[index][:] = w
 
     def set_trajectory(self, trajectory: Trajectory) -> None:
         """Track a :class:`Trajectory` sampled at the controller's period."""

@@ -221,18 +221,24 @@ class OCPSolver:
         replay_controls: bool = True,
         reference: Reference | None = None,
         disturbance: np.ndarray | None = None,
+        parameters: np.ndarray | None = None,
     ) -> Plan:
         """Solve from ``x_init`` (default: the problem's x0) to ``x_target`` (default xf).
 
         ``warm_start`` is a previous Plan (primal and dual) or a decision vector.
         ``reference``: the references over the horizon (:class:`~mpc.reference.Reference`,
         default: the problem's for ``x_target``); ``disturbance``: the input disturbance d
-        (nu,) of the prediction model f(x, u + d), N m. Neither recompiles anything.
+        (nu,) of the prediction model f(x, u + d), N m; ``parameters``: the problem's whole
+        parameter vector instead (references, disturbance and weights, e.g. a controller's
+        :class:`~mpc.reference.ReferenceSchedule`'s). None of them recompiles anything.
         """
         pb, ms = self.problem, self.transcription
         t_start = time.perf_counter()
         x_init = pb.x0 if x_init is None else as_vector(x_init, pb.nx, "x_init", error=ProblemError)
-        if reference is None:
+        if parameters is not None:
+            parameters = as_vector(parameters, pb.reference_layout.size, "parameters", error=ProblemError)
+            reference = pb.reference_layout.unpack(parameters)
+        elif reference is None:
             reference = pb.reference(x_target)
         elif not isinstance(reference, Reference):
             raise ProblemError(f"reference must be an mpc.reference.Reference, got {type(reference).__name__}")
@@ -254,7 +260,7 @@ class OCPSolver:
             args["x0"] = as_vector(warm_start, n_w, "warm_start (decision vector)", error=ProblemError)
         else:
             args["x0"] = ms.initial_guess(initial_guess, x_init, x_target)
-        p1 = ms.parameters(x_init, reference=reference, disturbance=disturbance)
+        p1 = ms.parameters(x_init, reference=reference, disturbance=disturbance, problem_parameters=parameters)
         scale = cost_scale if cost_scale is not None else self.cost_scale(args["x0"], p1)
         args["p"] = p1.copy()
         args["p"][-1] = scale
@@ -330,7 +336,7 @@ class OCPSolver:
                     self._fallback = OCPSolver(pb, "ipopt", **self._options)
                 retry = self._fallback.solve(x_init, initial_guess=initial_guess, warm_start=warm_start,
                                              cost_scale=cost_scale, replay_controls=replay_controls,
-                                             reference=reference, disturbance=disturbance)
+                                             reference=reference, disturbance=disturbance, parameters=parameters)
                 retry.extra["fallback_from"] = {"solver": "fatrop", "status": status, "iterations": plan.iterations,
                                                 "solve_time_s": plan.solve_time_s}
                 retry.solve_time_s += plan.solve_time_s

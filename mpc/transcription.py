@@ -59,9 +59,10 @@ class MultipleShooting:
         rl = pb.reference_layout
         xs, us, dts = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("dt")
         xr, ur, yr = ca.SX.sym("x_ref", nx), ca.SX.sym("u_ref", nu), ca.SX.sym("y_ref", rl.ny)
+        ws = ca.SX.sym("w", rl.n_weights)
         umax = ca.DM(pb.u_max)
-        ell = pb.objective.stage_cost(xs, umax * us, StageReference(xr, ur, yr), pb.nq)
-        L = ca.Function("L", [xs, us, xr, ur, yr, dts], [dts * ell])
+        ell = pb.objective.weighted_stage_cost(xs, umax * us, StageReference(xr, ur, yr), pb.nq, ws)
+        L = ca.Function("L", [xs, us, xr, ur, yr, ws, dts], [dts * ell])
 
         # Scaled torques enter the dynamics as u = u_max * ũ, plus the input disturbance d.
         sym = ca.SX.sym if self.F.is_a("SXFunction") else ca.MX.sym
@@ -74,10 +75,12 @@ class MultipleShooting:
         dt = (T if pb.free_time else ca.MX(pb.horizon)) / N
         x_init, scale = p[:nx], p[nx + rl.size]
         Xr, Ur, Yr, d = rl.symbolic(p[nx: nx + rl.size])
+        w_stage, w_terminal = rl.weights_symbolic(p[nx: nx + rl.size])
         ref_N = StageReference(Xr[:, N], Ur[:, N], Yr[:, N])
 
         x_next = Fs.map(N, "serial")(Xk, U, ca.repmat(d, 1, N), dt)
-        cost = ca.sum2(L.map(N, "serial")(Xk, U, Xr[:, :N], Ur[:, :N], Yr[:, :N], dt)) + pb.terminal_cost(xN, ref_N)
+        cost = (ca.sum2(L.map(N, "serial")(Xk, U, Xr[:, :N], Ur[:, :N], Yr[:, :N], ca.repmat(w_stage, 1, N), dt))
+                + pb.terminal_cost(xN, ref_N, w_terminal))
         # Stage order: x_0 = x_init, then x_{k+1} = F(x_k, u_k), then the terminal condition.
         g = [Xk[:, 0] - x_init, ca.vec(ca.horzcat(Xk[:, 1:], xN) - x_next)]
         h_N = pb.terminal_constraints(xN, ref_N)
@@ -113,13 +116,17 @@ class MultipleShooting:
 
     # -- parameters and guesses ---------------------------------------------------
     def parameters(self, x_init: np.ndarray, x_target: np.ndarray | None = None, cost_scale: float = 1.0, *,
-                   reference: Reference | None = None, disturbance: np.ndarray | None = None) -> np.ndarray:
+                   reference: Reference | None = None, disturbance: np.ndarray | None = None,
+                   problem_parameters: np.ndarray | None = None) -> np.ndarray:
         """p = [x_init, the problem's parameters (:meth:`~mpc.problem.OptimalControlProblem.parameters`:
-        references for ``x_target`` or ``reference``, the disturbance d), cost scale]."""
+        references for ``x_target`` or ``reference``, the disturbance d, unit weights; or
+        ``problem_parameters`` as given), cost scale]."""
         pb = self.problem
-        if reference is None and x_target is not None:
-            reference = pb.reference(x_target)
-        return np.concatenate([x_init, pb.parameters(reference, disturbance), [cost_scale]])
+        if problem_parameters is None:
+            if reference is None and x_target is not None:
+                reference = pb.reference(x_target)
+            problem_parameters = pb.parameters(reference, disturbance)
+        return np.concatenate([x_init, problem_parameters, [cost_scale]])
 
     def initial_guess(self, strategy: str = "interpolation", x_init: np.ndarray | None = None,
                       x_target: np.ndarray | None = None) -> np.ndarray:

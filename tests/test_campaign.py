@@ -20,9 +20,10 @@ from mpc.campaign import ResultStore, expand, load_spec, run_campaign  # noqa: E
 from mpc.campaign.store import SCHEMA  # noqa: E402
 from pinmpc.cli import main  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
-ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
-       "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+# The installed command, run outside the source tree (whose toolkit has no compiled bridge
+# on a clean checkout): as a user runs it.
+PINMPC = str(Path(sys.executable).with_name("pinmpc"))
+ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
 
 #: Fast scenarios: computed torque on the arm, 0.5 s at 10 ms (about 0.2 s each).
 CTC_SPEC = """
@@ -108,9 +109,9 @@ def _table(out: Path):
 def test_a_small_campaign_runs_end_to_end_on_two_local_workers(tmp_path):
     spec = _spec(tmp_path, CTC_SPEC + "[output]\ntrajectories = true\n")
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "pinmpc", "campaign", "run", str(spec), "--out", str(out), "--workers", "2",
+    cmd = [PINMPC, "campaign", "run", str(spec), "--out", str(out), "--workers", "2",
            "--batch-size", "2", "--no-progress"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=ROOT, timeout=300)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=tmp_path, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = _table(out)
     assert len(rows) == 8 and len({r["scenario_id"] for r in rows}) == 8
@@ -118,8 +119,8 @@ def test_a_small_campaign_runs_end_to_end_on_two_local_workers(tmp_path):
     assert len({r["worker"] for r in rows}) <= 2
     # A batch is the two draws of one (controller, mismatch): the second reuses the first's controller.
     assert sum(r["controller_cached"] for r in rows if r["draw"] == 1) == 4
-    rep = subprocess.run([sys.executable, "-m", "pinmpc", "campaign", "report", str(out)], capture_output=True,
-                         text=True, env=ENV, cwd=ROOT, timeout=300)
+    rep = subprocess.run([PINMPC, "campaign", "report", str(out)], capture_output=True,
+                         text=True, env=ENV, cwd=tmp_path, timeout=300)
     assert rep.returncode == 0, rep.stderr[-3000:]
     for name in ("heatmaps.png", "distributions.png", "step_times.png", "summary.json"):
         assert (out / name).stat().st_size > 0
@@ -128,7 +129,7 @@ def test_a_small_campaign_runs_end_to_end_on_two_local_workers(tmp_path):
     assert trajectories == sorted(r["scenario_id"] for r in rows)
     with np.load(out / "trajectories" / f"{trajectories[0]}.npz") as z:
         assert z["x"].shape == (51, 4) and z["u"].shape == (50, 2)
-    again = subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=ROOT, timeout=300)
+    again = subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=tmp_path, timeout=300)
     assert again.returncode == 0 and "8 already done, 0 run now" in again.stdout
 
 

@@ -150,3 +150,30 @@ def test_seed_mpc_keeps_the_seeds_absolute_torque_cost(arm):
     pb = seed_mpc_problem(arm)
     lay = pb.reference_layout
     np.testing.assert_array_equal(lay.nodes(pb.parameters())[:, pb.nx: pb.nx + pb.nu], 0.0)
+
+
+def test_weights_given_at_run_time_equal_the_problem_built_with_them(hold_problem):
+    """w multiplies the least-squares rows: R x 10 at run time = the problem with 10 R, on
+    the NLP and on the RTI (whose compiled source does not change)."""
+    from mpc.objectives import LQR
+
+    pb = hold_problem
+    Q, R = pb.objective.matrices(pb.nx, pb.nu)
+    heavier = pb.with_(objective=LQR(Q=Q, R=10.0 * R))
+    w = np.concatenate([np.ones(pb.nx), np.full(pb.nu, 10.0)])
+    p = pb.parameters()
+    pb.reference_layout.weights(p)[0][:] = w
+    at_run_time = OCPSolver(pb).solve(parameters=p)
+    built = OCPSolver(heavier).solve()
+    assert at_run_time.success and built.success
+    np.testing.assert_allclose(at_run_time.u, built.u, rtol=1e-6, atol=1e-6 * np.abs(built.u).max())
+    rti, reference = RTIController(pb), RTIController(heavier)
+    rti.set_weights(stage=w)
+    x = pb.x0 + np.array([0.1, -0.1, 0.0, 0.0])
+    for ctrl in (rti, reference):
+        assert ctrl.iterate(x, max_iter=50, tol=1e-10)["converged"]
+    np.testing.assert_allclose(rti.plan[1], reference.plan[1], rtol=1e-6, atol=1e-6)
+    _, info = compiled_rti_functions(pb)
+    assert info["source_sha256"] == rti.codegen["source_sha256"]
+    with pytest.raises(ProblemError, match="stage weights must be 6 finite numbers"):
+        rti.set_weights(stage=[1.0, 2.0])

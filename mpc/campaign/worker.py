@@ -165,10 +165,6 @@ def run_scenario(sc: Scenario, keep_trajectory: bool = False) -> tuple[dict[str,
         simulator = sc.simulator or setup.simulators[0]
         plant = setup.plant(system, controller.dt, simulator, sc.noise_std or None, sc.seed)
         x0, row["x0_perturbation"] = _x0(sc, nominal)
-        if hasattr(controller, "_cost_scale"):
-            # NMPC.reset keeps the objective scale of its first run; forget it so that a
-            # reused controller gives the same result whatever ran on this worker before.
-            controller._cost_scale = None
         result = run_closed_loop(controller, plant, x0, sc.duration)
         st = result.step_solve_time_s
         row.update(status="ok", final_error=result.final_error, rms_error=_rms_error(controller, problem, result.t,

@@ -199,7 +199,8 @@ class RTIController:
         self.schedule = ReferenceSchedule(pb)
         if reference is not None:
             self.schedule.set_trajectory(reference)
-        self.estimator = DisturbanceEstimator(pb, disturbance_gain) if offset_free else None
+        self.estimator = (DisturbanceEstimator(pb, disturbance_gain, predict=funs["rti_predict"]) if offset_free
+                          else None)
         self.p = self.schedule.p  # the parameters the compiled functions read (references, d)
         self.w = np.zeros(self.layout.n_w)
         self.Y = np.zeros(nx * N)  # dynamics multipliers (column k: constraint x_{k+1} = F(x_k, u_k))
@@ -253,6 +254,12 @@ class RTIController:
     def set_reference(self, reference: Trajectory) -> None:
         """Track a reference :class:`~mpc.reference.Trajectory` (time 0 = the controller's t = 0)."""
         self.schedule.set_trajectory(reference)
+        self._refresh_parameters()
+
+    def set_weights(self, stage: Any = None, terminal: Any = None) -> None:
+        """Multipliers of the least-squares weights (no recompilation; the QP prepared next
+        reads them; :meth:`~mpc.reference.ReferenceSchedule.set_weights`)."""
+        self.schedule.set_weights(stage, terminal)
         self._refresh_parameters()
 
     def target_at(self, t: float) -> np.ndarray:
@@ -430,6 +437,9 @@ class RTIController:
             qp_iters += self._prep_iterations
             _, ok = self.feedback(y)
             qp_iters += self.last_qp_iterations
+            if not ok and self.recovery != "none":  # e.g. bounds the full step left infeasible
+                ok = self._soft_step()
+                qp_iters += self.qp.iterations
             self.commit()
             if not ok:
                 return {"converged": False, "iterations": it, "qp_iterations": qp_iters, "step_norm": step}
@@ -512,6 +522,17 @@ class RTIController:
         status = f"{base}: applied the shifted previous plan; {why}"
         logger.warning("t = %.2f s: %s", self.t, status)
         return u_plan, False, status, iters
+
+    def _soft_step(self) -> bool:
+        """The loaded QP solved with its state rows softened (:meth:`~mpc.rti.qp.RTIQP.solve_soft`),
+        as the step of an SQP iteration whose hard QP failed; True if proxqp solved it."""
+        self.qp.load()
+        self.qp.embed(self._d0)
+        self._loaded = True
+        if not self.qp.solve_soft(self.soft_penalty):
+            return False
+        self._pending, self._pending_affine = True, False
+        return True
 
     def _reinitialise(self, y: np.ndarray) -> None:
         """The iterate's states replaced by its torques simulated from the measured state y

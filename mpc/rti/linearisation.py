@@ -31,15 +31,18 @@ def least_squares_residuals(problem: OptimalControlProblem) -> tuple[ca.Function
     Returns (r(x, ũ, r_k), r_N(x, r_N) or None for an equality terminal).
     """
     pb = problem
-    x, us, rk = ca.SX.sym("x", pb.nx), ca.SX.sym("u", pb.nu), ca.SX.sym("r", pb.reference_layout.n_node)
+    rl = pb.reference_layout
+    x, us, rk = ca.SX.sym("x", pb.nx), ca.SX.sym("u", pb.nu), ca.SX.sym("r", rl.n_node)
+    w, wN = ca.SX.sym("w", rl.n_weights), ca.SX.sym("wN", rl.n_terminal_weights)
     ref = node_reference(pb, rk)
     r = pb.objective.residual(x, ca.DM(pb.u_max) * us, ref, pb.nq)
     if r is None:
         raise ProblemError(f"the Gauss-Newton RTI needs a least-squares objective (lqr or tracking), got "
                            f"'{pb.objective.name}'; use hessian='exact'")
-    r_stage = ca.Function("r", [x, us, rk], [float(np.sqrt(pb.dt)) * r], ["x", "u", "ref"], ["r"])
-    rN = pb.terminal_residual(x, ref)
-    return r_stage, (None if rN is None else ca.Function("rN", [x, rk], [rN], ["x", "ref"], ["r"]))
+    r_stage = ca.Function("r", [x, us, rk, w], [float(np.sqrt(pb.dt)) * ca.sqrt(w) * r], ["x", "u", "ref", "w"],
+                          ["r"])
+    rN = pb.terminal_residual(x, ref, wN)
+    return r_stage, (None if rN is None else ca.Function("rN", [x, rk, wN], [rN], ["x", "ref", "w"], ["r"]))
 
 
 def node_reference(problem: OptimalControlProblem, rk: ca.SX) -> StageReference:
@@ -91,24 +94,25 @@ def _stage_functions(problem: OptimalControlProblem, hessian: str,
     ∇²V_f) (SX; MX around a given ``dynamics`` implementation, Gauss-Newton only)."""
     pb = problem
     nx, nu, n = pb.nx, pb.nu, pb.nq
-    n_node = pb.reference_layout.n_node
+    rl = pb.reference_layout
+    n_node = rl.n_node
     dt = pb.dt
     sym = ca.MX.sym if dynamics is not None else ca.SX.sym
-    x, us, rk, d = sym("x", nx), sym("u", nu), sym("r", n_node), sym("d", nu)
-    xN, rN_sym = ca.SX.sym("xN", nx), ca.SX.sym("rN", n_node)
+    x, us, rk, d, w = sym("x", nx), sym("u", nu), sym("r", n_node), sym("d", nu), sym("w", rl.n_weights)
+    xN, rN_sym, wN = ca.SX.sym("xN", nx), ca.SX.sym("rN", n_node), ca.SX.sym("wN", rl.n_terminal_weights)
     z = ca.vertcat(x, us)
     if hessian == "gauss-newton":
         r_stage, r_term = least_squares_residuals(pb)
         G = sensitivity_dynamics(pb, dynamics)
         xn, J = G(x, us, d)
-        r = r_stage(x, us, rk)
+        r = r_stage(x, us, rk, w)
         Jr = ca.jacobian(r, z)
         grad, hess = 2.0 * ca.mtimes(Jr.T, r), 2.0 * ca.mtimes(Jr.T, Jr)
-        stage = ca.Function("stage", [x, us, rk, d], [xn, J, grad, ca.densify(hess)])
+        stage = ca.Function("stage", [x, us, rk, d, w], [xn, J, grad, ca.densify(hess)])
         if r_term is None:
             gN, HN = ca.DM.zeros(nx), ca.DM.zeros(nx, nx)
         else:
-            rN = r_term(xN, rN_sym)
+            rN = r_term(xN, rN_sym, wN)
             JN = ca.jacobian(rN, xN)
             gN, HN = 2.0 * ca.mtimes(JN.T, rN), 2.0 * ca.mtimes(JN.T, JN)
     else:
@@ -117,15 +121,15 @@ def _stage_functions(problem: OptimalControlProblem, hessian: str,
         # Exact Hessian of the Lagrangian ℓ + yᵀ(x_{k+1} − F(x, u)) on the inlined SX dynamics.
         y = ca.SX.sym("y", nx)
         umax = ca.DM(pb.u_max)
-        ell = dt * pb.objective.stage_cost(x, umax * us, node_reference(pb, rk), n)
+        ell = dt * pb.objective.weighted_stage_cost(x, umax * us, node_reference(pb, rk), n, w)
         xn = discrete_dynamics(pb.model.f, pb.integrator, pb.substeps)(x, umax * us + d, dt)
         J = ca.jacobian(xn, z)
         grad = ca.gradient(ell, z)
         hess = ca.hessian(ell - ca.dot(y, xn), z)[0]
-        stage = ca.Function("stage", [x, us, rk, d, y], [xn, J, grad, ca.densify(hess)])
-        VN = pb.terminal_cost(xN, node_reference(pb, rN_sym))
+        stage = ca.Function("stage", [x, us, rk, d, w, y], [xn, J, grad, ca.densify(hess)])
+        VN = pb.terminal_cost(xN, node_reference(pb, rN_sym), wN)
         gN, HN = ca.gradient(VN, xN), ca.hessian(VN, xN)[0]
-    terminal = ca.Function("terminal", [xN, rN_sym], [ca.densify(ca.SX(gN)), ca.densify(ca.SX(HN))])
+    terminal = ca.Function("terminal", [xN, rN_sym, wN], [ca.densify(ca.SX(gN)), ca.densify(ca.SX(HN))])
     return stage, terminal
 
 
@@ -146,16 +150,18 @@ def stage_function(problem: OptimalControlProblem, hessian: str = "gauss-newton"
     p = ca.MX.sym("p", rl.size)
     R = ca.reshape(p[: rl.n_node * (N + 1)], rl.n_node, N + 1)
     d = ca.repmat(rl.symbolic(p)[3], 1, N)
+    w_stage, w_terminal = rl.weights_symbolic(p)
+    W = ca.repmat(w_stage, 1, N)
     X, xN, U, _ = pb.layout.symbolic(w)
     inputs, names = [w], ["w"]
     if hessian == "gauss-newton":
-        xn, J, grad, hess = stage.map(N, "serial")(X, U, R[:, :N], d)
+        xn, J, grad, hess = stage.map(N, "serial")(X, U, R[:, :N], d, W)
     else:
         Y = ca.MX.sym("Y", nx, N)
         inputs.append(Y)
         names.append("Y")
-        xn, J, grad, hess = stage.map(N, "serial")(X, U, R[:, :N], d, Y)
+        xn, J, grad, hess = stage.map(N, "serial")(X, U, R[:, :N], d, W, Y)
     c = xn - ca.horzcat(X[:, 1:], xN)
-    gN, HN = terminal(xN, R[:, N])
+    gN, HN = terminal(xN, R[:, N], w_terminal)
     outs = [ca.densify(e) for e in (c, J, grad, hess, gN, HN)]
     return ca.Function("rti_stages", inputs + [p], outs, names + ["p"], list(STAGE_OUTPUTS))
