@@ -425,8 +425,12 @@ def _f(v: Any, spec: str = ".3g") -> str:
 
 
 def _cached(codegen: dict[str, Any]) -> str:
-    """'yes' / '**no**' for compiled code from the cache or not; 'vm' for CasADi's virtual machine (nothing to cache)."""
-    return _f(bool(codegen.get("cached"))) if codegen.get("compiled") else "vm"
+    """'yes' / '**no**': compiled code from the cache or not; 'vm': on CasADi's virtual machine ('vm, f: yes':
+    with the dynamics compiled on their own, from the cache)."""
+    if codegen.get("compiled"):
+        return _f(bool(codegen.get("cached")))
+    dyn = codegen.get("dynamics") or {}
+    return f"vm, f: {_f(bool(dyn.get('cached')))}" if dyn.get("compiled") else "vm"
 
 
 def _err(stage: Any) -> str | None:
@@ -458,6 +462,8 @@ def markdown(results: dict[str, dict], meta: dict[str, Any]) -> str:
             cells += [_f(tg["rti"]["build_s"]), _cached(tg["rti"]["codegen"]), _f(tg["ocp"]["build_s"]),
                       _cached(tg["ocp"]["codegen"]), _f(tg["rti_set_target_us"], ".0f")]
         lines.append(f"| {robot} | " + " | ".join(cells) + " |")
+    lines += ["", "(vm): the NLP runs on CasADi's virtual machine (Gauss-Newton Hessian), its dynamics f compiled "
+              "once with their Jacobian: the time is theirs."]
     lines += ["", "## OCP solve (rest to rest, tracking; reach: end effector to a position)", "",
               "| robot | problem | solver | N | ok | it | solve ms (median) | terminal error | feedback replay error |",
               "|---" * 9 + "|"]

@@ -262,6 +262,11 @@ class OptimalControlProblem:
         r = r if task is None else ca.vertcat(r, task)
         return r if weights is None or weights.shape[0] == 0 else ca.sqrt(weights) * r
 
+    @property
+    def terminal_rows(self) -> int:
+        """Equality rows of the terminal condition on x_N (0 for a terminal cost)."""
+        return {"equality": self.nx, "task": self.nx - self.nq + self.objective.task_size}.get(self.terminal, 0)
+
     def terminal_error(self, x: np.ndarray, x_target: np.ndarray | None = None) -> float:
         """How far a final state is from the terminal target, in the task's units:
         ‖x − x_target‖₂ (default x_target: node N's state reference; rad, rad/s), or for

@@ -171,7 +171,8 @@ class OCPSolver:
             tol = GAUSS_NEWTON_TOL if hessian == "gauss-newton" else EXACT_TOL
         self.auto = solver == "auto"
         if solver == "auto":  # path constraints are appended after the stages: not FATROP's layout
-            fatrop_ok = not (problem.free_time or problem.path_constraint is not None or hessian == "gauss-newton")
+            fatrop_ok = not (problem.free_time or problem.path_constraint is not None or hessian == "gauss-newton"
+                             or problem.terminal_rows > problem.nx)  # FATROP: at most nx rows on a node
             solver = "fatrop" if fatrop_ok else "ipopt"
         self._options = dict(compile=compile, warm_start=warm_start, tol=tol, max_iter=max_iter,
                              replay_substeps=replay_substeps, hessian=hessian, max_variables=max_variables)

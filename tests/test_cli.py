@@ -48,11 +48,18 @@ def test_solve_rest_to_rest_writes_json_plot_html(tmp_path):
 
 
 @pytest.mark.slow
-def test_solve_warns_when_plan_does_not_replay():
-    # Euler N=20 satisfies its own discrete dynamics but misses x_f on the real arm.
-    r = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--integrator", "euler", "--steps", "20")
+def test_solve_warns_when_plan_does_not_replay(tmp_path):
+    # Euler N=20 satisfies its own discrete dynamics but misses x_f on the real arm: with
+    # the substeps given, the note names the ones needed; without, the solve is refined.
+    r = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--integrator", "euler", "--steps", "20",
+                "--substeps", "1")
     assert r.returncode == 0, r.stderr
     assert "from x_f" in r.stderr and "--substeps" in r.stderr
+    out = tmp_path / "refined.json"
+    refined = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--integrator", "euler", "--steps", "20",
+                      "--json", str(out))
+    data = json.loads(out.read_text())
+    assert refined.returncode == 0 and data["extra"]["refined_from"][0]["substeps"] == 1 and data["substeps"] > 1
     ok = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--integrator", "rk4", "--steps", "100")
     assert ok.returncode == 0 and "from x_f" not in ok.stderr
 
