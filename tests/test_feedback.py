@@ -217,12 +217,12 @@ def test_mpc_solves_skip_the_check(planar):
 
 @pytest.mark.slow
 def test_panda_open_loop_diverges_while_its_feedback_holds():
-    # Panda (7 joints and 2 fingers, 9 DoF) rest to rest inside its joint and torque limits, RK4 with
-    # 10 substeps: fine per interval, yet the controls alone end tens of units away from x_f.
+    # Panda (7 DoF, fingers locked) rest to rest inside its joint and torque limits, RK4 with
+    # 4 substeps: fine per interval, yet the controls alone end tens of units away from x_f.
     from toolkit.robot import load_robot
 
     panda = load_robot("panda")
-    pb = joint_space_problem(panda, "tracking", steps=20, substeps=10)
+    pb = joint_space_problem(panda, "tracking", substeps=4)
     lo, hi = panda.model.lowerPositionLimit, panda.model.upperPositionLimit
     n = panda.nq
     assert np.all((lo <= pb.x0[:n]) & (pb.x0[:n] <= hi) & (lo <= pb.xf[:n]) & (pb.xf[:n] <= hi))
@@ -232,7 +232,7 @@ def test_panda_open_loop_diverges_while_its_feedback_holds():
     assert plan.replay_terminal_error > 1.0
     assert plan.feedback_replay_terminal_error < 1e-3
     assert not plan.discretisation_too_coarse
-    # With 4 substeps the same check says how many are needed, and they meet the tolerance.
-    coarse = fb.discretisation_check(pb.with_(substeps=4), plan.x, plan.u, plan.T)
-    assert coarse.too_coarse and coarse.substeps_needed is not None and coarse.substeps_needed > 4
+    # With 1 substep the same check says how many are needed, and they meet the tolerance.
+    coarse = fb.discretisation_check(pb.with_(substeps=1), plan.x, plan.u, plan.T)
+    assert coarse.too_coarse and coarse.substeps_needed is not None and coarse.substeps_needed > 1
     assert coarse.verified_error <= coarse.tolerance

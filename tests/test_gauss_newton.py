@@ -88,7 +88,7 @@ def test_gauss_newton_reaches_the_exact_hessian_optimum_on_the_arm(solver, tol, 
 @pytest.mark.slow
 def test_pgk6_auto_is_gauss_newton_on_compiled_dynamics_with_the_exact_optimum(pgk6):
     pb = pgk6_problem("tracking", model=pgk6, steps=4, horizon=0.4)
-    auto = OCPSolver(pb, replay_substeps=5)
+    auto = OCPSolver(pb, replay_substeps=5, tol=1e-8)  # the Gauss-Newton default (1e-6) is looser
     assert auto.hessian == "gauss-newton" and auto.solver_name == "ipopt"
     assert auto.codegen["dynamics"]["cached"] in (True, False)
     plan = auto.solve()
