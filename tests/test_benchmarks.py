@@ -26,7 +26,8 @@ def test_benchmark_script_starts(script):
 def test_robots_benchmark_quick_runs_and_reports_every_stage(tmp_path):
     """benchmarks/robots.py --quick (the arm: cold and warm builds, a second target, solve,
     closed loops) runs to the end and writes its JSON; no time is asserted."""
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    # The installed package (a clean checkout's toolkit has no compiled bridge); a developer's PYTHONPATH is kept.
+    env = dict(os.environ)
     out = tmp_path / "robots.json"
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "robots.py"), "--quick", "--json", str(out)],
                           capture_output=True, text=True, env=env, timeout=600)
