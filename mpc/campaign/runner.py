@@ -73,9 +73,10 @@ def _batches(todo: list[Scenario], size: int) -> list[list[Scenario]]:
 
 
 def _batch_size(n: int, workers: int) -> int:
-    """About 8 batches per worker (load balance, and little lost when one dies), at most 16
-    scenarios each (a part file every few seconds)."""
-    return max(1, min(16, math.ceil(n / max(1, 8 * workers))))
+    """About 32 batches per worker (the last batches end close together: 8 per worker left
+    one worker idle for seconds at the end of a 200-scenario campaign), at most 16 scenarios
+    each (a part file every few seconds)."""
+    return max(1, min(16, math.ceil(n / max(1, 32 * workers))))
 
 
 def _failed_rows(batch: list[Scenario], error: str) -> list[dict[str, Any]]:
