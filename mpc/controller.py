@@ -24,7 +24,7 @@ from .exceptions import ProblemError
 from .offset_free import DisturbanceEstimator
 from .plan import Plan
 from .problem import OptimalControlProblem
-from .reference import ReferenceSchedule, Trajectory
+from .reference import ReferenceSchedule, ScheduledReferences, Trajectory
 from .solvers import OCPSolver
 
 logger = logging.getLogger(__name__)
@@ -57,7 +57,7 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'mpc.controller' has no attribute '{name}'")
 
 
-class NMPC:
+class NMPC(ScheduledReferences):
     """Receding-horizon controller on an :class:`~mpc.problem.OptimalControlProblem` with a fixed horizon.
 
     Args:
@@ -104,32 +104,6 @@ class NMPC:
         self._cost_scale = None
         if self.estimator is not None:
             self.estimator.reset()
-
-    def set_target(self, xf: np.ndarray) -> None:
-        """Steer to a new set point x_f from the next step on (no recompilation)."""
-        self.schedule.set_target(as_vector(xf, self.problem.nx, "xf", error=ProblemError))
-
-    def set_reference(self, reference: Trajectory) -> None:
-        """Track a reference :class:`~mpc.reference.Trajectory` (time 0 = the controller's t = 0)."""
-        self.schedule.set_trajectory(reference)
-
-    def set_weights(self, stage: Any = None, terminal: Any = None) -> None:
-        """Multipliers of the least-squares weights from the next step on (no recompilation;
-        :meth:`~mpc.reference.ReferenceSchedule.set_weights`)."""
-        self.schedule.set_weights(stage, terminal)
-
-    def target_at(self, t: float) -> np.ndarray:
-        """The state reference at time t (s)."""
-        return self.schedule.target_at(t)
-
-    def references_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(x_ref, u_ref, task_ref) at time t (s)."""
-        return self.schedule.references_at(t)
-
-    @property
-    def disturbance(self) -> np.ndarray:
-        """The current input-disturbance estimate (N m; zeros without offset-free MPC)."""
-        return np.zeros(self.problem.nu) if self.estimator is None else self.estimator.d.copy()
 
     def make_step(self, y: np.ndarray) -> np.ndarray:
         """The torque to apply now (N m), given the measured state y (BLAS threads: :attr:`threads`)."""

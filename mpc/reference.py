@@ -29,7 +29,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from toolkit.validation import as_positive
+from toolkit.validation import as_positive, as_vector
 
 from .exceptions import ProblemError
 from .model import DynamicModel
@@ -306,3 +306,47 @@ class ReferenceSchedule:
             return node[: self.layout.nx].copy(), self._fixed_u[0].copy(), node[self.layout.nx + self.layout.nu:].copy()
         x, u, task = self._trajectory.at(t)
         return x.copy(), u.copy(), task.copy()
+
+
+class ScheduledReferences:
+    """What a receding-horizon controller says about its references, once for the NMPC and
+    the RTI: set them (no recompilation) and read them back. The controller has
+    ``problem``, ``schedule`` (a :class:`ReferenceSchedule`) and ``estimator`` (a
+    :class:`~mpc.offset_free.DisturbanceEstimator` or None); :meth:`_parameters_changed`
+    is its hook for work the new parameters need (the RTI re-prepares its QP)."""
+
+    problem: Any
+    schedule: ReferenceSchedule
+    estimator: Any
+
+    def set_target(self, xf: np.ndarray) -> None:
+        """Steer to a new set point x_f from the next step on."""
+        self.schedule.set_target(as_vector(xf, self.problem.nx, "xf", error=ProblemError))
+        self._parameters_changed()
+
+    def set_reference(self, reference: Trajectory) -> None:
+        """Track a reference :class:`Trajectory` (time 0 = the controller's t = 0)."""
+        self.schedule.set_trajectory(reference)
+        self._parameters_changed()
+
+    def set_weights(self, stage: Any = None, terminal: Any = None) -> None:
+        """Multipliers of the least-squares weights from the next step on
+        (:meth:`ReferenceSchedule.set_weights`)."""
+        self.schedule.set_weights(stage, terminal)
+        self._parameters_changed()
+
+    def target_at(self, t: float) -> np.ndarray:
+        """The state reference at time t (s)."""
+        return self.schedule.target_at(t)
+
+    def references_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x_ref, u_ref, task_ref) at time t (s)."""
+        return self.schedule.references_at(t)
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """The current input-disturbance estimate (N m; zeros without offset-free MPC)."""
+        return np.zeros(self.problem.nu) if self.estimator is None else self.estimator.d.copy()
+
+    def _parameters_changed(self) -> None:
+        """Called after a setter: nothing to do unless the controller prepares ahead."""

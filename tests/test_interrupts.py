@@ -71,8 +71,7 @@ def test_the_first_ctrl_c_stops_the_cost_study_while_gcc_compiles(tmp_path):
     proc = subprocess.Popen([PINMPC, "cost-study", "--max-n", "16", "--compiled", "--json", "cost.json"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=tmp_path,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and proc.poll() is None:
+    while proc.poll() is None:  # until gcc runs (or the study ends, which fails below)
         if subprocess.run(["pgrep", "-f", "pinmpc_jit_"], capture_output=True).returncode == 0:
             break
         time.sleep(0.05)

@@ -36,7 +36,7 @@ from ..exceptions import ProblemError
 from ..offset_free import DisturbanceEstimator
 from ..policy import resolve_hessian
 from ..problem import OptimalControlProblem
-from ..reference import ReferenceSchedule, Trajectory
+from ..reference import ReferenceSchedule, ScheduledReferences, Trajectory
 from .condensed import CondensedQP
 from .functions import BufferedFunction, compiled_rti_functions
 from .qp import RTIQP
@@ -79,7 +79,7 @@ class RTIStepRecord(StepRecord):
     qp_status: str = ""
 
 
-class RTIController:
+class RTIController(ScheduledReferences):
     """Real-time iteration NMPC with ``make_step(y) -> u`` (drop-in for :class:`~mpc.controller.NMPC`).
 
     Args:
@@ -246,36 +246,7 @@ class RTIController:
             self.estimator.reset()
         self.schedule.parameters(0.0)
 
-    def set_target(self, xf: np.ndarray) -> None:
-        """Steer to a new set point x_f (no recompilation; the QP prepared next reads it)."""
-        self.schedule.set_target(self._check_state(xf))
-        self._refresh_parameters()
-
-    def set_reference(self, reference: Trajectory) -> None:
-        """Track a reference :class:`~mpc.reference.Trajectory` (time 0 = the controller's t = 0)."""
-        self.schedule.set_trajectory(reference)
-        self._refresh_parameters()
-
-    def set_weights(self, stage: Any = None, terminal: Any = None) -> None:
-        """Multipliers of the least-squares weights (no recompilation; the QP prepared next
-        reads them; :meth:`~mpc.reference.ReferenceSchedule.set_weights`)."""
-        self.schedule.set_weights(stage, terminal)
-        self._refresh_parameters()
-
-    def target_at(self, t: float) -> np.ndarray:
-        """The state reference at time t (s)."""
-        return self.schedule.target_at(t)
-
-    def references_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(x_ref, u_ref, task_ref) at time t (s)."""
-        return self.schedule.references_at(t)
-
-    @property
-    def disturbance(self) -> np.ndarray:
-        """The current input-disturbance estimate (N m; zeros without offset-free MPC)."""
-        return np.zeros(self.nu) if self.estimator is None else self.estimator.d.copy()
-
-    def _refresh_parameters(self) -> None:
+    def _parameters_changed(self) -> None:
         """New parameters for the sampling instant the iterate is prepared for: re-prepare."""
         self.schedule.parameters(self.t, None if self.estimator is None else self.estimator.d)
         self._prepared = self._predicted = self._affine_ready = self._loaded = False
