@@ -82,15 +82,17 @@ def bench_sequential(spec: Any) -> dict[str, Any]:
 def bench_campaign(spec: Any, workers: int) -> dict[str, Any]:
     from mpc.campaign import ResultStore, run_campaign
 
+    cpu = time.process_time()
     with tempfile.TemporaryDirectory() as tmp:
         summary = run_campaign(spec, Path(tmp) / "out", workers=workers)
+        cpu = time.process_time() - cpu
         rows = ResultStore(Path(tmp) / "out").read().to_pylist()
     busy = sum(r["wall_time_s"] for r in rows)
     return {"label": f"{workers} worker{'s' if workers > 1 else ''}", "workers": workers, "scenarios": len(rows),
             "wall_s": summary.wall_time_s, "scenarios_per_s": len(rows) / summary.wall_time_s,
             "first_result_s": summary.first_result_s,
             "overhead_per_scenario_s": (summary.wall_time_s * workers - busy) / len(rows),
-            "errors": sum(r["status"] != "ok" for r in rows), "busy_s": busy}
+            "errors": sum(r["status"] != "ok" for r in rows), "busy_s": busy, "driver_cpu_s": cpu}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -63,6 +63,8 @@ def _spec(tmp_path: Path, text: str, name: str = "spec.toml") -> Path:
     (("name = \"low-speed\"", "name = \"ctc\""), "controllers[1].name"),
     (("name = \"ctc-test\"", "name = \"ctc-test\"\nproblem = \"pgk6-rest-to-rest\""), "grid.noise_std"),
     (("name = \"ctc-test\"", "name = \"ctc-test\"\nrobots = [\"planar_2dof\", \"no_such_robot\"]"), "robots[1]"),
+    (("name = \"ctc-test\"", "name = \"ctc-test\"\nx0 = [0.0, 0.0, 0.0]"), "x0: has 3 entries"),
+    (("count = 2", "count = 2\nx0_std = [0.1, 0.1]"), "draws.x0_std: has 2 entries"),
 ])
 def test_a_malformed_spec_is_refused_with_exit_2_naming_the_field(tmp_path, capsys, change, field):
     old, new = change
@@ -172,6 +174,29 @@ def test_a_scenario_that_raises_is_recorded_as_failed_and_the_campaign_goes_on(t
     assert summary.recorded == len(rows) == 8 and summary.failed == len(failed) == 2
     assert all("injected failure" in r["error"] and not r["success"] for r in failed)
     assert all(r["status"] == "ok" for r in rows if r not in failed)
+    # A restart leaves the failed ones alone; --retry-failed runs them (only them) again.
+    monkeypatch.setattr(worker, "_build_controller", build)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        assert run_campaign(spec, tmp_path / "out", client=client).submitted == 0
+        again = run_campaign(spec, tmp_path / "out", client=client, retry_failed=True)
+    worker.clear_cache()
+    assert again.submitted == again.recorded == 2 and again.failed == 0
+    rows = _table(tmp_path / "out")
+    assert len(rows) == 8 and all(r["status"] == "ok" for r in rows)
+    assert ResultStore(tmp_path / "out").compact().num_rows == 8
+
+
+def test_the_store_prefers_a_retried_scenarios_ok_row(tmp_path):
+    store = ResultStore(tmp_path / "out")
+    row = {name: None for name in SCHEMA.names}
+    store.append([{**row, "scenario_id": "a", "status": "error", "error": "first"},
+                  {**row, "scenario_id": "b", "status": "ok"}])
+    assert store.done_ids() == {"a", "b"} and store.done_ids(failed=False) == {"b"}
+    store.append([{**row, "scenario_id": "a", "status": "error", "error": "second"}])
+    assert [r["error"] for r in store.read().to_pylist() if r["scenario_id"] == "a"] == ["second"]
+    store.append([{**row, "scenario_id": "a", "status": "ok"}, {**row, "scenario_id": "b", "status": "error"}])
+    assert {r["scenario_id"]: r["status"] for r in store.read().to_pylist()} == {"a": "ok", "b": "ok"}
 
 
 @pytest.mark.slow

@@ -106,7 +106,7 @@ def _client(stack: ExitStack, workers: int, scheduler: str | None) -> Any:
 
 def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int = 2, scheduler: str | None = None,
                  client: Any = None, limit: int | None = None, batch_size: int | None = None,
-                 retries: int = 1, progress: bool = False,
+                 retries: int = 1, retry_failed: bool = False, progress: bool = False,
                  on_batch: Callable[[Any, list[dict[str, Any]]], None] | None = None) -> RunSummary:
     """Run every scenario of ``spec`` not yet in ``out`` (at most ``limit`` of them).
 
@@ -116,6 +116,8 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int = 2, sched
         client: an existing ``distributed.Client`` (the caller owns it).
         batch_size: scenarios per task (default: about 8 tasks per worker, at most 16 each).
         retries: Dask retries of a batch that raised (a scenario's own error never raises).
+        retry_failed: run again the scenarios recorded with an error (their new row replaces
+            the old one once it succeeds).
         progress: a tqdm bar (scenarios, time left) on stderr.
         on_batch: called as ``on_batch(client, rows)`` after each batch is recorded.
     """
@@ -132,7 +134,7 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int = 2, sched
     store.create()
     store.write_spec(current)
     scenarios = expand(spec)
-    done = store.done_ids()
+    done = store.done_ids(failed=not retry_failed)
     todo = [sc for sc in scenarios if sc.id not in done]
     summary = RunSummary(total=len(scenarios), skipped=len(scenarios) - len(todo), out=Path(out))
     if limit is not None:

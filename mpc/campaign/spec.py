@@ -194,6 +194,14 @@ def check_spec(spec: CampaignSpec, source: str | Path = "campaign") -> None:
             fail("grid.noise_std", f"the {spec.problem} plant of {robot} has no measurement noise: use [0]")
         if spec.simulator is not None and spec.simulator not in setup.simulators:
             fail("simulator", f"'{spec.simulator}' is not a plant of {robot} (choose {', '.join(setup.simulators)})")
+        sized = {"x0": spec.x0, "draws.x0_std": spec.draws.x0_std if isinstance(spec.draws.x0_std, list) else None}
+        if any(v is not None for v in sized.values()):
+            from .worker import _system  # the problem's state size needs its model: only then
+
+            nx = _system(setup, robot)[1].nx
+            for field, value in sized.items():
+                if value is not None and len(value) != nx:
+                    fail(field, f"has {len(value)} entries; the {spec.problem} state of {robot} has {nx}")
         for k, c in enumerate(spec.controllers):
             period = getattr(c, "dt", None) or getattr(c, "sampling", None) or setup.sampling
             try:

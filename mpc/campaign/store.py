@@ -103,7 +103,8 @@ class ResultStore:
         return files
 
     def read(self) -> pa.Table:
-        """The table: every finished scenario once (first row of each id), sorted by id."""
+        """The table: every finished scenario once, sorted by id. Of several rows of one id
+        (a failed scenario run again), the latest 'ok' row wins, else the latest row."""
         tables = []
         for f in self._files():
             try:
@@ -114,15 +115,23 @@ class ResultStore:
             return SCHEMA.empty_table()
         table = pa.concat_tables(tables)
         ids = table.column("scenario_id").to_pylist()
-        first: dict[str, int] = {}
-        for i, sid in enumerate(ids):
-            first.setdefault(sid, i)
-        keep = sorted(first.values(), key=lambda i: ids[i])
+        ok = [s == "ok" for s in table.column("status").to_pylist()]
+        best: dict[str, int] = {}
+        for i, sid in enumerate(ids):  # rows are in the order they were written
+            j = best.get(sid)
+            if j is None or ok[i] or not ok[j]:
+                best[sid] = i
+        keep = sorted(best.values(), key=lambda i: ids[i])
         return table.take(pa.array(keep, type=pa.int64()))
 
-    def done_ids(self) -> set[str]:
-        """Ids of the scenarios already recorded (finished, succeeded or failed)."""
-        return set(self.read().column("scenario_id").to_pylist())
+    def done_ids(self, *, failed: bool = True) -> set[str]:
+        """Ids of the scenarios already recorded; ``failed=False`` leaves out those whose
+        row is an error (so that they run again)."""
+        table = self.read()
+        ids = table.column("scenario_id").to_pylist()
+        if failed:
+            return set(ids)
+        return {sid for sid, st in zip(ids, table.column("status").to_pylist()) if st == "ok"}
 
     def compact(self) -> pa.Table:
         """Fold every part into results.parquet (atomic), then remove the parts."""

@@ -21,7 +21,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     where = f"scheduler {args.scheduler}" if args.scheduler else f"{args.workers} local workers"
     print(f"campaign '{spec.name}' -> {args.out} on {where}")
     summary = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, limit=args.limit,
-                           batch_size=args.batch_size, progress=not args.no_progress)
+                           batch_size=args.batch_size, retry_failed=args.retry_failed,
+                           progress=not args.no_progress)
     left = summary.total - summary.skipped - summary.recorded
     print(f"{summary.total} scenarios: {summary.skipped} already done, {summary.recorded} run now "
           f"({summary.failed} failed with an error), {left} left; {summary.wall_time_s:.1f} s"
@@ -63,6 +64,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--limit", type=positive_int, default=None, help="run at most N of the missing scenarios")
     r.add_argument("--batch-size", type=positive_int, default=None,
                    help="scenarios per Dask task (default: about 8 tasks per worker, at most 16 each)")
+    r.add_argument("--retry-failed", action="store_true",
+                   help="run again the scenarios recorded with an error (default: a recorded scenario is done)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
     rep = add_command(csub, "report", help="plots (PNG) and a JSON summary of a campaign's table")
