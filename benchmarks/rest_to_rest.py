@@ -21,7 +21,8 @@ so that the load of the shared machine hits them alike:
 ``auto``      ``OCPSolver(problem, "auto")``: FATROP for a fixed horizon, IPOPT for a free one;
               NLP compiled to C (cached in ~/.cache/pinmpc/codegen; above 4 MB of C it stays on
               CasADi's virtual machine, see ``vm`` in the table).
-``ipopt``     ``OCPSolver(problem, "ipopt")``; ``fatrop`` likewise (fixed horizon only). A line
+``ipopt``     ``OCPSolver(problem, "ipopt")``; ``fatrop`` likewise (a free horizon as a state T_k with
+              T_{k+1} = T_k, so that the NLP stays stage-wise). A line
               that is the very solver ``auto`` chose says "= auto" and repeats auto's numbers.
 ``opti``      the baseline: plain ``casadi.Opti`` written the textbook way: MX variables X (4, N+1),
               U (2, N) (and T for a free horizon, dt = T/N, same bounds on T as ours), the same
@@ -314,9 +315,6 @@ def run_row(row: Row, repeats: int, with_baseline: bool, log=print) -> dict[str,
     auto = OCPSolver(pb, "auto")
     built["auto"] = auto
     for name in ("ipopt", "fatrop"):
-        if name == "fatrop" and pb.free_time:
-            methods[name] = {"available": False, "reason": "fatrop needs a fixed horizon (stage-wise problem)"}
-            continue
         if name == auto.solver_name:
             methods[name] = {"same_as_auto": True}
             continue

@@ -8,9 +8,15 @@ horizon is free or the problem has a path constraint. Both are interior-point me
 with the exact Hessian and take the same iterations on the seed problems; FATROP
 factorises the KKT system with a Riccati recursion over the stages instead of IPOPT's
 general sparse MUMPS, which makes it the faster of the two there
-(benchmarks/rest_to_rest.py measures it). A free horizon couples every stage
-through T, which FATROP cannot express, so IPOPT takes those. SQP on proxqp is offered
-but was the least robust from cold starts on these nonconvex problems.
+(benchmarks/rest_to_rest.py measures it). A free horizon couples every stage through
+T; ``solver='fatrop'`` takes it as a state T_k with T_{k+1} = T_k
+(:class:`~mpc.layout.StagewiseTimeLayout`), which is stage-wise again. On the arm's
+minimum-time problem (RK4, N = 100) that was about twice as fast as IPOPT and found a
+shorter motion (T = 2.173 s against 2.212 s, both local minima: each solver started
+from the other's solution stays there or improves it), on the minimum-time-energy one
+it took more iterations than IPOPT (75 against 48) to the same optimum: 'auto' keeps
+IPOPT for free horizons. SQP on proxqp is offered but was the least robust from cold
+starts on these nonconvex problems.
 
 Hessian ('auto'): exact, unless the dynamics are large: then the Gauss-Newton Hessian,
 with the dynamics compiled once as one C function with its Jacobian, and IPOPT
@@ -118,7 +124,8 @@ class OCPSolver:
 
     Args:
         problem: what to solve.
-        solver: 'auto' (fatrop for a fixed horizon, else ipopt), 'ipopt', 'fatrop' or
+        solver: 'auto' (fatrop for a fixed horizon, else ipopt), 'ipopt', 'fatrop' (a free
+            horizon as a state on every node) or
             'sqp' (sqpmethod with proxqp QPs).
         compile: run the NLP functions as compiled C (cached on disk); falls back to the
             CasADi virtual machine when no C compiler is found.
@@ -177,8 +184,6 @@ class OCPSolver:
         self._options = dict(compile=compile, warm_start=warm_start, tol=tol, max_iter=max_iter,
                              replay_substeps=replay_substeps, hessian=hessian, max_variables=max_variables)
         self._fallback: OCPSolver | None = None
-        if solver == "fatrop" and problem.free_time:
-            raise ProblemError("fatrop needs a stage-wise problem: a free horizon couples all stages; use ipopt or sqp")
         if solver == "fatrop" and problem.path_constraint is not None:
             raise ProblemError(f"fatrop needs a stage-wise problem: the {problem.path_constraint.name} are not laid "
                                "out stage by stage; use ipopt or sqp")
@@ -189,7 +194,9 @@ class OCPSolver:
         if compile and not can_compile:
             logger.warning("no C compiler found: the NLP runs on CasADi's virtual machine")
         self.dynamics, self.codegen, compile_nlp = nlp_dynamics(problem.model, hessian, can_compile)
-        self.transcription = ms = MultipleShooting(problem, dynamics=self.dynamics)
+        # FATROP takes a free horizon as a state (T_{k+1} = T_k): stage-wise again.
+        self.transcription = ms = MultipleShooting(problem, dynamics=self.dynamics,
+                                                   stagewise_time=solver == "fatrop" and problem.free_time)
         plugin, opts = solver_options(solver, tol=tol, max_iter=max_iter, warm_start=warm_start, n_g=ms.lbg.size,
                                       equality=(ms.lbg == ms.ubg).tolist())
         if hessian == "gauss-newton":
@@ -250,17 +257,19 @@ class OCPSolver:
             # A negative scale turns the minimisation into a maximisation, zero drops the cost:
             # both 'succeed' at a point that is not the optimum.
             cost_scale = as_positive(cost_scale, "cost_scale", error=ProblemError)
-        n_w, n_g = ms.lbw.size, ms.lbg.size
+        n_w, n_g = pb.layout.n_w, ms.n_plan_g  # plans' layout (the NLP's may hold T on every node)
         args: dict[str, Any] = {"lbx": ms.lbw, "ubx": ms.ubw, "lbg": ms.lbg, "ubg": ms.ubg}
         if isinstance(warm_start, Plan):
-            args["x0"] = as_vector(warm_start.w, n_w, "warm_start.w", error=ProblemError)
+            args["x0"] = ms.to_nlp(as_vector(warm_start.w, n_w, "warm_start.w", error=ProblemError))
             if warm_start.lam_w is not None:
-                args["lam_x0"] = as_vector(warm_start.lam_w, n_w, "warm_start.lam_w", error=ProblemError)
-                args["lam_g0"] = as_vector(warm_start.lam_g, n_g, "warm_start.lam_g", error=ProblemError)
+                lam_w = as_vector(warm_start.lam_w, n_w, "warm_start.lam_w", error=ProblemError)
+                args["lam_x0"] = ms.to_nlp(lam_w, multipliers=True)
+                args["lam_g0"] = ms.constraint_multipliers_to_nlp(
+                    as_vector(warm_start.lam_g, n_g, "warm_start.lam_g", error=ProblemError))
         elif warm_start is not None:
-            args["x0"] = as_vector(warm_start, n_w, "warm_start (decision vector)", error=ProblemError)
+            args["x0"] = ms.to_nlp(as_vector(warm_start, n_w, "warm_start (decision vector)", error=ProblemError))
         else:
-            args["x0"] = ms.initial_guess(initial_guess, x_init, x_target)
+            args["x0"] = ms.to_nlp(ms.initial_guess(initial_guess, x_init, x_target))
         p1 = ms.parameters(x_init, reference=reference, disturbance=disturbance, problem_parameters=parameters)
         scale = cost_scale if cost_scale is not None else self.cost_scale(args["x0"], p1)
         args["p"] = p1.copy()
@@ -275,17 +284,18 @@ class OCPSolver:
         solve_time = time.perf_counter() - t0
         stats = self._solver.stats()
 
-        w = np.array(sol["x"]).reshape(-1)
+        w_nlp = np.array(sol["x"]).reshape(-1)
+        w = ms.from_nlp(w_nlp)
         X, Ut, T = ms.layout.unpack(w)
         U = Ut * pb.u_max
         T = float(T) if T is not None else float(pb.horizon)
         t = np.linspace(0.0, T, pb.steps + 1)
-        cost = float(ms.cost_fn(w, p1))
-        g = np.array(ms.defects_fn(w, p1)).reshape(-1)
+        cost = float(ms.cost_fn(w_nlp, p1))
+        g = np.array(ms.defects_fn(w_nlp, p1)).reshape(-1)
         viol = max(
             float(np.max(np.maximum(np.maximum(ms.lbg - g, g - ms.ubg), 0.0))) if g.size else 0.0,
-            float(np.max(np.maximum(ms.lbw - w, 0.0))),
-            float(np.max(np.maximum(w - ms.ubw, 0.0))),
+            float(np.max(np.maximum(ms.lbw - w_nlp, 0.0))),
+            float(np.max(np.maximum(w_nlp - ms.ubw, 0.0))),
         )
         xr = self._replay_model.replay(x_init, U, T / pb.steps, self.replay_substeps) if replay_controls else X.copy()
         # The plan's check: its feedback gains, their replay on the plant, its discretisation (mpc.feedback).
@@ -326,8 +336,8 @@ class OCPSolver:
             robot=pb.model.name,
             extra={"codegen": self.codegen, "cost_scale": scale, "hessian": self.hessian},
             w=w,
-            lam_w=np.array(sol["lam_x"]).reshape(-1),
-            lam_g=np.array(sol["lam_g"]).reshape(-1),
+            lam_w=ms.from_nlp(np.array(sol["lam_x"]), multipliers=True),
+            lam_g=ms.constraint_multipliers_from_nlp(np.array(sol["lam_g"])),
         )
         if not plan.success:
             logger.warning("%s did not converge: %s", self.solver_name, status)

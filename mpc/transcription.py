@@ -26,7 +26,7 @@ import numpy as np
 
 from toolkit.integrators import discrete_dynamics
 
-from .layout import NLPLayout
+from .layout import NLPLayout, StagewiseTimeLayout
 from .model import continuous_dynamics
 from .objectives import StageReference
 from .problem import GUESSES, OptimalControlProblem
@@ -46,12 +46,19 @@ class MultipleShooting:
         cost_fn: unscaled cost J(w, p) (MX Function).
     """
 
-    def __init__(self, problem: OptimalControlProblem, *, dynamics: ca.Function | None = None):
+    def __init__(self, problem: OptimalControlProblem, *, dynamics: ca.Function | None = None,
+                 stagewise_time: bool = False):
         """``dynamics``: an implementation of the model's ẋ = f(x, u) to call instead of
-        its symbolic graph, e.g. :func:`~mpc.codegen.compiled_function`'s compiled C."""
+        its symbolic graph, e.g. :func:`~mpc.codegen.compiled_function`'s compiled C.
+        ``stagewise_time``: a free horizon as a state T_k with T_{k+1} = T_k
+        (:class:`~mpc.layout.StagewiseTimeLayout`), so that FATROP can take it; the NLP's
+        vectors are then converted by :meth:`to_nlp` / :meth:`from_nlp`."""
         self.problem = pb = problem
         nx, nu, N = pb.nx, pb.nu, pb.steps
         self.layout = pb.layout
+        if stagewise_time and not pb.free_time:
+            raise ValueError("stagewise_time is for a problem with a free horizon")
+        self.stagewise = StagewiseTimeLayout(pb.layout) if stagewise_time else None
         self.f = dynamics if dynamics is not None else pb.model.f
         self.F = discrete_dynamics(self.f, pb.integrator, pb.substeps)
 
@@ -69,10 +76,15 @@ class MultipleShooting:
         xd, ud, dd, dtd = sym("x", nx), sym("u", nu), sym("d", nu), sym("dt")
         Fs = ca.Function("Fs", [xd, ud, dd, dtd], [self.F(xd, umax * ud + dd, dtd)])
 
-        w = ca.MX.sym("w", self.layout.n_w)
+        st = self.stagewise
+        w = ca.MX.sym("w", self.layout.n_w if st is None else st.n_w)
         p = ca.MX.sym("p", nx + rl.size + 1)
-        Xk, xN, U, T = self.layout.symbolic(w)
-        dt = (T if pb.free_time else ca.MX(pb.horizon)) / N
+        if st is None:
+            Xk, xN, U, T = self.layout.symbolic(w)
+            dt = (T if pb.free_time else ca.MX(pb.horizon)) / N
+        else:
+            Xk, xN, U, Tk = st.symbolic(w)
+            dt = Tk[:, :N] / N  # stage k integrates over T_k / N
         x_init, scale = p[:nx], p[nx + rl.size]
         Xr, Ur, Yr, d = rl.symbolic(p[nx: nx + rl.size])
         w_stage, w_terminal = rl.weights_symbolic(p[nx: nx + rl.size])
@@ -82,7 +94,10 @@ class MultipleShooting:
         cost = (ca.sum2(L.map(N, "serial")(Xk, U, Xr[:, :N], Ur[:, :N], Yr[:, :N], ca.repmat(w_stage, 1, N), dt))
                 + pb.terminal_cost(xN, ref_N, w_terminal))
         # Stage order: x_0 = x_init, then x_{k+1} = F(x_k, u_k), then the terminal condition.
-        g = [Xk[:, 0] - x_init, ca.vec(ca.horzcat(Xk[:, 1:], xN) - x_next)]
+        defects = ca.horzcat(Xk[:, 1:], xN) - x_next
+        if st is not None:  # stage k's rows: x_{k+1} - F(x_k, u_k, T_k / N), T_{k+1} - T_k
+            defects = ca.vertcat(defects, Tk[:, 1:] - Tk[:, :N])
+        g = [Xk[:, 0] - x_init, ca.vec(defects)]
         h_N = pb.terminal_constraints(xN, ref_N)
         if h_N is not None:
             g.append(h_N)
@@ -95,7 +110,12 @@ class MultipleShooting:
         self.cost_fn = ca.Function("J", [w, p], [cost])
         self.defects_fn = ca.Function("g", [w, p], [g])
 
-        self.lbw, self.ubw = pb.decision_bounds()
+        self.lbw, self.ubw = (self.to_nlp(b) for b in pb.decision_bounds())
+        # The rows of g that a plan keeps (all but the T_{k+1} = T_k rows).
+        rows = np.arange(g.shape[0])
+        if st is not None:
+            rows = np.delete(rows, nx + np.arange(N) * (nx + 1) + nx)
+        self._plan_rows = rows
         self.lbg = np.zeros(g.shape[0])
         self.ubg = np.zeros(g.shape[0])
         if pc is not None:
@@ -113,6 +133,34 @@ class MultipleShooting:
         H = ca.triu(ca.hessian(self.nlp["f"], w)[0])
         return ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [lam_f * H], ["x", "p", "lam_f", "lam_g"],
                            ["triu_hess_gamma_x_x"])
+
+    # -- the NLP's vectors and the plans' (they differ with stagewise_time) ----------
+    def to_nlp(self, w: np.ndarray, *, multipliers: bool = False) -> np.ndarray:
+        """The NLP's decision vector (or bound multipliers) from the problem's layout."""
+        if self.stagewise is None:
+            return np.asarray(w, dtype=np.float64).reshape(-1)
+        return self.stagewise.multipliers_from_standard(w) if multipliers else self.stagewise.from_standard(w)
+
+    def from_nlp(self, w: np.ndarray, *, multipliers: bool = False) -> np.ndarray:
+        """The problem's layout of an NLP decision vector (or of its bound multipliers)."""
+        if self.stagewise is None:
+            return np.asarray(w, dtype=np.float64).reshape(-1)
+        return self.stagewise.to_standard(w, multipliers=multipliers)
+
+    def constraint_multipliers_to_nlp(self, lam_g: np.ndarray) -> np.ndarray:
+        """Multipliers of g from a plan's (zero on the T_{k+1} = T_k rows)."""
+        out = np.zeros(self.lbg.size)
+        out[self._plan_rows] = np.asarray(lam_g, dtype=np.float64).reshape(-1)
+        return out
+
+    def constraint_multipliers_from_nlp(self, lam_g: np.ndarray) -> np.ndarray:
+        """A plan's multipliers of g (the problem's rows) from the NLP's."""
+        return np.asarray(lam_g, dtype=np.float64).reshape(-1)[self._plan_rows]
+
+    @property
+    def n_plan_g(self) -> int:
+        """Rows of g in a plan's layout."""
+        return int(self._plan_rows.size)
 
     # -- parameters and guesses ---------------------------------------------------
     def parameters(self, x_init: np.ndarray, x_target: np.ndarray | None = None, cost_scale: float = 1.0, *,

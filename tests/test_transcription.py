@@ -164,8 +164,6 @@ def test_unknown_objective_and_free_time_rules(planar):
         seed_problem("fastest")
     with pytest.raises(ProblemError, match="optimises the horizon"):
         seed_problem("min-time", horizon=2.0)
-    with pytest.raises(ProblemError, match="fatrop needs a stage-wise problem"):
-        OCPSolver(seed_problem("min-time", steps=10), "fatrop")
     with pytest.raises(ProblemError, match="LQR needs Q of shape"):
         MultipleShooting(seed_problem(LQR(Q=np.eye(3)), steps=5, horizon=1.0))
 
@@ -180,3 +178,48 @@ def test_same_transcription_solves_ur5(ur5):
     np.testing.assert_allclose(plan.x[-1], pb.xf, atol=1e-6)
     assert np.all(np.abs(plan.u) <= pb.u_max * (1 + 1e-6))
     assert np.all(np.abs(plan.x[:, 6:]) <= pb.v_max * (1 + 1e-6))
+
+
+def test_the_stagewise_time_layout_round_trips_and_holds_t_on_every_node():
+    from mpc.layout import StagewiseTimeLayout
+
+    pb = seed_problem("min-time", steps=3)
+    lay = StagewiseTimeLayout(pb.layout)
+    w = np.arange(pb.layout.n_w, dtype=float) + 1.0  # T = the last entry
+    wt = lay.from_standard(w)
+    assert wt.size == pb.layout.n_w + pb.steps
+    np.testing.assert_array_equal(lay.to_standard(wt), w)
+    blocks = wt[: 3 * (4 + 1 + 2)].reshape(3, 7)  # [x_k, T_k, ũ_k] per stage
+    np.testing.assert_array_equal(blocks[:, 4], w[-1])
+    np.testing.assert_array_equal(blocks[:, :4], w[:18].reshape(3, 6)[:, :4])
+    lam = lay.multipliers_from_standard(w)
+    assert lam[blocks.shape[1] * 3 + 4] == w[-1] and lay.to_standard(lam, multipliers=True)[-1] == w[-1]
+
+
+def test_the_stagewise_time_nlp_has_the_same_defects_and_cost_as_the_plain_one():
+    pb = seed_problem("min-time", steps=4, integrator="rk4")
+    plain, staged = MultipleShooting(pb), MultipleShooting(pb, stagewise_time=True)
+    rng = np.random.default_rng(3)
+    w = rng.uniform(-1, 1, pb.layout.n_w)
+    w[-1] = 1.7
+    p = plain.parameters(pb.x0, pb.xf)
+    wt = staged.to_nlp(w)
+    assert float(staged.cost_fn(wt, p)) == pytest.approx(float(plain.cost_fn(w, p)), rel=1e-12)
+    g, gt = (np.array(ms.defects_fn(v, p)).ravel() for ms, v in ((plain, w), (staged, wt)))
+    np.testing.assert_allclose(staged.constraint_multipliers_from_nlp(gt), g, atol=1e-12)
+    assert np.all(np.delete(gt, staged._plan_rows) == 0.0)  # T_{k+1} - T_k on a consistent w̃
+    wt[4 + 7] += 0.1  # T_1 off: its two rows see it
+    assert np.count_nonzero(np.delete(np.array(staged.defects_fn(wt, p)).ravel(), staged._plan_rows)) == 2
+
+
+def test_fatrop_solves_the_free_horizon_as_a_state_and_plans_keep_the_plain_layout():
+    pb = seed_problem("min-time", steps=30, integrator="rk4")
+    ip, fa = OCPSolver(pb, "ipopt").solve(), OCPSolver(pb, "fatrop").solve()
+    assert ip.success and fa.success, (ip.status, fa.status)
+    assert fa.w.size == pb.layout.n_w and fa.lam_w.size == pb.layout.n_w and fa.lam_g.size == ip.lam_g.size
+    assert fa.constraint_violation < 1e-8 and fa.terminal_error < 1e-6
+    # Both are local minima of a nonconvex problem; each is a KKT point the other can confirm.
+    again = OCPSolver(pb, "ipopt").solve(warm_start=fa)
+    assert again.success and again.T == pytest.approx(fa.T, rel=1e-6), (again.T, fa.T)
+    refined = OCPSolver(pb, "fatrop").solve(warm_start=ip)
+    assert refined.success and refined.T <= ip.T * (1 + 1e-6)
