@@ -1,12 +1,16 @@
-"""pinmpc side by side with acados on seed 001's 2-DoF arm, measured in the same run.
+"""pinmpc side by side with acados on seed 001's 2-DoF arm and on panda, measured in the same run.
 
 acados is not a dependency of pinmpc: it lives in its own venv
 (``benchmarks/peers/.venv-acados``, made by ``benchmarks/peers/setup_acados.sh``) with its
 own casadi, and runs in a subprocess (``benchmarks/peers/acados_server.py``) that this
-script drives over JSON lines on stdin/stdout. Its dynamics are the arm's closed form
-(``benchmarks/peers/arm_model.py``, read off the URDF), checked first against pinmpc's ABA
-on 50 random states (q, q̇, τ): the largest relative difference ‖q̈_acados − q̈_ABA‖∞ /
-‖q̈_ABA‖∞ is printed and must be below 1e-9, else the benchmark stops.
+script drives over JSON lines on stdin/stdout. Its dynamics: the arm's closed form
+(``benchmarks/peers/arm_model.py``, read off the URDF); panda's are pinmpc's own
+``problem.model.f`` (Pinocchio's ABA on casadi 3.8 SX), exported as its SX instruction
+list and rebuilt operation by operation in the acados venv's casadi 3.6.7
+(``benchmarks/peers/sx_graph.py``; 3.6.7 refuses 3.8's ``Function.serialize`` and
+``save``). Each is checked against pinmpc's ABA on 50 random states (q, q̇, τ) within the
+problem's bounds before its cases run: the largest relative difference
+‖q̈_acados − q̈_ABA‖∞ / ‖q̈_ABA‖∞ is printed and must be below 1e-9, else the benchmark stops.
 
 Cases (the problems are pinmpc's; the acados side receives their numbers: start, target,
 horizon, N, bounds, cost matrices read off the objective's least-squares residual,
@@ -44,6 +48,18 @@ terminal condition, the same initial guess, and solves the same NLP: RK4 per int
               solve and u₀; preparation = the rti_phase 1 solve); step 0, the initial solve to
               convergence, is left out of the statistics. Closed-loop cost Σ Δt l(x_k, u_k) on
               the true states and ‖x_K − x_f‖, computed here alike.
+``panda_mpc`` the project's real-time target: ``mpc.presets.joint_space_mpc_problem`` on
+              panda (7 DoF, fingers locked; ``pinmpc mpc rest-to-rest --robot panda``: N = 20,
+              Δt 0.05 s, one RK4 step per interval, Q = I, Bryson-scaled R on u − g(q_f),
+              Riccati terminal cost; URDF torque, velocity and joint-position bounds), 5 s
+              closed loop from its x0 to its x_f on the same plant. pinmpc: ``RTIController``
+              condensed, sparse and (when available) riccati, and ``NMPC`` with its default
+              solver for reference (``auto``: IPOPT with the Gauss-Newton Hessian around
+              compiled dynamics; FATROP's exact Hessian of panda's ABA runs on CasADi's
+              virtual machine, seconds per step); acados: SQP_RTI (Gauss-Newton, HPIPM on the
+              stage-wise QP, Cython), SQP_RTI on the fully condensed QP and SQP (full NLP, for
+              reference). acados differentiates the rebuilt ABA expression by its own AD;
+              pinmpc's RTI uses Pinocchio's RNEA derivatives.
 
 Rounds alternate the rows (``--rounds``, each row timing ``--repeats`` solves, or one closed
 loop, per round), so the load of the shared machine hits them alike; compare only figures of
@@ -51,8 +67,10 @@ one run. Ratios pinmpc / acados are given per figure (median, p99, max) against 
 row. The garbage collector is paused during the timed calls. Without the acados venv the
 script prints one line saying how to make it and reports pinmpc's figures alone.
 
-Rows are data: ``OCP_ROWS`` and ``MPC_ROWS`` map a row name to the factory of the solver or
-controller; a later pinmpc solver is one more line there.
+Rows are data: ``OCP_ROWS``, ``MPC_ROWS`` and ``PANDA_MPC_ROWS`` map a row name to the
+factory of the solver or controller, the ``ACADOS_*_ROWS`` to acados' options; a later
+pinmpc solver is one more line there. ``MPC_CASES`` says which robot, problem, rows and
+duration an MPC case has.
 
 Run::
 
@@ -71,12 +89,14 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before NumPy loads OpenBLA
 
 import argparse
 import gc
+import importlib.util
 import json
 import platform
 import subprocess
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -87,7 +107,7 @@ from mpc.catalogue import problem_entry
 from mpc.closed_loop import ClosedLoopResult, run_closed_loop
 from mpc.controller import NMPC
 from mpc.objectives import StageReference
-from mpc.presets import seed_mpc_problem
+from mpc.presets import joint_space_mpc_problem, seed_mpc_problem
 from mpc.problem import OptimalControlProblem
 from mpc.rti import RTIController
 from mpc.rti.controller import QP_FORMS, RTIStepRecord
@@ -108,9 +128,24 @@ SETUP_HINT = ("acados skipped: no acados venv python at {path} (create the venv 
 #: Largest relative difference of the closed-form q̈ (acados side) to pinmpc's ABA.
 DYNAMICS_TOLERANCE = 1e-9
 DYNAMICS_SAMPLES = 50
+#: Models whose dynamics the acados side writes itself (arm_model.py); any other model's
+#: f is exported to it (sx_graph.py).
+CLOSED_FORM_MODELS = ("planar_2dof",)
 MPC_DURATION = 10.0  # s
+PANDA_MPC_DURATION = 5.0  # s
 PLANT_SUBSTEPS = 20  # RK4 steps of the plant per sampling period
-CASES = ("tracking", "min_time", "mpc")
+CASES = ("tracking", "min_time", "mpc", "panda_mpc")
+
+
+def _module(name: str, path: Path) -> Any:
+    """A module of benchmarks/peers/ by file (``benchmarks.peers`` is this script, not a package)."""
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+sx_graph = _module("peers_sx_graph", PEERS / "sx_graph.py")
 
 # -- pinmpc's rows: one line per solver or controller ----------------------------------
 OCP_ROWS: dict[str, Callable[[OptimalControlProblem], OCPSolver]] = {
@@ -124,6 +159,12 @@ MPC_ROWS: dict[str, Callable[[OptimalControlProblem], Any]] = {
     **({"pinmpc-rti-riccati": lambda pb: RTIController(pb, qp="riccati")} if "riccati" in QP_FORMS else {}),
     "pinmpc-nmpc-fatrop": lambda pb: NMPC(pb, "fatrop"),  # the full NLP every step (reference)
 }
+PANDA_MPC_ROWS: dict[str, Callable[[OptimalControlProblem], Any]] = {
+    "pinmpc-rti": lambda pb: RTIController(pb),  # condensed
+    "pinmpc-rti-sparse": lambda pb: RTIController(pb, qp="sparse"),
+    **({"pinmpc-rti-riccati": lambda pb: RTIController(pb, qp="riccati")} if "riccati" in QP_FORMS else {}),
+    "pinmpc-nmpc": lambda pb: NMPC(pb),  # the full NLP every step (reference): IPOPT, Gauss-Newton
+}
 #: acados' rows: nlp_solver_type, wrapper and solver options beyond the server's defaults
 #: (Gauss-Newton, HPIPM on the partially condensed QP with condensing horizon N, i.e. the
 #: stage-wise QP, ERK with 4 stages).
@@ -134,7 +175,13 @@ ACADOS_MPC_ROWS: dict[str, dict[str, Any]] = {
     "acados-rti-dense": dict(solver="SQP_RTI", interface="cython", options={"qp_solver": "FULL_CONDENSING_HPIPM"}),
     "acados-sqp": dict(solver="SQP", interface="cython"),  # the full NLP every step (reference)
 }
-REFERENCE = {"tracking": "pinmpc-auto", "min_time": "pinmpc-auto", "mpc": "pinmpc-nmpc-fatrop"}
+ACADOS_PANDA_MPC_ROWS: dict[str, dict[str, Any]] = {
+    "acados-rti": ACADOS_MPC_ROWS["acados-rti"],
+    "acados-rti-dense": ACADOS_MPC_ROWS["acados-rti-dense"],
+    "acados-sqp": ACADOS_MPC_ROWS["acados-sqp"],
+}
+REFERENCE = {"tracking": "pinmpc-auto", "min_time": "pinmpc-auto", "mpc": "pinmpc-nmpc-fatrop",
+             "panda_mpc": "pinmpc-nmpc"}
 
 
 class PeerError(RuntimeError):
@@ -156,28 +203,52 @@ def min_time_problem(robot: Robot) -> OptimalControlProblem:
     return problem_entry("rest-to-rest").setup("planar_2dof")[1].ocp(robot, "min-time", integrator="rk4", steps=100)
 
 
+def panda() -> Robot:
+    return load_robot("panda")
+
+
+def panda_mpc_problem(robot: Robot) -> OptimalControlProblem:
+    """``pinmpc mpc rest-to-rest --robot panda``'s prediction problem (N = 20, Δt = 0.05 s)."""
+    return joint_space_mpc_problem(robot)
+
+
 def problem_spec(problem: OptimalControlProblem) -> dict[str, Any]:
     """The problem as numbers for the acados side (``acados_server.py``'s docstring lists the fields).
 
     Q, R are the Gauss-Newton matrices JᵀJ of the objective's residual r(x, ũ) (linear in
-    (x, ũ), ũ = u / u_max), so l = δxᵀQδx + δũᵀRδũ; objectives without one must be
-    min-time. Input references other than zero and cross terms are refused (not encoded)."""
+    (x, ũ), ũ = u / u_max), so l = δxᵀQδx + δũᵀRδũ with δ about (x_f, ũ_ref), ũ_ref = u_ref /
+    u_max the problem's constant input reference (e.g. the torque holding x_f); objectives
+    without one must be min-time. The state bounds x_lo, x_hi (nx, ±inf where none) hold on
+    nodes 1..N as in pinmpc. State references along the horizon, varying input references,
+    path constraints and cross terms are refused (not encoded). ``dynamics`` names the
+    model on the acados side (``problem.model.name``: the arm's closed form, or the model
+    :func:`load_dynamics` registered)."""
     pb = problem
     nx, nu = pb.nx, pb.nu
-    if np.any(pb.reference().u != 0) or pb.x_ref is not None or pb.path_constraint is not None:
-        raise ValueError("the acados side takes a set point with u_ref = 0 and no path constraint")
-    if pb.q_min is not None or pb.q_max is not None or pb.integrator != "rk4":
-        raise ValueError("the acados side takes RK4 and velocity bounds only (no position bounds)")
-    spec: dict[str, Any] = dict(x0=pb.x0, xf=pb.xf, N=pb.steps, horizon=pb.horizon, u_max=pb.u_max, v_max=pb.v_max,
-                                terminal=pb.terminal, P=pb.terminal_matrix, substeps=pb.substeps,
-                                time_bounds=list(pb.time_bounds), tol=1e-8, max_iter=500)
+    if pb.x_ref is not None or pb.path_constraint is not None:
+        raise ValueError("the acados side takes a set point (no state reference trajectory) and no path constraint")
+    if pb.integrator != "rk4":
+        raise ValueError(f"the acados side integrates with RK4 only, the problem has '{pb.integrator}'")
+    U_ref = pb.reference().u
+    if np.any(U_ref != U_ref[0]):
+        raise ValueError("the acados side takes a constant input reference")
+    u_ref = U_ref[0]
+    x_lo, x_hi = pb.model.state_bounds()
+    spec: dict[str, Any] = dict(dynamics=pb.model.name, nx=nx, nu=nu, x0=pb.x0, xf=pb.xf, N=pb.steps,
+                                horizon=pb.horizon, u_max=pb.u_max, v_max=pb.v_max, x_lo=x_lo, x_hi=x_hi,
+                                u_ref=u_ref / pb.u_max, terminal=pb.terminal, P=pb.terminal_matrix,
+                                substeps=pb.substeps, time_bounds=list(pb.time_bounds), tol=1e-8, max_iter=500)
     if pb.objective.name == "min-time":
         spec["objective"] = "min-time"
     else:
         x, ut = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
-        ref = StageReference(ca.DM(pb.xf), ca.DM.zeros(nu), ca.DM.zeros(pb.objective.task_size))
+        ref = StageReference(ca.DM(pb.xf), ca.DM(u_ref), ca.DM.zeros(pb.objective.task_size))
         r = pb.objective.residual(x, ca.DM(pb.u_max) * ut, ref, pb.nq)
-        J = np.array(ca.Function("J", [x, ut], [ca.jacobian(r, ca.vertcat(x, ut))])(pb.xf, np.zeros(nu)))
+        rJ = ca.Function("rJ", [x, ut], [r, ca.jacobian(r, ca.vertcat(x, ut))])
+        r0, J = (np.array(a) for a in rJ(pb.xf, u_ref / pb.u_max))
+        if np.max(np.abs(r0)) > 1e-12:
+            raise ValueError(f"the objective's residual is not zero at (x_f, u_ref) (max {np.max(np.abs(r0)):.3g}): "
+                             "a reference the acados side does not encode")
         H = J.T @ J
         if np.any(H[:nx, nx:]):
             raise ValueError("the acados side takes no state-input cross terms in the cost")
@@ -230,18 +301,46 @@ class AcadosPeer:
         self._log.close()
 
 
-def check_dynamics(peer: AcadosPeer, robot: Robot, samples: int = DYNAMICS_SAMPLES, seed: int = 0) -> dict[str, Any]:
-    """q̈ of the acados side's closed form against pinmpc's ABA at random (q, q̇, τ):
-    q ∈ [−2π, 2π], |q̇| ≤ 3π/2 rad/s, |τ| ≤ 1000 N m. Returns the largest relative
-    difference ‖Δq̈‖∞ / ‖q̈‖∞ over the samples."""
+def dynamics_samples(problem: OptimalControlProblem, samples: int = DYNAMICS_SAMPLES,
+                     seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Random (q, q̇, τ) (samples, n) each within the problem's bounds: q in [q_min, q_max]
+    (rad; [−2π, 2π] where unbounded), |q̇| ≤ v_max (3π/2 rad/s if none), |τ| ≤ u_max (N m)."""
+    model, n = problem.model, problem.nq
+    lo, hi = model.state_bounds()
+    q_lo, q_hi = np.where(np.isfinite(lo[:n]), lo[:n], -2 * np.pi), np.where(np.isfinite(hi[:n]), hi[:n], 2 * np.pi)
+    v_max = np.where(np.isfinite(hi[n:]), hi[n:], 1.5 * np.pi)
     rng = np.random.default_rng(seed)
-    q = rng.uniform(-2 * np.pi, 2 * np.pi, (samples, 2))
-    v = rng.uniform(-1.5 * np.pi, 1.5 * np.pi, (samples, 2))
-    tau = rng.uniform(-1000.0, 1000.0, (samples, 2))
+    return (rng.uniform(q_lo, q_hi, (samples, n)), rng.uniform(-v_max, v_max, (samples, n)),
+            rng.uniform(-model.u_max, model.u_max, (samples, problem.nu)))
+
+
+def load_dynamics(peer: AcadosPeer, problem: OptimalControlProblem) -> dict[str, Any]:
+    """Register the problem's dynamics on the acados side: the closed form there for
+    :data:`CLOSED_FORM_MODELS`, else pinmpc's f exported as SX instructions."""
+    name = problem.model.name
+    if name in CLOSED_FORM_MODELS:
+        return {"model": name, "source": "closed form (benchmarks/peers/arm_model.py)"}
+    answer = peer.request("load_dynamics", name=name, graph=sx_graph.export_function(problem.model.f))
+    return {"model": name, "source": "pinmpc's f, SX instructions rebuilt in the acados venv's casadi", **answer}
+
+
+def check_dynamics(peer: AcadosPeer, problem: OptimalControlProblem, samples: int = DYNAMICS_SAMPLES,
+                   seed: int = 0) -> dict[str, Any]:
+    """q̈ of the acados side's model of ``problem`` against pinmpc's ABA (Pinocchio,
+    numerically) at random (q, q̇, τ) of :func:`dynamics_samples`. Returns the largest
+    relative difference ‖Δq̈‖∞ / ‖q̈‖∞ over the samples, and the same against pinmpc's
+    symbolic ``problem.model.f`` (what pinmpc's solvers evaluate)."""
+    robot, n = problem.model.robot, problem.nq
+    q, v, tau = dynamics_samples(problem, samples, seed)
     aba = np.array([dynamics.forward_dynamics(robot, *s) for s in zip(q, v, tau)])
-    closed = np.array(peer.request("accelerations", q=q, v=v, tau=tau)["a"])
-    rel = np.max(np.abs(closed - aba), axis=1) / np.max(np.abs(aba), axis=1)
-    return {"samples": samples, "max_rel_diff": float(rel.max()), "tolerance": DYNAMICS_TOLERANCE}
+    f = np.array(problem.model.f.map(samples)(np.hstack([q, v]).T, tau.T)).T[:, n:]
+    peer_a = np.array(peer.request("accelerations", model=problem.model.name, q=q, v=v, tau=tau)["a"])
+
+    def rel(a: np.ndarray, b: np.ndarray) -> float:
+        return float(np.max(np.max(np.abs(a - b), axis=1) / np.max(np.abs(b), axis=1)))
+
+    return {"model": problem.model.name, "samples": samples, "max_rel_diff": rel(peer_a, aba),
+            "max_rel_diff_to_model_f": rel(peer_a, f), "tolerance": DYNAMICS_TOLERANCE}
 
 
 class AcadosOCP:
@@ -396,14 +495,14 @@ def _with_comparisons(case: str, problem: OptimalControlProblem, rows: dict[str,
     """The case's rows plus the objective differences to the reference row and the ratios
     pinmpc / acados of every time figure."""
     ref = REFERENCE[case]
-    key = "objective" if case != "mpc" else "cost"
+    key = "cost" if case in MPC_CASES else "objective"
     ref_value = rows.get(ref, {}).get(key)
     for row in rows.values():
         if ref_value is not None and key in row:
             row[f"{key}_diff"] = row[key] - ref_value
             row[f"{key}_rel_diff"] = (row[key] - ref_value) / abs(ref_value)
     figures = ["median_ms", "p99_ms", "max_ms"] + (["feedback_median_ms", "preparation_median_ms"]
-                                                   if case == "mpc" else [])
+                                                   if case in MPC_CASES else [])
     ratios = {}
     for p_name, p_row in rows.items():
         if not p_name.startswith("pinmpc") or "error" in p_row:
@@ -437,21 +536,40 @@ def mpc_figures(runs: list[ClosedLoopResult]) -> dict[str, Any]:
     return out
 
 
-def mpc_case(robot: Robot, rounds: int, peer: AcadosPeer | None, workdir: Path,
-             duration: float = MPC_DURATION) -> dict[str, Any]:
-    """Every MPC row, one closed loop per row and round, rounds alternating the rows."""
-    problem = seed_mpc_problem(robot)
+@dataclass(frozen=True)
+class MPCCase:
+    """An MPC case: its robot (plant and model), prediction problem, rows and closed-loop duration (s)."""
+
+    robot: Callable[[], Robot]
+    problem: Callable[[Robot], OptimalControlProblem]
+    rows: dict[str, Callable[[OptimalControlProblem], Any]]
+    acados_rows: dict[str, dict[str, Any]]
+    duration: float
+
+
+MPC_CASES: dict[str, MPCCase] = {
+    "mpc": MPCCase(arm, seed_mpc_problem, MPC_ROWS, ACADOS_MPC_ROWS, MPC_DURATION),
+    "panda_mpc": MPCCase(panda, panda_mpc_problem, PANDA_MPC_ROWS, ACADOS_PANDA_MPC_ROWS, PANDA_MPC_DURATION),
+}
+
+
+def mpc_case(case: str, robot: Robot, problem: OptimalControlProblem, rounds: int, peer: AcadosPeer | None,
+             workdir: Path, duration: float | None = None) -> dict[str, Any]:
+    """Every row of the MPC case ``case`` (:data:`MPC_CASES`) on ``problem``, one closed loop of
+    ``duration`` s (default the case's) per row and round, rounds alternating the rows."""
+    spec = MPC_CASES[case]
+    duration = spec.duration if duration is None else duration
     controllers: dict[str, Any] = {}
     build_s: dict[str, float] = {}
     failed: dict[str, dict[str, str]] = {}
-    for name, make in MPC_ROWS.items():
+    for name, make in spec.rows.items():
         start = time.perf_counter()
         controllers[name] = make(problem)
         build_s[name] = time.perf_counter() - start
     if peer is not None:
-        for name, row in ACADOS_MPC_ROWS.items():
+        for name, row in spec.acados_rows.items():
             try:
-                ocp = AcadosOCP(peer, f"mpc_{name.replace('-', '_')}", problem, workdir, **row)
+                ocp = AcadosOCP(peer, f"{case}_{name.replace('-', '_')}", problem, workdir, **row)
             except PeerError as exc:
                 failed[name] = {"error": str(exc)}
                 continue
@@ -469,7 +587,7 @@ def mpc_case(robot: Robot, rounds: int, peer: AcadosPeer | None, workdir: Path,
                 gc.enable()
     rows = {name: {**mpc_figures(r), "build_s": build_s[name]} for name, r in runs.items()}
     rows.update(failed)
-    out = _with_comparisons("mpc", problem, rows)
+    out = _with_comparisons(case, problem, rows)
     out["duration_s"], out["plant"] = duration, f"toolkit.plant.Plant, RK4 of ABA, {PLANT_SUBSTEPS} steps per period"
     return out
 
@@ -487,7 +605,7 @@ def _fmt(v: Any) -> str:
 
 def table(result: dict[str, Any]) -> str:
     case = result["case"]
-    if case == "mpc":
+    if case in MPC_CASES:
         cols = ["median_ms", "p99_ms", "max_ms", "feedback_median_ms", "preparation_median_ms", "first_step_ms",
                 "iterations_median", "cost", "cost_rel_diff", "final_error", "failed_steps"]
     else:
@@ -522,7 +640,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="one round of two solves (smoke test)")
     parser.add_argument("--rounds", type=int, default=5, help="rounds alternating the rows (default 5)")
     parser.add_argument("--repeats", type=int, default=5, help="OCP solves per row and round (default 5)")
-    parser.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
+    parser.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES),
+                        help="cases to run, in this order (default: all; e.g. --cases panda_mpc)")
     parser.add_argument("--no-acados", action="store_true", help="pinmpc's figures alone")
     parser.add_argument("--acados-python", type=Path, default=ACADOS_PYTHON,
                         help="the acados venv's python (default benchmarks/peers/.venv-acados/bin/python)")
@@ -543,24 +662,29 @@ def main(argv: list[str] | None = None) -> int:
     else:
         peer = AcadosPeer(args.acados_python)
         meta["acados"] = peer.request("hello")
-    robot = arm()
     workdir = OUT / "peers_acados"
     results: dict[str, Any] = {}
+    robots: dict[str, Robot] = {}
+    ocp_problems = {"tracking": tracking_problem, "min_time": min_time_problem}
+    meta["dynamics"] = {}
     try:
-        if peer is not None:
-            check = check_dynamics(peer, robot)
-            meta["dynamics_check"] = check
-            print(f"closed-form dynamics (acados side) vs pinmpc's ABA on {check['samples']} random states: "
-                  f"max relative difference {check['max_rel_diff']:.3g} (required < {DYNAMICS_TOLERANCE:g})")
-            if not check["max_rel_diff"] < DYNAMICS_TOLERANCE:
-                print("the acados side's dynamics are not pinmpc's: stopping", file=sys.stderr)
-                return 1
-        problems = {"tracking": tracking_problem, "min_time": min_time_problem}
         for case in args.cases:
-            if case == "mpc":
-                results[case] = mpc_case(robot, rounds, peer, workdir)
+            make_robot = MPC_CASES[case].robot if case in MPC_CASES else arm
+            robot = robots.setdefault(make_robot.__name__, make_robot())
+            problem = MPC_CASES[case].problem(robot) if case in MPC_CASES else ocp_problems[case](robot)
+            if peer is not None and problem.model.name not in meta["dynamics"]:
+                check = {**load_dynamics(peer, problem), **check_dynamics(peer, problem)}
+                meta["dynamics"][problem.model.name] = check
+                print(f"{check['model']} dynamics on the acados side ({check['source']}) vs pinmpc's ABA on "
+                      f"{check['samples']} random states: max relative difference {check['max_rel_diff']:.3g} "
+                      f"(required < {DYNAMICS_TOLERANCE:g}; to pinmpc's f: {check['max_rel_diff_to_model_f']:.3g})")
+                if not check["max_rel_diff"] < DYNAMICS_TOLERANCE:
+                    print(f"the acados side's {check['model']} dynamics are not pinmpc's: stopping", file=sys.stderr)
+                    return 1
+            if case in MPC_CASES:
+                results[case] = mpc_case(case, robot, problem, rounds, peer, workdir)
             else:
-                results[case] = ocp_case(case, problems[case](robot), rounds, repeats, peer, workdir)
+                results[case] = ocp_case(case, problem, rounds, repeats, peer, workdir)
             print(table(results[case]))
     finally:
         if peer is not None:

@@ -1,5 +1,7 @@
 """benchmarks/peers.py (pinmpc beside acados): the problems it hands to acados, the acados
-side's closed-form arm, and a quick run without the acados venv (no speed is asserted)."""
+side's closed-form arm, panda's dynamics exported as SX instructions (rebuilt here, and in
+the acados venv when it exists), and a quick run without the acados venv (no speed is
+asserted)."""
 
 from __future__ import annotations
 
@@ -10,13 +12,17 @@ import subprocess
 import sys
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from toolkit import dynamics
+from toolkit.robot import load_robot
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "benchmarks" / "peers.py"
+SX_GRAPH = ROOT / "benchmarks" / "peers" / "sx_graph.py"
+ACADOS_PYTHON = ROOT / "benchmarks" / "peers" / ".venv-acados" / "bin" / "python"
 
 
 def _load(name: str, path: Path):
@@ -30,6 +36,83 @@ def _load(name: str, path: Path):
 @pytest.fixture(scope="module")
 def peers():
     return _load("peers_benchmark", SCRIPT)
+
+
+@pytest.fixture(scope="module")
+def sx_graph():
+    return _load("peers_sx_graph_test", SX_GRAPH)
+
+
+@pytest.fixture(scope="module")
+def panda_problem(peers):
+    return peers.panda_mpc_problem(load_robot("panda"))
+
+
+def _points(f: ca.Function, rng: np.random.Generator, count: int) -> list[np.ndarray]:
+    return [rng.uniform(-2.0, 2.0, (f.size1_in(i), count)) for i in range(f.n_in())]
+
+
+def test_sx_graph_round_trip_is_the_same_function(sx_graph, rng):
+    """Every kind of instruction (inputs, constants, unary and binary operations, a sparse
+    output, an output entry that is an input or a constant) survives JSON and the rebuild
+    bit for bit; what cannot be exported is refused."""
+    x, y = ca.SX.sym("x", 3), ca.SX.sym("y", 2)
+    e = ca.vertcat(ca.sin(x[0]) * ca.cos(y[1]) / (1.5 + x[1] ** 2), ca.exp(-x[2]) - ca.sqrt(2.0 + y[0] ** 2),
+                   ca.fmax(x[0], y[0]) * ca.tanh(x[1]), x[2], 0.25, ca.atan2(x[0], y[1]), ca.constpow(x[1], 3))
+    f = ca.Function("g", [x, y], [e, ca.SX(ca.Sparsity.lower(2), ca.vertcat(x[0] * y[0], 3.0, x[1] - y[1]))],
+                    ["x", "y"], ["e", "low"])
+    graph = json.loads(json.dumps(sx_graph.export_function(f)))
+    g = sx_graph.rebuild_function(graph)
+    assert g.name_in() == ["x", "y"] and g.name_out() == ["e", "low"] and g.sparsity_out(1) == ca.Sparsity.lower(2)
+    assert g.n_instructions() == f.n_instructions()
+    points = _points(f, rng, 20)
+    for a, b in zip(f.map(20)(*points), g.map(20)(*points)):
+        assert np.array_equal(np.array(a), np.array(b))
+    with pytest.raises(ValueError, match="only an SX Function"):
+        m = ca.MX.sym("m")
+        sx_graph.export_function(ca.Function("m", [m], [2 * m]))
+    z = ca.SX.sym("z")
+    with pytest.raises(ValueError, match="free variables"):
+        sx_graph.export_function(ca.Function("free", [x], [x * z], {"allow_free": True}))
+    with pytest.raises(ValueError, match="not an exported SX graph"):
+        sx_graph.rebuild_function({"format": "something else"})
+
+
+def test_panda_dynamics_round_trip_is_pinmpcs_f(sx_graph, panda_problem, rng):
+    """panda's f (Pinocchio's ABA through the bridge) exported and rebuilt: the same
+    instructions and, at random states, the same numbers bit for bit."""
+    f = panda_problem.model.f
+    g = sx_graph.rebuild_function(json.loads(json.dumps(sx_graph.export_function(f))))
+    assert g.n_instructions() == f.n_instructions() > 1000
+    points = _points(f, rng, 50)
+    assert np.array_equal(np.array(f.map(50)(*points)), np.array(g.map(50)(*points)))
+
+
+@pytest.mark.skipif(not ACADOS_PYTHON.exists(), reason="no acados venv (bash benchmarks/peers/setup_acados.sh)")
+def test_panda_dynamics_rebuild_in_the_acados_venvs_casadi(sx_graph, peers, panda_problem, tmp_path):
+    """The export rebuilt by the acados venv's casadi (another version) gives pinmpc's q̈
+    at the benchmark's check states to 1e-9, the benchmark's own threshold (measured:
+    bit for bit)."""
+    graph = tmp_path / "panda.json"
+    graph.write_text(json.dumps(sx_graph.export_function(panda_problem.model.f)))
+    q, v, tau = peers.dynamics_samples(panda_problem, 10)
+    points = tmp_path / "points.npz"
+    np.savez(points, x=np.hstack([q, v]).T, u=tau.T)
+    code = ("import json, sys, numpy as np, casadi\n"
+            f"sys.path.insert(0, {str(SX_GRAPH.parent)!r})\n"
+            "import sx_graph\n"
+            f"f = sx_graph.rebuild_function(json.load(open({str(graph)!r})))\n"
+            f"p = np.load({str(points)!r})\n"
+            "print(json.dumps({'casadi': casadi.__version__, 'xdot': np.array(f.map(10)(p['x'], p['u'])).tolist()}))\n")
+    proc = subprocess.run([str(ACADOS_PYTHON), "-c", code], check=False, capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "PYTHONPATH": ""})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    answer = json.loads(proc.stdout.splitlines()[-1])
+    assert answer["casadi"] != ca.__version__
+    robot = panda_problem.model.robot
+    aba = np.array([dynamics.forward_dynamics(robot, *s) for s in zip(q, v, tau)])
+    a = np.array(answer["xdot"]).T[:, 7:]
+    assert np.max(np.abs(a - aba) / np.max(np.abs(aba), axis=1, keepdims=True)) < 1e-9
 
 
 def test_closed_form_arm_is_pinocchios_aba(planar, rng):
@@ -59,6 +142,38 @@ def test_problem_specs_carry_pinmpcs_costs_and_bounds(peers, planar):
     assert peers.problem_spec(min_time)["objective"] == "min-time" and peers.problem_spec(min_time)["horizon"] is None
     X, U = peers.initial_guess(min_time)
     assert X.shape == (101, 5) and U.shape == (100, 2) and np.all(X[:, 4] == X[0, 4]) and np.all(U == 0)
+    assert tracking["dynamics"] == "planar_2dof" and tracking["u_ref"] == [0.0, 0.0]
+    assert tracking["x_lo"][:2] == [-np.inf, -np.inf] and tracking["x_hi"][2:] == pytest.approx([1.5 * np.pi] * 2)
+
+
+def test_panda_spec_is_pinmpcs_mpc_problem(peers, panda_problem):
+    """The panda case's numbers sent to acados: N = 20 over 1 s, one RK4 step, Q = I,
+    R = I on the scaled torques about the holding torque of x_f, the Riccati P, the URDF's
+    torque, velocity and position bounds; acados' stage cost at a state equals pinmpc's."""
+    pb = panda_problem
+    spec = peers.problem_spec(pb)
+    assert spec["dynamics"] == "panda" and (spec["nx"], spec["nu"], spec["N"]) == (14, 7, 20)
+    assert spec["horizon"] == pytest.approx(1.0) and spec["substeps"] == 1 and spec["terminal"] == "cost"
+    assert np.allclose(spec["Q"], np.eye(14)) and np.allclose(spec["R"], np.eye(7))
+    assert np.allclose(spec["P"], pb.terminal_matrix)
+    robot = pb.model.robot
+    u_hold = pb.model.holding_control(pb.xf[:7])
+    assert np.abs(u_hold).max() > 1.0  # gravity: the reference is not zero
+    assert np.allclose(np.asarray(spec["u_ref"]) * np.asarray(spec["u_max"]), u_hold, atol=1e-9)
+    assert spec["u_max"] == pytest.approx(robot.model.effortLimit)
+    assert spec["x_lo"] == pytest.approx(np.concatenate([robot.model.lowerPositionLimit, -robot.model.velocityLimit]))
+    assert spec["x_hi"] == pytest.approx(np.concatenate([robot.model.upperPositionLimit, robot.model.velocityLimit]))
+    x = pb.xf + np.linspace(-0.3, 0.3, 14)
+    u_scaled = np.linspace(-0.5, 0.5, 7)
+    dx, du = x - np.asarray(spec["xf"]), u_scaled - np.asarray(spec["u_ref"])
+    acados_l = dx @ np.asarray(spec["Q"]) @ dx + du @ np.asarray(spec["R"]) @ du
+    assert acados_l == pytest.approx(float(pb.stage_costs(x[None, :], (u_scaled * pb.u_max)[None, :])[0]), rel=1e-12)
+    X, U = peers.initial_guess(pb)
+    assert X.shape == (21, 14) and U.shape == (20, 7)
+    q, v, tau = peers.dynamics_samples(pb, 50)
+    assert np.all((q >= pb.q_min) & (q <= pb.q_max)) and np.all(np.abs(v) <= pb.v_max)
+    assert np.all(np.abs(tau) <= pb.u_max)
+    assert set(peers.MPC_CASES["panda_mpc"].rows) >= {"pinmpc-rti", "pinmpc-rti-sparse", "pinmpc-nmpc"}
 
 
 @pytest.mark.slow
@@ -68,7 +183,8 @@ def test_quick_run_without_acados_reports_pinmpc_alone(tmp_path):
     out = tmp_path / "peers.json"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     missing = tmp_path / "no-venv" / "bin" / "python"
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--acados-python", str(missing), "--json", str(out)],
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--cases", "tracking", "min_time", "mpc",
+                           "--acados-python", str(missing), "--json", str(out)],
                           capture_output=True, text=True, env=env, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     skip_lines = [line for line in proc.stdout.splitlines() if line.startswith("acados skipped")]

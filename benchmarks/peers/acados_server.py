@@ -6,7 +6,13 @@ Each request is ``{"cmd": NAME, ...}``; each answer ``{"ok": true, ...}`` or
 ``{"ok": false, "error": message}``. Commands:
 
 ``hello``          versions and paths (acados, casadi, whether the Cython wrapper builds).
-``accelerations``  q̈ of the closed-form dynamics (:mod:`arm_model`) at given (q, q̇, τ).
+``load_dynamics``  register ẋ = f(x, u) under ``name`` from ``graph``, an SX Function of
+                   pinmpc's exported by :func:`sx_graph.export_function` and rebuilt here
+                   operation by operation (:func:`sx_graph.rebuild_function`); answers its
+                   instruction count. ``planar_2dof`` is registered from the start: the
+                   arm's closed form (:mod:`arm_model`).
+``accelerations``  q̈ of a registered model (``model``, default ``planar_2dof``) at given
+                   (q, q̇, τ), τ in N m.
 ``build``          generate, compile and load one OCP solver (``name``, ``spec``: the problem
                    as numbers, ``solver``: 'SQP' or 'SQP_RTI', ``interface``: 'cython' or
                    'ctypes', ``options``: extra acados solver options).
@@ -20,12 +26,14 @@ Each request is ``{"cmd": NAME, ...}``; each answer ``{"ok": true, ...}`` or
                    the preparation phase (``rti_phase`` 1: linearise at the iterate) for the
                    next instant. The iterate is not shifted (acados' plain RTI).
 
-Problem spec (from the driver, read off pinmpc's problem): x0, xf (nx), N, horizon T (s,
-or None for a free horizon), u_max, v_max (nu), objective ('least-squares' with Q (nx, nx)
-and R (nu, nu) on the scaled torques ũ = u / u_max, or 'min-time'), terminal ('equality'
-or 'cost' with P), substeps (RK4 steps per interval), time_bounds, tol, max_iter. Costs
-match pinmpc's: acados scales stage costs by Δt and its least-squares cost is ½‖y − y_ref‖²_W,
-so W = 2 blockdiag(Q, R) and W_e = 2 P give Σ Δt l + V_f exactly.
+Problem spec (from the driver, read off pinmpc's problem): dynamics (a registered model's
+name), nx, nu, x0, xf (nx), N, horizon T (s, or None for a free horizon), u_max (nu, N m),
+x_lo, x_hi (nx: the state bounds on nodes 1..N, ±inf where none), objective
+('least-squares' with Q (nx, nx) and R (nu, nu) on the scaled torques ũ = u / u_max about
+(xf, u_ref), u_ref (nu) scaled too, or 'min-time'), terminal ('equality' or 'cost' with P),
+substeps (RK4 steps per interval), time_bounds, tol, max_iter. Costs match pinmpc's:
+acados scales stage costs by Δt and its least-squares cost is ½‖y − y_ref‖²_W, so
+W = 2 blockdiag(Q, R) and W_e = 2 P give Σ Δt l + V_f exactly.
 """
 
 from __future__ import annotations
@@ -57,6 +65,7 @@ from acados.acados_template import AcadosModel, AcadosOcp, AcadosOcpSolver  # no
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import arm_model  # noqa: E402
+import sx_graph  # noqa: E402
 
 
 def acados_root(workdir: Path) -> Path:
@@ -97,6 +106,17 @@ SOLVERS: dict[str, "Solver"] = {}
 PARAMETERS = arm_model.arm_parameters()
 
 
+def _arm_dynamics() -> ca.Function:
+    """The arm's ẋ = (q̇, q̈(q, q̇, τ)) in closed form, τ in N m."""
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+    a = arm_model.acceleration(PARAMETERS, x[:2], x[2:], u)
+    return ca.Function("f", [x, u], [ca.vertcat(x[2:], a)], ["x", "u"], ["xdot"])
+
+
+#: ẋ = f(x, u) (u in N m) by model name: the arm's closed form, and what ``load_dynamics`` adds.
+DYNAMICS: dict[str, ca.Function] = {"planar_2dof": _arm_dynamics()}
+
+
 class Solver:
     """One generated and loaded acados solver and what the MPC loop keeps between steps."""
 
@@ -104,7 +124,7 @@ class Solver:
         self.name, self.spec, self.solver, self.interface = name, spec, solver, interface
         self.nlp_solver, self.build_s = nlp_solver, build_s
         self.N = int(spec["N"])
-        self.nx = 4 + (spec["horizon"] is None)
+        self.nx = int(spec["nx"]) + (spec["horizon"] is None)
         self.u_max = np.asarray(spec["u_max"], dtype=np.float64)
         self.started = False
 
@@ -123,11 +143,16 @@ class Solver:
 
 
 def _model(spec: dict) -> AcadosModel:
-    """ẋ = (q̇, q̈(q, q̇, u_max ũ)) on the scaled torques; with a free horizon the state also
-    holds T and the time is τ = t / T ∈ [0, 1]: dx/dτ = T f(x, u), dT/dτ = 0."""
-    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
-    a = arm_model.acceleration(PARAMETERS, x[:2], x[2:], ca.DM(spec["u_max"]) * u)
-    f = ca.vertcat(x[2:], a)
+    """ẋ = f(x, u_max ũ) of the registered model ``spec['dynamics']`` on the scaled torques;
+    with a free horizon the state also holds T and the time is τ = t / T ∈ [0, 1]:
+    dx/dτ = T f(x, u), dT/dτ = 0."""
+    dynamics = DYNAMICS[spec["dynamics"]]
+    nx, nu = int(spec["nx"]), int(spec["nu"])
+    if dynamics.size1_in(0) != nx or dynamics.size1_in(1) != nu:
+        raise ValueError(f"model {spec['dynamics']} takes x ({dynamics.size1_in(0)}) and u "
+                         f"({dynamics.size1_in(1)}), the spec has nx = {nx}, nu = {nu}")
+    x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
+    f = dynamics(x, ca.DM(spec["u_max"]) * u)
     model = AcadosModel()
     model.name = spec["name"]
     if spec["horizon"] is None:
@@ -140,14 +165,14 @@ def _model(spec: dict) -> AcadosModel:
 
 
 def _ocp(spec: dict, nlp_solver: str, options: dict) -> AcadosOcp:
-    nx, nu, N = 4, 2, int(spec["N"])
+    nx, nu, N = int(spec["nx"]), int(spec["nu"]), int(spec["N"])
     free = spec["horizon"] is None
     ocp = AcadosOcp()
     ocp.model = model = _model(spec)
     nxa = nx + free
     ocp.dims.N = N
     x0, xf = np.asarray(spec["x0"], dtype=np.float64), np.asarray(spec["xf"], dtype=np.float64)
-    v_max = np.asarray(spec["v_max"], dtype=np.float64)
+    x_lo, x_hi = (np.asarray(spec[k], dtype=np.float64) for k in ("x_lo", "x_hi"))
     c, cost = ocp.constraints, ocp.cost
     if spec["objective"] == "min-time":  # J = Σ_k Δτ T = T (acados scales stage costs by Δτ)
         cost.cost_type, cost.cost_type_e = "EXTERNAL", "EXTERNAL"
@@ -159,18 +184,20 @@ def _ocp(spec: dict, nlp_solver: str, options: dict) -> AcadosOcp:
         cost.W = 2.0 * np.block([[Q, np.zeros((nx, nu))], [np.zeros((nu, nx)), R]])
         cost.Vx = np.vstack([np.eye(nx), np.zeros((nu, nx))])
         cost.Vu = np.vstack([np.zeros((nx, nu)), np.eye(nu)])
-        cost.yref = np.concatenate([xf, np.zeros(nu)])
+        cost.yref = np.concatenate([xf, np.asarray(spec["u_ref"], dtype=np.float64)])
         P = np.asarray(spec["P"], dtype=np.float64) if spec["terminal"] == "cost" else np.zeros((nx, nx))
         cost.W_e, cost.Vx_e, cost.yref_e = 2.0 * P, np.eye(nx), xf
-    # x₀ fixed (the first nx states; T is free there); |ũ| ≤ 1; |q̇| ≤ v_max on 1..N (and T bounds).
+    # x₀ fixed (the first nx states; T is free there); |ũ| ≤ 1; the finite state bounds
+    # (positions, velocities) on 1..N (and T bounds).
     c.idxbx_0 = np.arange(nx)
     c.lbx_0 = c.ubx_0 = x0
     c.idxbxe_0 = np.arange(nx)
     c.idxbu, c.lbu, c.ubu = np.arange(nu), -np.ones(nu), np.ones(nu)
-    lo, hi = list(-v_max), list(v_max)
-    idx = [2, 3]
+    idx = [i for i in range(nx) if np.isfinite(x_lo[i]) or np.isfinite(x_hi[i])]
+    big = 1e9  # a one-sided bound's other side (acados takes no infinite bounds)
+    lo, hi = list(np.maximum(x_lo[idx], -big)), list(np.minimum(x_hi[idx], big))
     if free:
-        idx, lo, hi = idx + [4], lo + [spec["time_bounds"][0]], hi + [spec["time_bounds"][1]]
+        idx, lo, hi = idx + [nx], lo + [spec["time_bounds"][0]], hi + [spec["time_bounds"][1]]
     c.idxbx, c.lbx, c.ubx = np.array(idx), np.array(lo), np.array(hi)
     if spec["terminal"] == "equality":  # x_N = x_f (and T within its bounds)
         c.idxbx_e = np.arange(nxa)
@@ -206,11 +233,24 @@ def cmd_hello(req: dict) -> dict:
             "cython": cython, "numpy": np.__version__}
 
 
+def cmd_load_dynamics(req: dict) -> dict:
+    f = sx_graph.rebuild_function(req["graph"], "f")
+    if f.n_in() != 2 or f.n_out() != 1 or f.size1_out(0) != f.size1_in(0):
+        raise ValueError(f"dynamics {req['name']}: expected (x, u) -> xdot, got {f}")
+    DYNAMICS[req["name"]] = f
+    return {"instructions": int(f.n_instructions()), "exported_by_casadi": req["graph"].get("casadi")}
+
+
 def cmd_accelerations(req: dict) -> dict:
-    f = arm_model.acceleration_function(PARAMETERS)
+    name = req.get("model", "planar_2dof")
     q, v, tau = (np.asarray(req[k], dtype=np.float64) for k in ("q", "v", "tau"))
-    a = np.array(f.map(q.shape[0])(q.T, v.T, tau.T)).T
-    return {"a": a.tolist(), "parameters": PARAMETERS.__dict__}
+    if name == "planar_2dof":  # arm_model's own function, as the arm has always been checked
+        f = arm_model.acceleration_function(PARAMETERS)
+        a = np.array(f.map(q.shape[0])(q.T, v.T, tau.T)).T
+        return {"a": a.tolist(), "parameters": PARAMETERS.__dict__}
+    f, n = DYNAMICS[name], q.shape[1]
+    xdot = np.array(f.map(q.shape[0])(np.vstack([q.T, v.T]), tau.T)).T
+    return {"a": xdot[:, n:].tolist()}
 
 
 def cmd_build(req: dict) -> dict:
@@ -320,7 +360,8 @@ def cmd_mpc_step(req: dict) -> dict:
             "acados_preparation_tot_s": preparation_tot}
 
 
-COMMANDS = {"hello": cmd_hello, "accelerations": cmd_accelerations, "build": cmd_build, "solve": cmd_solve,
+COMMANDS = {"hello": cmd_hello, "load_dynamics": cmd_load_dynamics, "accelerations": cmd_accelerations,
+            "build": cmd_build, "solve": cmd_solve,
             "mpc_reset": cmd_mpc_reset, "mpc_step": cmd_mpc_step}
 
 
