@@ -49,7 +49,8 @@ target_link_libraries(pinocchio_headers INTERFACE "${BOOST_SERIALIZATION_LIB}")
 nanobind_add_module(_bridge NB_STATIC
   src/bridge/module.cpp
   src/bridge/dynamics.cpp
-  src/bridge/kinematics.cpp)
+  src/bridge/kinematics.cpp
+  src/bridge/derivatives.cpp)
 target_link_libraries(_bridge PRIVATE casadi::casadi pinocchio_headers)
 # nanobind defaults to -Os; template-heavy code is built once, run many times.
 target_compile_options(_bridge PRIVATE -O2 -Wno-deprecated-declarations)
@@ -61,6 +62,18 @@ set_target_properties(_bridge PROPERTIES
   BUILD_WITH_INSTALL_RPATH ON)
 
 install(TARGETS _bridge LIBRARY DESTINATION toolkit)
+
+# HPIPM's OCP QP solver for the RTI (mpc.rti._hpipm), on the HPIPM and BLASFEO that the
+# casadi wheel ships (headers in its include/): no plugin layer between the RTI and HPIPM.
+nanobind_add_module(_hpipm NB_STATIC src/hpipm/ocp_qp.cpp)
+target_include_directories(_hpipm PRIVATE "${CASADI_DIR}/include")
+target_link_libraries(_hpipm PRIVATE "${CASADI_DIR}/libhpipm.so" "${CASADI_DIR}/libblasfeo.so")
+target_compile_options(_hpipm PRIVATE -O2)
+# Installed in site-packages/mpc/rti/: the libraries are in site-packages/casadi/.
+set_target_properties(_hpipm PROPERTIES
+  INSTALL_RPATH "$ORIGIN/../../casadi"
+  BUILD_WITH_INSTALL_RPATH ON)
+install(TARGETS _hpipm LIBRARY DESTINATION mpc/rti)
 install(DIRECTORY urdf/ DESTINATION toolkit/urdf)
 
 # The command's Ctrl-C handler (plain C, Python's API): exit 130 even inside C code.

@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
 # Pinned build requirements: the bridge must be built against the runtime pin/casadi.
 BUILD_REQS := scikit-build-core==1.1.2 nanobind==3.1.0 cmeel cmeel-eigen==3.4.1 pin==4.1.0 casadi==3.8.2
-SOURCES := $(shell find toolkit mpc pinmpc src urdf -type f -not -name '*.pyc' -not -name '_bridge*.so' -not -name '_sigint*.so' 2>/dev/null) pyproject.toml CMakeLists.txt
+SOURCES := $(shell find toolkit mpc pinmpc src urdf -type f -not -name '*.pyc' -not -name '_bridge*.so' -not -name '_sigint*.so' -not -name '_hpipm*.so' 2>/dev/null) pyproject.toml CMakeLists.txt
 STAMP := $(VENV)/.pinmpc-installed
 # At most 2 compiler processes (up to 4.5 GB each).
 export CMAKE_BUILD_PARALLEL_LEVEL ?= 2

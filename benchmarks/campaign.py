@@ -79,16 +79,17 @@ def bench_sequential(spec: Any) -> dict[str, Any]:
             "errors": sum(r["status"] != "ok" for r in rows), "busy_s": busy}
 
 
-def bench_campaign(spec: Any, workers: int) -> dict[str, Any]:
+def bench_campaign(spec: Any, workers: int, batch_size: int | None = None) -> dict[str, Any]:
     from mpc.campaign import ResultStore, run_campaign
 
     cpu = time.process_time()
     with tempfile.TemporaryDirectory() as tmp:
-        summary = run_campaign(spec, Path(tmp) / "out", workers=workers)
+        summary = run_campaign(spec, Path(tmp) / "out", workers=workers, batch_size=batch_size)
         cpu = time.process_time() - cpu
         rows = ResultStore(Path(tmp) / "out").read().to_pylist()
     busy = sum(r["wall_time_s"] for r in rows)
-    return {"label": f"{workers} worker{'s' if workers > 1 else ''}", "workers": workers, "scenarios": len(rows),
+    label = f"{workers} worker{'s' if workers > 1 else ''}" + (f" b{batch_size}" if batch_size else "")
+    return {"label": label, "workers": workers, "batch_size": batch_size, "scenarios": len(rows),
             "wall_s": summary.wall_time_s, "scenarios_per_s": len(rows) / summary.wall_time_s,
             "first_result_s": summary.first_result_s,
             "overhead_per_scenario_s": (summary.wall_time_s * workers - busy) / len(rows),
@@ -102,6 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=10.0, help="closed-loop time per scenario (s), default 10")
     p.add_argument("--controller", choices=["nmpc", "rti", "ctc"], default="nmpc", help="default nmpc")
     p.add_argument("--workers", default="1,2", help="worker counts to measure, comma-separated (default 1,2)")
+    p.add_argument("--batch-sizes", default="",
+                   help="scenarios per Dask task to compare, comma-separated (default: the runner's choice)")
     p.add_argument("--quick", action="store_true", help="40 scenarios of 3 s")
     p.add_argument("--json", type=Path, default=DEFAULT_JSON, help=f"output (default {DEFAULT_JSON})")
     args = p.parse_args(argv)
@@ -115,15 +118,17 @@ def main(argv: list[str] | None = None) -> int:
           f"noise {NOISE_STD} rad); {os.cpu_count()} cores", flush=True)
     rows = [bench_sequential(spec)]
     print(f"  sequential: {rows[0]['wall_s']:.1f} s", flush=True)
+    sizes = [int(x) for x in args.batch_sizes.split(",") if x.strip()] or [None]
     for w in (int(x) for x in args.workers.split(",")):
-        rows.append(bench_campaign(spec, w))
-        print(f"  {rows[-1]['label']}: {rows[-1]['wall_s']:.1f} s", flush=True)
+        for size in sizes:
+            rows.append(bench_campaign(spec, w, size))
+            print(f"  {rows[-1]['label']}: {rows[-1]['wall_s']:.1f} s", flush=True)
     base = rows[0]["wall_s"]
-    print(f"\n{'run':<12}{'wall s':>9}{'scen/s':>9}{'speed-up':>10}{'first s':>9}{'overhead ms/scen':>18}"
+    print(f"\n{'run':<15}{'wall s':>9}{'scen/s':>9}{'speed-up':>10}{'first s':>9}{'overhead ms/scen':>18}"
           f"{'errors':>8}")
     for r in rows:
         r["speedup_vs_sequential"] = base / r["wall_s"]
-        print(f"{r['label']:<12}{r['wall_s']:>9.1f}{r['scenarios_per_s']:>9.2f}{r['speedup_vs_sequential']:>9.2f}x"
+        print(f"{r['label']:<15}{r['wall_s']:>9.1f}{r['scenarios_per_s']:>9.2f}{r['speedup_vs_sequential']:>9.2f}x"
               f"{r['first_result_s']:>9.2f}{1e3 * r['overhead_per_scenario_s']:>18.1f}{r['errors']:>8d}")
     payload = {"scenarios": args.scenarios, "duration_s": args.duration, "controller": args.controller,
                "cores": os.cpu_count(), "rows": rows}

@@ -7,7 +7,10 @@ and loads it back. ``compiled_function`` does the same for one function and its 
 expressions call: its C size does not grow with the number of shooting intervals. The
 cache key is the SHA-256 of the generated source and the flags, so a changed model,
 problem or CasADi version compiles anew and a repeated one loads at once. Cache folder:
-``$PINMPC_CACHE_DIR`` or ``~/.cache/pinmpc/codegen``.
+``$PINMPC_CACHE_DIR`` or ``~/.cache/pinmpc/codegen``. A large source is split into
+translation units compiled at once, each at its -O level (:mod:`mpc.codegen_units`); a
+very large one is built at -O0 for this run and optimised in the background for the next
+(:mod:`mpc.codegen_background`). Every build is announced on ``mpc.codegen.build``.
 
 The cache heals itself. Each library ``<name>.so`` has a sidecar ``<name>.so.json`` (size,
 SHA-256, flags) written after the library is complete; both are written to a temporary
@@ -35,32 +38,43 @@ import platform
 import re
 import shutil
 import signal
-import subprocess
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, TypeVar
 
 import casadi as ca
 
-from toolkit.compiler import run_compiler
+from toolkit.compiler import build_library
 
+from . import codegen_background
+from .codegen_units import BuildEvent, generated_units, jacobian_like, optimisation_flag
 from .exceptions import SolverError
 
 logger = logging.getLogger(__name__)
+#: Where compilations are announced, with a :class:`BuildEvent` on each record.
+build_logger = logging.getLogger(f"{__name__}.build")
 
 T = TypeVar("T")
 
-CFLAGS = ("-fPIC", "-shared", "-march=native")
-# -O2 with the host's vector instructions makes small NLPs' functions (the arm's) markedly
-# faster than -O1; on large sources -O2 costs minutes of gcc, so -O1 there.
-O2_MAX_SOURCE_BYTES = 2_000_000
+# -Bsymbolic: a function one translation unit calls in another (codegen_units) is bound to
+# this library's own definition, never to a same-named one loaded before it.
+CFLAGS = ("-fPIC", "-shared", "-march=native", "-Wl,-Bsymbolic")
+# For the two builds of a very large source (-O0 now, optimised in the background): no
+# floating-point contraction (fused multiply-add, which gcc does from -O1 on), so that both
+# give the same numbers, bit for bit, and the same plans (as CasADi's VM does).
+SAME_NUMBERS_FLAGS = ("-ffp-contract=off",)
 # Above this size gcc takes minutes (UR5's exact-Hessian RK4 NLP is ~21 MB of C):
 # such solvers stay on CasADi's virtual machine.
 MAX_SOURCE_BYTES = 4_000_000
 # Sources above this size take gcc tens of seconds (e.g. the 6-PGK's reduced dynamics): warn first.
 LONG_COMPILE_SOURCE_BYTES = 1_000_000
+#: Sources above this size (gcc: about a minute at -O1, the 6-PGK's dynamics and Jacobian)
+#: are compiled at -O0 first and optimised in the background when the caller allows it
+#: (:func:`compile_shared_object`).
+BACKGROUND_MIN_BYTES = 1_500_000
 #: Temporaries of a dead process are removed only once they are this old (seconds): a pid
 #: from another host or container sharing the folder cannot be checked.
 STALE_AFTER_S = 60.0
@@ -332,59 +346,131 @@ def _sweep_once(folder: Path) -> None:
 
 # --- compiling and loading
 
-def compile_shared_object(source: str, name: str, *, link: tuple[str | Path, ...] = ()) -> tuple[Path, bool]:
+def compile_shared_object(source: str | Sequence[str], name: str, *, link: tuple[str | Path, ...] = (),
+                          functions: Sequence[str] = (), background: bool = False) -> tuple[Path, bool]:
     """Compile C ``source`` to a cached shared object; returns (path, was_cached).
 
-    A cached library is returned only if it matches its sidecar (:func:`verify_library`);
-    a damaged one is deleted and rebuilt. ``link``: shared objects (absolute paths, e.g.
-    from :func:`compiled_function`) whose functions the source calls; the result loads them
-    from there (rpath). Raises :class:`CacheUnwritableError` if the library cannot be
-    written to the cache (checked before gcc runs) and :class:`SolverError` if gcc fails.
+    ``source``: one C source, or several translation units of one library (each with its
+    own static helpers and distinct exported names, e.g. from :func:`generated_units`):
+    they are compiled at once, at most :data:`toolkit.compiler.MAX_JOBS` processes, each at
+    its own -O level (:func:`optimisation_flag`), then linked. A cached library is returned
+    only if it matches its sidecar (:func:`verify_library`); a damaged one is deleted and
+    rebuilt. ``link``: shared objects (absolute paths, e.g. from :func:`compiled_function`)
+    whose functions the source calls; the result loads them from there (rpath).
+    ``functions``: the names it holds, for the progress records (:class:`BuildEvent`).
+
+    ``background``: a source above :data:`BACKGROUND_MIN_BYTES` (gcc -O1: a minute or more,
+    e.g. the 6-PGK's dynamics) is compiled at -O0 now (seconds; several times slower to run)
+    and at its own levels by a detached, lower-priority process for the next runs
+    (:func:`background_builds_enabled`); once that library is in the cache it is the one
+    returned. Both give the same numbers, bit for bit (:data:`SAME_NUMBERS_FLAGS`).
+    Raises :class:`CacheUnwritableError` if the library cannot be written to the cache
+    (checked before gcc runs) and :class:`SolverError` if gcc fails.
     """
-    cc = os.environ.get("CC", "gcc")
+    units = [source] if isinstance(source, str) else list(source)
+    if not units:
+        raise SolverError(f"compiling {name}: no C source")
     libs = [str(Path(lib).resolve()) for lib in link]
-    flags = ("-O2" if len(source) <= O2_MAX_SOURCE_BYTES else "-O1", *CFLAGS)
-    # -march=native objects only run on this CPU model: it is part of the key. Linked
-    # objects are named by their own content hash, so their paths are enough.
-    key = hashlib.sha256((source + " ".join(flags) + " ".join(libs) + ca.__version__
-                          + _cpu_fingerprint()).encode()).hexdigest()[:20]
+    levels = tuple(optimisation_flag(u) for u in units)
+    size = sum(len(u) for u in units)
     try:
         folder = cache_dir()
     except OSError as exc:
         raise CacheUnwritableError(f"cannot create the cache folder {_configured_cache_dir()} "
                                    f"({exc.strerror or exc})") from None
     _sweep_once(folder)
-    target = folder / f"{name}_{key}.so"
-    if target.exists():
-        problem = verify_library(target, flags)
-        if problem is None:
-            return target, True
-        logger.warning("cached library %s is damaged (%s): rebuilding it", target, problem)
-        discard_library(target)
-    _check_writable(folder, len(source))
-    if len(source) > LONG_COMPILE_SOURCE_BYTES:  # say so before a silent minute of gcc
-        logger.warning("compiling %s (%.1f MB of C, %s, once; cached in %s): this can take a minute", name,
-                       len(source) / 1e6, flags[0], target.parent)
+    if not (background and size > BACKGROUND_MIN_BYTES and codegen_background.enabled()):
+        return _compile_to(_target(folder, name, units, levels, (), libs), units, levels, (), libs,
+                           BuildEvent("start", name, tuple(functions) or (name,), size, len(units), levels))
+    extra = SAME_NUMBERS_FLAGS
+    optimised = _target(folder, name, units, levels, extra, libs)
+    if _cached(optimised, (*levels, *CFLAGS, *extra)):
+        return optimised, True
+    quick = ("-O0",) * len(units)
+    event = BuildEvent("start", name, tuple(functions) or (name,), size, len(units), quick, optimised=optimised.name)
+    spec = {"units": units, "name": name, "link": libs, "functions": list(functions), "target": str(optimised),
+            "levels": list(levels), "extra": list(extra)}
+    path, cached = _compile_to(_target(folder, name, units, quick, extra, libs), units, quick, extra, libs, event,
+                               after=lambda: codegen_background.start(spec, optimised))
+    if cached:
+        codegen_background.start(spec, optimised)
+    return path, cached
+
+
+def _compile_to(target: Path, units: list[str], levels: tuple[str, ...], extra: tuple[str, ...], libs: list[str],
+                event: BuildEvent, after: Callable[[], int] | None = None) -> tuple[Path, bool]:
+    """``target`` from the cache, or built from ``units`` and installed there; its records
+    (:class:`BuildEvent`); ``after``: run once built (e.g. start the background build), its
+    result the record's background_pid."""
+    flags = (*levels, *CFLAGS, *extra)
+    if _cached(target, flags):
+        return target, True
+    folder = target.parent
+    _check_writable(folder, event.source_bytes)
+    # A long build is said before it starts (a warning: a library user sees it too).
+    build_logger.log(logging.WARNING if event.source_bytes > LONG_COMPILE_SOURCE_BYTES else logging.INFO,
+                     "compiling %s, once (cached in %s)", event.describe(), folder, extra={"pinmpc_build": event})
+    start = time.perf_counter()
     try:
         tmp_dir = tempfile.TemporaryDirectory(prefix=f"{_BUILD_PREFIX}{os.getpid()}_")
     except OSError as exc:
         raise CacheUnwritableError(f"cannot create a build folder in {tempfile.gettempdir()} "
                                    f"({exc.strerror or exc})") from None
-    with tmp_dir as tmp:
-        c_file = Path(tmp) / f"{name}.c"
+    try:
+        with tmp_dir as tmp:
+            out = _build(os.environ.get("CC", "gcc"), units, levels, extra, libs, Path(tmp), event.name)
+            _install(out, target, flags)
+    except BaseException:
+        build_logger.info("compiling %s stopped", event.name, extra={"pinmpc_build": replace(
+            event, phase="failed", elapsed_s=time.perf_counter() - start)})
+        raise
+    done = replace(event, phase="done", elapsed_s=time.perf_counter() - start)
+    if after is not None:
+        done = replace(done, background_pid=after())
+    build_logger.info("compiled %s in %.1f s", event.name, done.elapsed_s, extra={"pinmpc_build": done})
+    return target, False
+
+
+def _target(folder: Path, name: str, units: list[str], levels: tuple[str, ...], extra: tuple[str, ...],
+            libs: list[str]) -> Path:
+    """The cache entry of ``units`` built at ``levels`` (and ``extra`` flags): keyed by the
+    sources, flags, linked objects, CasADi's version and the CPU (-march=native objects only
+    run on this model; linked objects are named by their own content hash, so their paths
+    are enough)."""
+    flags = (*levels, *CFLAGS, *extra)
+    key = hashlib.sha256(("\f".join(units) + " ".join(flags) + " ".join(libs) + ca.__version__
+                          + _cpu_fingerprint()).encode()).hexdigest()[:20]
+    return folder / f"{name}_{key}.so"
+
+
+def _cached(target: Path, flags: tuple[str, ...]) -> bool:
+    """Whether ``target`` is in the cache, whole, built with ``flags``; a damaged entry is deleted."""
+    if not target.exists():
+        return False
+    problem = verify_library(target, flags)
+    if problem is None:
+        return True
+    logger.warning("cached library %s is damaged (%s): rebuilding it", target, problem)
+    discard_library(target)
+    return False
+
+
+def _build(cc: str, units: list[str], levels: tuple[str, ...], extra: tuple[str, ...], libs: list[str], tmp: Path,
+           name: str) -> Path:
+    """gcc on ``units`` in ``tmp`` (:func:`toolkit.compiler.build_library`); the library."""
+    c_files = [tmp / (f"{name}.c" if len(units) == 1 else f"{name}_{i}.c") for i in range(len(units))]
+    for c_file, unit in zip(c_files, units):
         try:
-            c_file.write_text(source)
+            c_file.write_text(unit)
         except OSError as exc:
             raise CacheUnwritableError(f"cannot write the C source to {tmp} ({exc.strerror or exc})") from None
-        out = Path(tmp) / f"{name}.so"
-        rpaths = [f"-Wl,-rpath,{Path(lib).parent}" for lib in libs]
-        proc = run_compiler([cc, *flags, str(c_file), "-o", str(out), *libs, *rpaths, "-lm"])
-        if proc.returncode != 0:
-            if os.strerror(errno.ENOSPC) in proc.stderr:
-                raise CacheUnwritableError(f"compiling {name}: {os.strerror(errno.ENOSPC)} in {tmp}")
-            raise SolverError(f"compiling {name} with {cc} failed: {proc.stderr.strip()[:500]}")
-        _install(out, target, flags)
-    return target, False
+    out = tmp / f"{name}.so"
+    failed = build_library(cc, c_files, levels, (*CFLAGS, *extra), out, libs)
+    if failed is not None:
+        if os.strerror(errno.ENOSPC) in failed.stderr:
+            raise CacheUnwritableError(f"compiling {name}: {os.strerror(errno.ENOSPC)} in {tmp}")
+        raise SolverError(f"compiling {name} with {cc} failed: {failed.stderr.strip()[:500]}")
+    return out
 
 
 def _load_error(exc: Exception, path: Path) -> str:
@@ -406,21 +492,25 @@ def _fallback(reason: str) -> None:
     logger.warning("%s: running on CasADi's virtual machine instead (slower; this warning is shown once)", reason)
 
 
-def load_compiled(source: str, name: str, load: Callable[[str], T], *,
-                  link: tuple[str | Path, ...] = ()) -> tuple[T | None, dict[str, Any]]:
-    """Compile ``source`` (or take it from the cache) and ``load`` the library's path.
+def load_compiled(source: str | Sequence[str], name: str, load: Callable[[str], T], *,
+                  link: tuple[str | Path, ...] = (), functions: Sequence[str] = (),
+                  background: bool = True) -> tuple[T | None, dict[str, Any]]:
+    """Compile ``source`` (one C source or translation units, :func:`compile_shared_object`;
+    or take it from the cache) and ``load`` the library's path.
 
     Returns (loaded, info) with info = {compile_s, cached, path, compiled[, reason]}. A
     library that passes its check but whose load raises RuntimeError is rebuilt once; a
     second failure raises :class:`SolverError` in one line. When the cache cannot take the
     library, returns (None, info) with compiled False and the reason, after one warning:
-    the caller then runs its CasADi virtual-machine version.
+    the caller then runs its CasADi virtual-machine version. ``background``: as for
+    :func:`compile_shared_object` (a very large source: -O0 now, optimised for the next runs).
     """
     compile_s = 0.0  # gcc and the cache check, not the load
     for attempt in range(2):
         start = time.perf_counter()
         try:
-            path, cached = compile_shared_object(source, name, link=link)
+            path, cached = compile_shared_object(source, name, link=link, functions=functions,
+                                                 background=background)
         except CacheUnwritableError as exc:
             _fallback(str(exc))
             return None, {"compile_s": compile_s + time.perf_counter() - start, "cached": False, "path": None,
@@ -478,27 +568,30 @@ def compiled_nlpsol(name: str, solver: str, nlp: dict[str, Any], options: dict[s
     return fast, info
 
 
-def compiled_function(f: ca.Function) -> tuple[ca.Function, dict]:
+def compiled_function(f: ca.Function, jacobian: ca.Function | None = None) -> tuple[ca.Function, dict]:
     """``f`` (and its Jacobian, ``jac_<name>``) as compiled C, cached on disk, loaded with
-    ``casadi.external``: MX expressions that call it get compiled first derivatives from
-    CasADi's AD (no second derivatives: a Hessian through it is not available).
+    ``casadi.external``: MX expressions that call it get compiled first derivatives (no
+    second derivatives: a Hessian through it is not available).
 
-    Returns the external Function and build info {generate_s, compile_s, cached, path,
-    compiled, source_bytes[, reason]}; ``f`` itself, with compiled False and the reason,
-    when the cache cannot take the library.
+    ``jacobian``: the Jacobian to compile (e.g. from Pinocchio's analytic derivatives,
+    :func:`mpc.policy.state_jacobian`), with the signature of ``f.jacobian()``; default
+    CasADi's AD of f. A large source is split into translation units compiled at once
+    (:func:`generated_units`). Returns the external Function and build info {generate_s,
+    compile_s, cached, path, compiled, source_bytes, units[, reason]}; ``f`` itself, with
+    compiled False and the reason, when the cache cannot take the library.
     """
     if not compiler_available():
         raise SolverError("compiled_function needs a C compiler (gcc, or $CC)")
     start = time.perf_counter()
-    gen = ca.CodeGenerator(f"{f.name()}_ext", {"with_header": False})
-    gen.add(f)
-    gen.add(f.jacobian())  # named jac_<name>: casadi.external finds it by that name
-    source = gen.dump()
+    jac = f.jacobian() if jacobian is None else jacobian_like(f, jacobian)
+    units = generated_units(f"{f.name()}_ext", [f, jac])  # jac named jac_<name>: casadi.external finds it
     generated = time.perf_counter()
-    ext, build = load_compiled(source, f"{f.name()}_ext", lambda path: ca.external(f.name(), path))
-    info = {"generate_s": generated - start, **build, "source_bytes": len(source)}
+    size = sum(len(u) for u in units)
+    ext, build = load_compiled(units, f"{f.name()}_ext", lambda path: ca.external(f.name(), path),
+                               functions=(f.name(), jac.name()))
+    info = {"generate_s": generated - start, **build, "source_bytes": size, "units": len(units)}
     if ext is None:
         return f, info
-    logger.info("%s: %.1f MB of C %s in %.2f s", f.name(), len(source) / 1e6,
+    logger.info("%s: %.1f MB of C %s in %.2f s", f.name(), size / 1e6,
                 "loaded from cache" if info["cached"] else "compiled", info["compile_s"])
     return ext, info

@@ -43,20 +43,14 @@ def continuous_dynamics(robot: Robot) -> ca.Function:
 
 
 def robot_acceleration_derivatives(robot: Robot) -> ca.Function:
-    """(q, v, τ) -> (a, ∂a/∂(q, v), ∂a/∂τ) from Pinocchio's ABA and RNEA (SX, kept as a call).
-
-    ∂a/∂τ = M⁻¹ (ABA is linear in τ) and ∂a/∂(q, v) = −M⁻¹ ∂RNEA/∂(q, v) at a = ABA(q, v, τ)
-    (differentiating RNEA(q, v, ABA(q, v, τ)) = τ): about half the operations of
-    differentiating ABA itself.
+    """(q, v, τ) -> (a, ∂a/∂(q, v), ∂a/∂τ) from Pinocchio's analytic ABA derivatives (SX,
+    kept as a call; ``toolkit.dynamics.forward_dynamics_derivatives``): about a third of the
+    operations of CasADi's AD through ABA, ∂a/∂τ = M⁻¹.
     """
     n = robot.nv
-    q, v, tau, a = ca.SX.sym("q", n), ca.SX.sym("v", n), ca.SX.sym("tau", n), ca.SX.sym("a", n)
-    acc = dynamics.forward_dynamics(robot)(q, v, tau)
-    Minv = ca.jacobian(acc, tau)
-    rnea = dynamics.inverse_dynamics(robot)(q, v, a)
-    drnea = ca.Function("drnea", [q, v, a], [ca.jacobian(rnea, ca.vertcat(q, v))])
-    Jqv = -ca.mtimes(Minv, drnea(q, v, acc))
-    return ca.Function("aba_derivatives", [q, v, tau], [acc, Jqv, Minv], ["q", "v", "tau"],
+    q, v, tau = ca.SX.sym("q", n), ca.SX.sym("v", n), ca.SX.sym("tau", n)
+    acc, da_dq, da_dv, Minv = dynamics.forward_dynamics_derivatives(robot)(q, v, tau)
+    return ca.Function("aba_derivatives", [q, v, tau], [acc, ca.horzcat(da_dq, da_dv), Minv], ["q", "v", "tau"],
                        ["a", "da_dqv", "da_dtau"], {"never_inline": True})
 
 

@@ -55,17 +55,39 @@ def resolve_hessian(hessian: str, f: ca.Function, *, solver: str | None = None) 
     return "gauss-newton" if large_dynamics(f) else "exact"
 
 
+def state_jacobian(model: DynamicModel) -> ca.Function | None:
+    r"""f's Jacobian from the model's own acceleration derivatives (a robot's: Pinocchio's
+    analytic ABA derivatives), with the signature of ``f.jacobian()``; None for a model
+    without them (then CasADi differentiates f).
+
+    For ẋ = (v, a(q, v, u)): ∂ẋ/∂x = [[0, I], [∂a/∂q, ∂a/∂v]], ∂ẋ/∂u = [[0], [∂a/∂u]]. Its C is
+    several times smaller than the AD of f through ABA (panda: ``benchmarks/first_solve.py``).
+    """
+    der = model.acceleration_derivatives
+    f = model.f
+    if der is None or f.is_a("External") or f.n_in() != 2 or f.n_out() != 1:
+        return None
+    n, nu = model.nq, model.nu
+    x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", nu)
+    nominal = ca.SX.sym("out", ca.Sparsity(f.size1_out(0), f.size2_out(0)))
+    _, Jqv, Ju = der(x[:n], x[n:], u)
+    jx = ca.vertcat(ca.horzcat(ca.SX(n, n), ca.SX.eye(n)), Jqv)
+    ju = ca.vertcat(ca.SX(n, nu), Ju)
+    return ca.Function(f"jac_{f.name()}", [x, u, nominal], [jx, ju])
+
+
 def nlp_dynamics(model: DynamicModel, hessian: str, compile: bool) -> tuple[ca.Function, dict[str, Any], bool]:
     """How the NLP evaluates f: (implementation, codegen info, whether to compile the NLP).
 
-    Gauss-Newton: f compiled once with its Jacobian (unless it is an External already), the
-    NLP on the VM around it. Exact: the NLP's C holds the dynamics, unless they are large
+    Gauss-Newton: f compiled once with its Jacobian (for large dynamics the model's own,
+    :func:`state_jacobian`, when it has them; unless f is an External already), the NLP on
+    the VM around it. Exact: the NLP's C holds the dynamics, unless they are large
     (their exact-Hessian C would be tens of MB): then the NLP runs on the VM.
     """
     f = model.f
     if hessian == "gauss-newton":
         if compile and not f.is_a("External"):
-            impl, info = compiled_function(f)
+            impl, info = compiled_function(f, state_jacobian(model) if large_dynamics(f) else None)
             return impl, {"compiled": False, "dynamics": info}, False
         return f, {}, False
     if compile and large_dynamics(f):
@@ -79,10 +101,12 @@ def rti_dynamics(model: DynamicModel, hessian: str, compile: bool) -> tuple[ca.F
     """How the RTI's generated code gets f: (implementation to call or None to inline it,
     info of its compiled object or None, whether the RTI functions can be compiled).
 
-    A model with its own acceleration derivatives (a robot: RNEA derivatives) is inlined.
-    Large dynamics without them are compiled once with their Jacobian and linked
-    (inlining them into every RK4 sensitivity makes megabytes of C); an External is called
-    as it is and keeps the RTI functions on the VM (its object cannot be linked).
+    A model with its own acceleration derivatives (a robot: Pinocchio's analytic ABA
+    derivatives) is inlined: its sensitivities evaluate fastest so, and the C is split into
+    translation units compiled at once (:func:`~mpc.codegen.generated_units`). Large
+    dynamics without them are compiled once with their Jacobian and linked (inlining them
+    into every RK4 sensitivity makes megabytes of C); an External is called as it is and
+    keeps the RTI functions on the VM (its object cannot be linked).
     """
     f = model.f
     if f.is_a("External"):

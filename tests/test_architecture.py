@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import importlib.util
 import inspect
 import pkgutil
 import re
@@ -41,6 +42,9 @@ def _modules(packages=PACKAGES):
         for info in pkgutil.walk_packages(mod.__path__, prefix=f"{pkg}."):
             if info.name.endswith("__main__"):
                 continue
+            spec = importlib.util.find_spec(info.name)
+            if spec is not None and (spec.origin or "").endswith(".so"):
+                continue  # compiled extensions: no Python source or hints (their wrappers load them)
             yield importlib.import_module(info.name)
 
 

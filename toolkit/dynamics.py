@@ -229,6 +229,39 @@ def forward_dynamics(
     return np.array(pin.aba(robot.model, robot.data, q, v, total))
 
 
+def forward_dynamics_derivatives(robot: Robot, q: Any = None, v: Any = None, tau: Any = None) -> Any:
+    r"""(a, ∂a/∂q, ∂a/∂v, ∂a/∂τ) of a = ABA(q, v, τ), each derivative (nv, nv), ∂a/∂τ = M(q)⁻¹:
+    Pinocchio's analytic derivatives (``computeABADerivatives``; Carpentier and Mansard, 2018).
+
+    Numbers give arrays, CasADi arguments expressions, no state the CasADi Function. The
+    symbolic graph is several times smaller than CasADi's AD through :func:`forward_dynamics`
+    (panda: see ``benchmarks/first_solve.py``). ∂a/∂q is taken in the tangent space (nq == nv
+    robots: the ordinary Jacobian).
+    """
+    return _derivatives(robot, robot.symbolic.aba_derivatives, pin.computeABADerivatives, "ddq", q, v, tau, "tau")
+
+
+def inverse_dynamics_derivatives(robot: Robot, q: Any = None, v: Any = None, a: Any = None) -> Any:
+    r"""(τ, ∂τ/∂q, ∂τ/∂v, ∂τ/∂a) of τ = RNEA(q, v, a), ∂τ/∂a = M(q): Pinocchio's analytic
+    derivatives (``computeRNEADerivatives``), numeric, symbolic or the Function as in
+    :func:`forward_dynamics_derivatives`."""
+    return _derivatives(robot, robot.symbolic.rnea_derivatives, pin.computeRNEADerivatives, "tau", q, v, a, "a")
+
+
+def _derivatives(robot: Robot, function: Any, numeric: Any, value: str, q: Any, v: Any, w: Any, w_name: str) -> Any:
+    """One of Pinocchio's derivative algorithms: the bridge's Function (no state), its
+    expressions (CasADi arguments) or ``numeric``'s arrays, with data.<value> first and the
+    last derivative (M or M⁻¹) symmetric."""
+    if q is None:
+        return function()
+    if _symbolic(q, v, w):
+        _sym_args(robot, q, (v, "v"), (w, w_name))
+        return function()(q, v, w)
+    q, v, w = _q(robot, q), _v(robot, v), _v(robot, w, w_name)
+    d_dq, d_dv, d_dw = numeric(robot.model, robot.data, q, v, w)
+    return (np.array(getattr(robot.data, value)), np.array(d_dq), np.array(d_dv), _symmetric(np.array(d_dw)))
+
+
 def kinetic_energy(robot: Robot, q: Any, v: Any) -> Any:
     """Kinetic energy T = ½ vᵀ M(q) v (J), rotor inertia included."""
     M = mass_matrix(robot, q)

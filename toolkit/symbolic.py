@@ -103,7 +103,11 @@ class SymbolicDynamics:
 
     def _simple(self, algorithm: str) -> ca.Function:
         bridge = _bridge_module()
-        return self._get((algorithm,), lambda: getattr(bridge, algorithm)(self._serialized))
+        generate = getattr(bridge, algorithm, None)
+        if generate is None:
+            raise BridgeError(f"the compiled bridge (toolkit._bridge) has no '{algorithm}': it is older than this "
+                              "pinmpc; rebuild it (`make install`, or `pip install .`)")
+        return self._get((algorithm,), lambda: generate(self._serialized))
 
     def rnea(self) -> ca.Function:
         """Inverse dynamics ``rnea(q, v, a) -> tau`` (N m / N)."""
@@ -116,6 +120,17 @@ class SymbolicDynamics:
     def aba(self) -> ca.Function:
         """Forward dynamics ``aba(q, v, tau) -> a``."""
         return self._simple("aba")
+
+    def aba_derivatives(self) -> ca.Function:
+        """Pinocchio's analytic derivatives of ABA, ``aba_derivatives(q, v, tau) -> (a, da_dq,
+        da_dv, da_dtau)`` with ∂a/∂τ = M⁻¹ (``computeABADerivatives``): a graph several times
+        smaller than CasADi's AD through :meth:`aba`."""
+        return self._simple("aba_derivatives")
+
+    def rnea_derivatives(self) -> ca.Function:
+        """Pinocchio's analytic derivatives of RNEA, ``rnea_derivatives(q, v, a) -> (tau,
+        dtau_dq, dtau_dv, dtau_da)`` with ∂τ/∂a = M (``computeRNEADerivatives``)."""
+        return self._simple("rnea_derivatives")
 
     def gravity(self) -> ca.Function:
         """Generalized gravity ``gravity(q) -> g``."""

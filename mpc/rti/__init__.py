@@ -48,7 +48,9 @@ The package, along the scheme's seams:
   called into NumPy buffers; :mod:`~mpc.rti.stages`: their outputs as stage views;
 * :mod:`~mpc.rti.qp`: the QP protocol the controller drives, implemented by
   :mod:`~mpc.rti.condensed` (dense proxqp on the torque steps, with the affine feedback
-  of :mod:`~mpc.rti.affine`) and :mod:`~mpc.rti.sparse` (sparse proxqp, stage-wise);
+  of :mod:`~mpc.rti.affine`), :mod:`~mpc.rti.sparse` (sparse proxqp, stage-wise) and
+  :mod:`~mpc.rti.riccati` (HPIPM's Riccati interior point, stage-wise, on
+  :mod:`~mpc.rti.hpipm`, the compiled wrapper of the HPIPM the casadi wheel ships);
 * :mod:`~mpc.rti.controller`: :class:`RTIController` (``make_step(y) -> u``).
 
 Example::
@@ -79,6 +81,7 @@ from .functions import (
                          rollout_function,
                          rti_functions,
 )
+from .hpipm import OcpQpResult, OcpQpSolver
 from .linearisation import (
                          STAGE_OUTPUTS,
                          least_squares_residuals,
@@ -86,13 +89,14 @@ from .linearisation import (
                          stage_function,
 )
 from .qp import RTIQP
+from .riccati import RiccatiQP
 from .sparse import SparseQP
 from .stages import LinearisedStages
 
 __all__ = [
     "CONDENSED_OUTPUTS", "NUMPY_CONDENSING_OPS", "QP_FORMS", "RECOVERIES", "STAGE_OUTPUTS",
-    "AffineMap", "BufferedFunction", "CondensedQP", "LinearisedStages", "NumpyCondenser", "RTIController",
-    "RTIQP", "RTIStepRecord", "SparseQP",
+    "AffineMap", "BufferedFunction", "CondensedQP", "LinearisedStages", "NumpyCondenser", "OcpQpResult",
+    "OcpQpSolver", "RTIController", "RTIQP", "RTIStepRecord", "RiccatiQP", "SparseQP",
     "compiled_rti_functions", "condensed_rows", "condensing_function", "condensing_ops", "least_squares_residuals",
     "numpy_condensing", "path_function", "path_rows", "rollout_function", "rti_functions", "sensitivity_dynamics",
     "stage_function",

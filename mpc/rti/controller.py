@@ -15,8 +15,8 @@ re-initialised at the measurement (the plan's torques simulated from y), the QP 
 linearised there and solved with its state rows softened by an exact L1 penalty; the
 step's record says so (``fallback``, ``status``). See :meth:`RTIController._recover`.
 
-The QP form (condensed or sparse) is the :class:`~mpc.rti.qp.RTIQP` object's business; the
-controller only drives its protocol.
+The QP form (condensed, sparse or riccati) is the :class:`~mpc.rti.qp.RTIQP` object's
+business; the controller only drives its protocol.
 """
 
 from __future__ import annotations
@@ -40,11 +40,12 @@ from ..reference import ReferenceSchedule, ScheduledReferences, Trajectory
 from .condensed import CondensedQP
 from .functions import BufferedFunction, compiled_rti_functions
 from .qp import RTIQP
+from .riccati import RiccatiQP
 from .sparse import SparseQP
 
 logger = logging.getLogger(__name__)
 
-_QP_CLASSES: dict[str, type[RTIQP]] = {"condensed": CondensedQP, "sparse": SparseQP}
+_QP_CLASSES: dict[str, type[RTIQP]] = {"condensed": CondensedQP, "sparse": SparseQP, "riccati": RiccatiQP}
 #: The QP forms of :class:`RTIController` (``qp=``).
 QP_FORMS = tuple(_QP_CLASSES)
 #: What :class:`RTIController` does when the QP fails (``recovery=``).
@@ -55,7 +56,7 @@ RECOVERIES = ("relinearise", "none")
 class RTIStepRecord(StepRecord):
     """A :class:`~mpc.controller.StepRecord` plus the RTI's phase times.
 
-    ``iterations`` counts proxqp iterations of this step's QP (its prediction solve in the
+    ``iterations`` counts proxqp (or HPIPM) iterations of this step's QP (its prediction solve in the
     previous preparation plus the feedback solve; 0 when the previous active set gave the
     solution and the affine feedback held); ``solve_time_s`` is the whole step (feedback
     + preparation). ``feedback_time_s`` runs from the measurement's arrival to u₀;
@@ -91,8 +92,9 @@ class RTIController(ScheduledReferences):
         hessian: 'gauss-newton' (least-squares objectives; also what 'auto' gives, see
             :func:`mpc.policy.resolve_hessian`) or 'exact' (Hessian of the Lagrangian,
             each stage block's eigenvalues clipped at ``regularization``).
-        qp: 'condensed' (dense proxqp on the torque steps) or 'sparse' (sparse proxqp on
-            the stage-wise QP).
+        qp: 'condensed' (dense proxqp on the torque steps), 'sparse' (sparse proxqp on
+            the stage-wise QP) or 'riccati' (HPIPM's Riccati interior point on the
+            stage-wise QP, :mod:`mpc.rti.riccati`; no affine feedback).
         warm_start: start each QP from the shifted previous multipliers (and a zero
             primal step, i.e. the shifted previous primal solution); False starts proxqp
             cold (its equality-constrained initial guess).
@@ -107,7 +109,8 @@ class RTIController(ScheduledReferences):
             makes the result the QP's exact solution; if it does not hold, proxqp solves.
         regularization: added to the Gauss-Newton Hessian's diagonal / eigenvalue floor
             of the exact Hessian's stage blocks.
-        qp_eps_abs, qp_max_iter: proxqp's absolute tolerance and iteration limit.
+        qp_eps_abs, qp_max_iter: proxqp's absolute tolerance and iteration limit (HPIPM's
+            tolerance and iteration limit, capped at 100, for ``qp='riccati'``).
         init_max_iter, init_tol: SQP iterations on the first state (from the
             interpolation guess) until ‖Δw‖∞ ≤ init_tol.
         compile: run the generated functions as compiled C (cached on disk).

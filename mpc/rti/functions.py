@@ -7,7 +7,8 @@ rows (``rti_path``), the forward simulation of the iterate's torques from its fi
 state (``rti_rollout``, the recovery's re-initialisation after a state jump), and one
 interval with its Jacobian (``rti_predict``, the offset-free estimator's prediction).
 :func:`compiled_rti_functions` compiles them into one shared object with
-:func:`mpc.codegen.load_compiled` (verified before it is loaded, rebuilt if damaged, on
+:func:`mpc.codegen.load_compiled` (a large source as two translation units compiled at
+once, :func:`mpc.codegen.generated_units`; verified before it is loaded, rebuilt if damaged, on
 CasADi's VM if the cache cannot be written; the cache key is the hash of the C source,
 which embeds the model's inertial parameters and the problem's Δt and weights, not its
 targets or references: those are the functions' parameter input p)
@@ -26,7 +27,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..codegen import compiler_available, load_compiled
+from ..codegen import compiler_available, generated_units, load_compiled
 from ..exceptions import ProblemError, SolverError
 from ..policy import rti_dynamics
 from ..problem import OptimalControlProblem
@@ -79,7 +80,7 @@ def rollout_function(problem: OptimalControlProblem, dynamics: ca.Function | Non
     implementation of f to call instead of the model's (as for the linearisation).
     """
     pb = problem
-    f = dynamics if dynamics is not None else pb.model.f
+    f = dynamics if dynamics is not None else _as_call(pb.model.f)
     F = discrete_dynamics(f, pb.integrator, pb.substeps)
     sym = ca.SX if F.is_a("SXFunction") else ca.MX
     x, us, ds = sym.sym("x", pb.nx), sym.sym("u", pb.nu), sym.sym("d", pb.nu)
@@ -93,6 +94,15 @@ def rollout_function(problem: OptimalControlProblem, dynamics: ca.Function | Non
     return ca.Function("rti_rollout", [w, p], [ca.densify(Xn)], ["w", "p"], ["X"])
 
 
+def _as_call(f: ca.Function) -> ca.Function:
+    """An SX ``f`` that SX expressions call instead of copying its graph (one copy of its C
+    for all the RK4 stages of the rollout); any other Function as it is."""
+    if not f.is_a("SXFunction"):
+        return f
+    ins = f.sx_in()
+    return ca.Function(f.name(), ins, f.call(ins), f.name_in(), f.name_out(), {"never_inline": True})
+
+
 def rti_functions(problem: OptimalControlProblem, hessian: str = "gauss-newton",
                   dynamics: ca.Function | None = None) -> list[ca.Function]:
     """The functions compiled for a problem: ``rti_stages``, ``rti_condense`` and, for the
@@ -101,8 +111,8 @@ def rti_functions(problem: OptimalControlProblem, hessian: str = "gauss-newton",
     ``rti_path`` (:func:`path_function`) for a problem with a path constraint, and
     ``rti_rollout`` (:func:`rollout_function`).
     ``dynamics``: as for :func:`~mpc.rti.linearisation.sensitivity_dynamics`."""
-    stages = stage_function(problem, hessian, dynamics)
     G = sensitivity_dynamics(problem, dynamics if hessian == "gauss-newton" else None)
+    stages = stage_function(problem, hessian, dynamics, G if hessian == "gauss-newton" else None)
     ins = G.mx_in()
     predict = ca.Function("rti_predict", ins, [ca.densify(e) for e in G.call(ins)], ["x", "u", "d"], ["x_next", "jac"])
     extra = ([path_function(problem)] if path_rows(problem).size else []) + [rollout_function(problem, dynamics),
@@ -124,7 +134,7 @@ def compiled_rti_functions(problem: OptimalControlProblem, hessian: str = "gauss
     with ``casadi.external``.
 
     Returns ({name: function}, info) with info = {generate_s, compile_s, cached, path,
-    compiled, source_bytes, source_sha256[, dynamics]}. The cache key is the hash of the
+    compiled, source_bytes, units, source_sha256[, dynamics]}. The cache key is the hash of the
     generated source, which holds every number of the model and the problem the functions use
     except the targets, references and disturbance (the parameter input p).
 
@@ -148,18 +158,16 @@ def compiled_rti_functions(problem: OptimalControlProblem, hessian: str = "gauss
         if requested and not compiler_available():
             logger.warning("no C compiler found: the RTI functions run on CasADi's virtual machine")
         return {f.name(): f for f in funs}, {"generate_s": time.perf_counter() - start, "compile_s": 0.0, **vm_info}
-    gen = ca.CodeGenerator("rti.c", {"with_header": False})
-    for f in funs:
-        gen.add(f)
-    source = f"/* pinmpc {_LAYOUT_VERSION} */\n" + gen.dump()
+    units = [f"/* pinmpc {_LAYOUT_VERSION} */\n" + unit for unit in generated_units("rti", funs)]
+    source = "".join(units)
     generated = time.perf_counter()
     link = (dyn_info["path"],) if dyn_info else ()
-    ext, build = load_compiled(source, "rti", lambda path: {f.name(): ca.external(f.name(), path) for f in funs},
-                               link=link)
+    ext, build = load_compiled(units, "rti", lambda path: {f.name(): ca.external(f.name(), path) for f in funs},
+                               link=link, functions=[f.name() for f in funs])
     if ext is None:  # the cache cannot take the library: the VM functions, with the reason
         return {f.name(): f for f in funs}, {"generate_s": generated - start, **vm_info, **build}
     so_path = Path(build["path"])
-    info = {"generate_s": generated - start, **build, "source_bytes": len(source),
+    info = {"generate_s": generated - start, **build, "source_bytes": len(source), "units": len(units),
             "source_sha256": hashlib.sha256(source.encode()).hexdigest()[:20]}
     if dyn_info:
         info["dynamics"] = dyn_info

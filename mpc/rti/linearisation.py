@@ -69,10 +69,7 @@ def sensitivity_dynamics(problem: OptimalControlProblem, dynamics: ca.Function |
     dt = pb.dt
     umax = ca.DM(pb.u_max)
     if dynamics is not None:
-        xm, um, dm = ca.MX.sym("x", nx), ca.MX.sym("u", nu), ca.MX.sym("d", nu)
-        xn = discrete_dynamics(dynamics, pb.integrator, pb.substeps)(xm, umax * um + dm, dt)
-        return ca.Function("G", [xm, um, dm], [xn, ca.jacobian(xn, ca.vertcat(xm, um))], ["x", "u", "d"],
-                           ["x_next", "jac"])
+        return _called_sensitivity(problem, dynamics)
     jac = pb.model.derivatives()
     z, u = ca.SX.sym("z", nx + nx * nz), ca.SX.sym("u", nu)
     x, S = z[:nx], ca.reshape(z[nx:], nx, nz)
@@ -85,66 +82,115 @@ def sensitivity_dynamics(problem: OptimalControlProblem, dynamics: ca.Function |
     z1 = F_aug(z0, umax * us + ds, dt)
     J = ca.reshape(z1[nx:], nx, nz)
     J = ca.horzcat(J[:, :nx], ca.mtimes(J[:, nx:], ca.diag(umax)))
+    # Kept as a call: the stage function and the RTI's prediction share one copy of its C.
+    return ca.Function("G", [xs, us, ds], [z1[:nx], J], ["x", "u", "d"], ["x_next", "jac"], {"never_inline": True})
+
+
+def _called_sensitivity(problem: OptimalControlProblem, dynamics: ca.Function) -> ca.Function:
+    """:func:`sensitivity_dynamics` around a given implementation of f (MX): the same
+    augmented integration, Ṡ = ∂f/∂x S + [0, ∂f/∂u], with ∂f/∂(x, u) from one call of f's
+    own Jacobian (``jac_<name>``, e.g. compiled from Pinocchio's analytic derivatives) per
+    stage and the products as matrix loops: f's graph is not copied into the C."""
+    pb = problem
+    nx, nu = pb.nx, pb.nu
+    nz = nx + nu
+    umax = ca.DM(pb.u_max)
+    jac = dynamics.jacobian()
+    z, u = ca.MX.sym("z", nx + nx * nz), ca.MX.sym("u", nu)
+    x, S = z[:nx], ca.reshape(z[nx:], nx, nz)
+    xdot = dynamics(x, u)
+    Jx, Ju = jac(x, u, xdot)
+    dS = ca.mtimes(Jx, S) + ca.horzcat(ca.MX(nx, nx), Ju)
+    f_aug = ca.Function("f_aug", [z, u], [ca.vertcat(xdot, ca.vec(dS))])
+    F_aug = discrete_dynamics(f_aug, pb.integrator, pb.substeps)
+    xs, us, ds = ca.MX.sym("x", nx), ca.MX.sym("u", nu), ca.MX.sym("d", nu)
+    z0 = ca.vertcat(xs, ca.vec(ca.horzcat(ca.DM.eye(nx), ca.DM.zeros(nx, nu))))
+    z1 = F_aug(z0, umax * us + ds, pb.dt)
+    J = ca.reshape(z1[nx:], nx, nz)
+    J = ca.horzcat(J[:, :nx], ca.mtimes(J[:, nx:], ca.diag(umax)))
     return ca.Function("G", [xs, us, ds], [z1[:nx], J], ["x", "u", "d"], ["x_next", "jac"])
 
 
-def _stage_functions(problem: OptimalControlProblem, hessian: str,
-                     dynamics: ca.Function | None = None) -> tuple[ca.Function, ca.Function]:
+def _gauss_newton_terms(residual: ca.Function, n_vars: int, name: str) -> ca.Function:
+    """(2 J_rᵀ r, 2 J_rᵀ J_r) of a residual r(v_1, …, v_k, params…) with J_r = ∂r/∂(v_1 … v_k),
+    the first ``n_vars`` inputs (SX, called from the MX stage)."""
+    ins = residual.sx_in()
+    r = residual.call(ins)[0]
+    Jr = ca.jacobian(r, ca.vertcat(*ins[:n_vars]))
+    return ca.Function(name, ins, [2.0 * ca.mtimes(Jr.T, r), ca.densify(2.0 * ca.mtimes(Jr.T, Jr))])
+
+
+def _with_jacobian(residual: ca.Function, name: str) -> ca.Function:
+    """(r, ∂r/∂v) of a residual r(v, params…) as one SX Function: the MX caller forms the
+    products (the terminal's dense 2 J_Nᵀ J_N, unrolled in SX, was most of the RTI's C)."""
+    ins = residual.sx_in()
+    r = residual.call(ins)[0]
+    return ca.Function(name, ins, [r, ca.densify(ca.jacobian(r, ins[0]))])
+
+
+def _stage_functions(problem: OptimalControlProblem, hessian: str, dynamics: ca.Function | None = None,
+                     sensitivity: ca.Function | None = None) -> tuple[ca.Function, ca.Function]:
     """Per-interval (x, ũ, r_k, d[, y]) -> (x⁺, J, ∇ℓ, ∇²) and terminal (x_N, r_N) -> (∇V_f,
-    ∇²V_f) (SX; MX around a given ``dynamics`` implementation, Gauss-Newton only)."""
+    ∇²V_f): SX for the exact Hessian; MX calls for the Gauss-Newton one (a given ``dynamics``
+    implementation is Gauss-Newton only).
+    ``sensitivity``: the :func:`sensitivity_dynamics` to call (Gauss-Newton), default a new one."""
     pb = problem
     nx, nu, n = pb.nx, pb.nu, pb.nq
     rl = pb.reference_layout
     n_node = rl.n_node
     dt = pb.dt
-    sym = ca.MX.sym if dynamics is not None else ca.SX.sym
-    x, us, rk, d, w = sym("x", nx), sym("u", nu), sym("r", n_node), sym("d", nu), sym("w", rl.n_weights)
+    if hessian == "gauss-newton":
+        # MX around calls: the sensitivity (its C shared with the prediction), the cost's
+        # Gauss-Newton terms (SX), and the terminal's dense products as loops, not unrolled.
+        r_stage, r_term = least_squares_residuals(pb)
+        G = sensitivity_dynamics(pb, dynamics) if sensitivity is None else sensitivity
+        x, us, rk, d, w = (ca.MX.sym(k, m) for k, m in (("x", nx), ("u", nu), ("r", n_node), ("d", nu),
+                                                        ("w", rl.n_weights)))
+        xn, J = G(x, us, d)
+        grad, hess = _gauss_newton_terms(r_stage, 2, "stage_cost")(x, us, rk, w)
+        stage = ca.Function("stage", [x, us, rk, d, w], [xn, J, grad, hess])
+        xN, rN_sym, wN = ca.MX.sym("xN", nx), ca.MX.sym("rN", n_node), ca.MX.sym("wN", rl.n_terminal_weights)
+        if r_term is None:
+            gN, HN = ca.MX(ca.DM.zeros(nx)), ca.MX(ca.DM.zeros(nx, nx))
+        else:
+            rN, JN = _with_jacobian(r_term, "rN_jac")(xN, rN_sym, wN)
+            gN, HN = 2.0 * ca.mtimes(JN.T, rN), 2.0 * ca.mtimes(JN.T, JN)
+        terminal = ca.Function("terminal", [xN, rN_sym, wN], [ca.densify(gN), ca.densify(HN)])
+        return stage, terminal
+    if dynamics is not None:
+        raise ProblemError("hessian='exact' needs the dynamics' second derivatives: not with compiled dynamics")
+    # Exact Hessian of the Lagrangian ℓ + yᵀ(x_{k+1} − F(x, u)) on the inlined SX dynamics.
+    x, us, rk, d, w = (ca.SX.sym(k, m) for k, m in (("x", nx), ("u", nu), ("r", n_node), ("d", nu),
+                                                    ("w", rl.n_weights)))
     xN, rN_sym, wN = ca.SX.sym("xN", nx), ca.SX.sym("rN", n_node), ca.SX.sym("wN", rl.n_terminal_weights)
     z = ca.vertcat(x, us)
-    if hessian == "gauss-newton":
-        r_stage, r_term = least_squares_residuals(pb)
-        G = sensitivity_dynamics(pb, dynamics)
-        xn, J = G(x, us, d)
-        r = r_stage(x, us, rk, w)
-        Jr = ca.jacobian(r, z)
-        grad, hess = 2.0 * ca.mtimes(Jr.T, r), 2.0 * ca.mtimes(Jr.T, Jr)
-        stage = ca.Function("stage", [x, us, rk, d, w], [xn, J, grad, ca.densify(hess)])
-        if r_term is None:
-            gN, HN = ca.DM.zeros(nx), ca.DM.zeros(nx, nx)
-        else:
-            rN = r_term(xN, rN_sym, wN)
-            JN = ca.jacobian(rN, xN)
-            gN, HN = 2.0 * ca.mtimes(JN.T, rN), 2.0 * ca.mtimes(JN.T, JN)
-    else:
-        if dynamics is not None:
-            raise ProblemError("hessian='exact' needs the dynamics' second derivatives: not with compiled dynamics")
-        # Exact Hessian of the Lagrangian ℓ + yᵀ(x_{k+1} − F(x, u)) on the inlined SX dynamics.
-        y = ca.SX.sym("y", nx)
-        umax = ca.DM(pb.u_max)
-        ell = dt * pb.objective.weighted_stage_cost(x, umax * us, node_reference(pb, rk), n, w)
-        xn = discrete_dynamics(pb.model.f, pb.integrator, pb.substeps)(x, umax * us + d, dt)
-        J = ca.jacobian(xn, z)
-        grad = ca.gradient(ell, z)
-        hess = ca.hessian(ell - ca.dot(y, xn), z)[0]
-        stage = ca.Function("stage", [x, us, rk, d, w, y], [xn, J, grad, ca.densify(hess)])
-        VN = pb.terminal_cost(xN, node_reference(pb, rN_sym), wN)
-        gN, HN = ca.gradient(VN, xN), ca.hessian(VN, xN)[0]
+    y = ca.SX.sym("y", nx)
+    umax = ca.DM(pb.u_max)
+    ell = dt * pb.objective.weighted_stage_cost(x, umax * us, node_reference(pb, rk), n, w)
+    xn = discrete_dynamics(pb.model.f, pb.integrator, pb.substeps)(x, umax * us + d, dt)
+    J = ca.jacobian(xn, z)
+    grad = ca.gradient(ell, z)
+    hess = ca.hessian(ell - ca.dot(y, xn), z)[0]
+    stage = ca.Function("stage", [x, us, rk, d, w, y], [xn, J, grad, ca.densify(hess)])
+    VN = pb.terminal_cost(xN, node_reference(pb, rN_sym), wN)
+    gN, HN = ca.gradient(VN, xN), ca.hessian(VN, xN)[0]
     terminal = ca.Function("terminal", [xN, rN_sym, wN], [ca.densify(ca.SX(gN)), ca.densify(ca.SX(HN))])
     return stage, terminal
 
 
 def stage_function(problem: OptimalControlProblem, hessian: str = "gauss-newton",
-                   dynamics: ca.Function | None = None) -> ca.Function:
+                   dynamics: ca.Function | None = None, sensitivity: ca.Function | None = None) -> ca.Function:
     """The linearisation over the horizon in one call: w̄ (and the dynamics multipliers Y
     (nx, N) for the exact Hessian) and the parameters p (references and disturbance,
     :class:`~mpc.reference.ReferenceLayout`) -> defects c (nx, N), Jacobians [A_k B_k]
     (nx, nz N), stage gradients (nz, N), stage Hessians (nz, nz N), terminal gradient (nx)
     and Hessian (nx, nx). The stage function is mapped over the horizon (a loop in C).
-    ``dynamics``: as for :func:`sensitivity_dynamics`.
+    ``dynamics``: as for :func:`sensitivity_dynamics`; ``sensitivity``: the one to call
+    (e.g. shared with the RTI's prediction), default a new one.
     """
     pb = problem
     nx, N = pb.nx, pb.steps
-    stage, terminal = _stage_functions(pb, hessian, dynamics)
+    stage, terminal = _stage_functions(pb, hessian, dynamics, sensitivity)
     w = ca.MX.sym("w", pb.layout.n_w)
     rl = pb.reference_layout
     p = ca.MX.sym("p", rl.size)

@@ -23,7 +23,14 @@ from . import (
     solve_commands,
     track_commands,
 )
-from .common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, Parser, common_options
+from .common import (
+    EXIT_BAD_INPUT,
+    EXIT_INTERRUPTED,
+    Parser,
+    common_options,
+    install_build_progress,
+    remove_build_progress,
+)
 
 __all__ = ["build_parser", "console_main", "main"]
 
@@ -47,6 +54,7 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         logging.basicConfig(level=logging.INFO if getattr(args, "verbose", False) else logging.WARNING,
                             format="%(message)s")
+        install_build_progress(verbose=getattr(args, "verbose", False))
         try:
             return int(args.func(args))
         except PinmpcError as exc:
@@ -61,6 +69,7 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_INTERRUPTED
         finally:
             interrupt.finished()
+            remove_build_progress()
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:

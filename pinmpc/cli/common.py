@@ -1,10 +1,14 @@
 """What every subcommand shares: the parser class, common and output options, argument
-types, deprecated spellings, refusal of options that do not apply, exit codes."""
+types, deprecated spellings, refusal of options that do not apply, exit codes, and the
+progress display of long compilations."""
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
+import threading
+import time
 import warnings
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -230,3 +234,112 @@ def variance_to_std(text: str) -> float:
 def failure(message: str) -> int:
     print(f"pinmpc: error: {message}", file=sys.stderr)
     return EXIT_FAILED
+
+
+class BuildProgress(logging.Handler):
+    """The library's compilations on stderr, from the records of ``mpc.codegen.build``
+    (each carries a :class:`mpc.codegen.BuildEvent`): a build still running after
+    :attr:`DELAY_S` is shown with what it compiles (functions, MB of C, -O level) and its
+    elapsed time, as one line updated in place on a terminal, else as a line when shown and
+    one when it ends. Quick builds (and cache hits, which log nothing) stay silent. A very
+    large source built at -O0 says that its optimised build goes on in the background."""
+
+    DELAY_S = 2.0
+    TICK_S = 0.5
+
+    def __init__(self, stream: Any = None, *, verbose: bool = False) -> None:
+        super().__init__(logging.INFO)
+        self._stream = stream  # None: sys.stderr at the time of writing
+        self.verbose = verbose
+        self._lock = threading.Lock()
+        self._active: dict[str, tuple[Any, float, threading.Event]] = {}
+        self._shown: set[str] = set()
+
+    @property
+    def stream(self) -> Any:
+        return sys.stderr if self._stream is None else self._stream
+
+    @property
+    def terminal(self) -> bool:
+        try:
+            return bool(self.stream.isatty())
+        except (AttributeError, OSError, ValueError):  # no such method, or a closed stream
+            return False
+
+    def emit(self, record: logging.LogRecord) -> None:
+        event = getattr(record, "pinmpc_build", None)
+        if event is None:
+            self._write(f"{record.getMessage()}\n")
+            return
+        if event.phase == "start":
+            stop = threading.Event()
+            with self._lock:
+                self._active[event.name] = (event, time.monotonic(), stop)
+            threading.Thread(target=self._watch, args=(event, stop), daemon=True,
+                             name=f"build-progress-{event.name}").start()
+            return
+        with self._lock:
+            entry = self._active.pop(event.name, None)
+            shown = event.name in self._shown
+            self._shown.discard(event.name)
+        if entry is not None:
+            entry[2].set()
+        if shown or self.verbose:
+            verb = "compiled" if event.phase == "done" else "stopped compiling"
+            after = f" (background build: pid {event.background_pid})" if event.background_pid else ""
+            self._write(f"{self._clear()}pinmpc: {verb} {event.describe()} in {event.elapsed_s:.1f} s{after}\n")
+
+    def _watch(self, event: Any, stop: threading.Event) -> None:
+        if stop.wait(0.0 if self.verbose else self.DELAY_S):
+            return
+        start = self._active.get(event.name, (None, time.monotonic()))[1]
+        with self._lock:
+            if stop.is_set():
+                return
+            self._shown.add(event.name)
+        line = f"pinmpc: compiling {event.describe()}, once"
+        if not self.terminal:
+            self._write(line + "\n")
+            return
+        while True:
+            with self._lock:
+                if stop.is_set():
+                    return
+                self._write(f"\r\033[K{line}: {time.monotonic() - start:.0f} s")
+            if stop.wait(self.TICK_S):
+                return
+
+    def _clear(self) -> str:
+        return "\r\033[K" if self.terminal else ""
+
+    def _write(self, text: str) -> None:
+        try:
+            self.stream.write(text)
+            self.stream.flush()
+        except (OSError, ValueError):  # a closed stream: nothing to show
+            pass
+
+
+def install_build_progress(verbose: bool = False) -> BuildProgress:
+    """Show the library's long compilations on stderr (:class:`BuildProgress`) until
+    :func:`remove_build_progress`: their records go to this handler only."""
+    from mpc.codegen import build_logger
+
+    remove_build_progress()
+    handler = BuildProgress(verbose=verbose)
+    build_logger.addHandler(handler)
+    build_logger.setLevel(logging.INFO)
+    build_logger.propagate = False
+    return handler
+
+
+def remove_build_progress() -> None:
+    """Undo :func:`install_build_progress` (the records go to the application's logging again)."""
+    from mpc.codegen import build_logger
+
+    handlers = [h for h in build_logger.handlers if isinstance(h, BuildProgress)]
+    for handler in handlers:
+        build_logger.removeHandler(handler)
+    if handlers:
+        build_logger.setLevel(logging.NOTSET)
+        build_logger.propagate = True

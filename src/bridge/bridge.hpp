@@ -28,6 +28,10 @@ namespace pinocchio_bridge
   std::string gravity(const std::string & model);
   std::string nle(const std::string & model);
   std::string coriolis(const std::string & model);
+  // Analytic derivatives: (q, v, tau) -> (a, da/dq, da/dv, da/dtau = M^-1) and
+  // (q, v, a) -> (tau, dtau/dq, dtau/dv, dtau/da = M).
+  std::string aba_derivatives(const std::string & model);
+  std::string rnea_derivatives(const std::string & model);
 
   std::string integrate(const std::string & model);
   std::string difference(const std::string & model);

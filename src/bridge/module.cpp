@@ -24,6 +24,8 @@ NB_MODULE(_bridge, m)
   m.def("gravity", &pb::gravity, nb::arg("model"));
   m.def("nle", &pb::nle, nb::arg("model"));
   m.def("coriolis", &pb::coriolis, nb::arg("model"));
+  m.def("aba_derivatives", &pb::aba_derivatives, nb::arg("model"));
+  m.def("rnea_derivatives", &pb::rnea_derivatives, nb::arg("model"));
   m.def("integrate", &pb::integrate, nb::arg("model"));
   m.def("difference", &pb::difference, nb::arg("model"));
   m.def("center_of_mass", &pb::center_of_mass, nb::arg("model"));
