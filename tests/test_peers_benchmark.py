@@ -181,7 +181,8 @@ def test_quick_run_without_acados_reports_pinmpc_alone(tmp_path):
     """--quick with no acados venv: one line says how to make it, pinmpc's rows are measured
     and written; no acados row or ratio appears."""
     out = tmp_path / "peers.json"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    # The installed package (a clean checkout's toolkit has no compiled bridge); a developer's PYTHONPATH is kept.
+    env = dict(os.environ)
     missing = tmp_path / "no-venv" / "bin" / "python"
     proc = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--cases", "tracking", "min_time", "mpc",
                            "--acados-python", str(missing), "--json", str(out)],
