@@ -208,15 +208,20 @@ def test_the_command_shows_a_build_on_stderr(tmp_path):
     assert "pinmpc: compiled shown_ext" in proc.stderr
 
 
-def _optimised_in_cache(cache, name: str, timeout_s: float = 120.0):
-    end = time.monotonic() + timeout_s
-    while True:
-        libs = [p for p in cache.glob(f"{name}_*.so") if codegen.sidecar_path(p).exists()
-                and "-O0" not in json.loads(codegen.sidecar_path(p).read_text())["flags"]]
-        if libs and not list(cache.glob("*.building")):
-            return libs[0]
-        assert time.monotonic() < end, "the background build never finished"
-        time.sleep(0.1)
+def _optimised_in_cache(cache, name: str):
+    """The optimised library of ``name`` once its background builder (named by the lock
+    file) has ended; a builder that died without installing it fails the test."""
+    for lock in cache.glob("*.building"):
+        try:
+            pid = int(lock.read_text().strip() or 0)
+        except (OSError, ValueError):
+            continue
+        while codegen._pid_alive(pid):  # not our child: poll until it has gone
+            time.sleep(0.1)
+    libs = [p for p in cache.glob(f"{name}_*.so") if codegen.sidecar_path(p).exists()
+            and "-O0" not in json.loads(codegen.sidecar_path(p).read_text())["flags"]]
+    assert libs, "the background build ended without installing the optimised library"
+    return libs[0]
 
 
 def test_a_very_large_source_is_built_at_O0_then_optimised_in_the_background(cache, monkeypatch, caplog):
@@ -257,7 +262,7 @@ def test_both_builds_of_a_large_source_and_the_vm_agree_bit_for_bit(cache, monke
     f = robot_model(load_robot("ur5")).f
     quick, info = compiled_function(f)
     assert "-O0" in json.loads(codegen.sidecar_path(Path(info["path"])).read_text())["flags"]
-    _optimised_in_cache(cache, "f_ext", timeout_s=300)
+    _optimised_in_cache(cache, "f_ext")
     optimised, info2 = compiled_function(f)
     assert info2["path"] != info["path"]
     rng = np.random.default_rng(3)
