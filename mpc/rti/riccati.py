@@ -110,6 +110,8 @@ class RiccatiQP(RTIQP):
             "lbx": self._lbx, "ubx": self._ubx, "lbu": self._lbu, "ubu": self._ubu}
         n_g = sum(ng)
         self._n_pc, self._n_g = st.n_pc, n_g
+        if nh:  # the path rows' bounds on nodes 1..N, tiled once (not in every load)
+            self._lo_N, self._hi_N = np.tile(st.lo, N), np.tile(st.hi, N)
         if n_g:
             self._C, self._lg, self._ug = np.zeros((n_g, nx)), np.zeros(n_g), np.zeros(n_g)
             self._C[st.n_pc:] = np.eye(nx)[:n_eq]  # the terminal rows Δx_N = x_ref,N − x̄_N
@@ -161,8 +163,8 @@ class RiccatiQP(RTIQP):
             if n_pc:  # h(x̄_k) + D_k Δx_k ∈ [lo, hi], k = 1..N
                 self._C[:n_pc] = st.D.reshape(n_pc, nx)
                 h = st.h.reshape(-1)
-                np.subtract(np.tile(st.lo, N), h, out=self._lg[:n_pc])
-                np.subtract(np.tile(st.hi, N), h, out=self._ug[:n_pc])
+                np.subtract(self._lo_N, h, out=self._lg[:n_pc])
+                np.subtract(self._hi_N, h, out=self._ug[:n_pc])
             if self.terminal_eq:
                 np.subtract(self._x_ref_N, w[N * self.nz:], out=self._lg[n_pc:])
                 self._ug[n_pc:] = self._lg[n_pc:]
