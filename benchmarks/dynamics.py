@@ -44,7 +44,7 @@ at one state, and of the JIT map against the interpreted map), versions and sett
 
 Run::
 
-    PYTHONPATH=. .venv/bin/python benchmarks/dynamics.py [--quick]    # from the repository root
+    .venv/bin/python benchmarks/dynamics.py [--quick]    # from the repository root
 
 No speed is asserted. The default run takes about 10 s (2 shared cores); ``--quick`` about 4 s.
 """

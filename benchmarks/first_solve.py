@@ -24,7 +24,7 @@ shared: compare only figures of one run. No speed is asserted anywhere.
 
 Run::
 
-    PYTHONPATH=. .venv/bin/python benchmarks/first_solve.py [--repeats 1] [--warm-runs 3]
+    .venv/bin/python benchmarks/first_solve.py [--repeats 1] [--warm-runs 3]
         [--robots panda pgk6] [--kinds solve rti] [--tree before=/tmp/before] [--no-commands | --no-sources]
 
 Writes ``out/bench/first_solve.json``.
@@ -46,7 +46,6 @@ import numpy as np
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 DEFAULT_JSON = ROOT / "out" / "bench" / "first_solve.json"
 ROBOTS = ("planar_2dof", "ur5", "panda", "kinova", "pgk6")

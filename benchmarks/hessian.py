@@ -23,7 +23,7 @@ take minutes: ``--baseline-repeats`` (default 1). No speed is asserted.
 
 Run::
 
-    PYTHONPATH=. .venv/bin/python benchmarks/hessian.py [--repeats 5] [--quick]    # from the repository root
+    .venv/bin/python benchmarks/hessian.py [--repeats 5] [--quick]    # from the repository root
 
 Writes ``out/bench/hessian.json``.
 """

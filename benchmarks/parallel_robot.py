@@ -28,7 +28,7 @@ Correctness is checked at the same states: max |q̈_p(reduced) − q̈_p(constra
 
 Run::
 
-    PYTHONPATH=. .venv/bin/python benchmarks/parallel_robot.py [--quick] [--no-nmpc] [--closed-loop]
+    .venv/bin/python benchmarks/parallel_robot.py [--quick] [--no-nmpc] [--closed-loop]
 
 Writes ``out/bench/parallel_robot.json`` (``--json``). No speed is asserted anywhere.
 """

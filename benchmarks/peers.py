@@ -75,7 +75,7 @@ duration an MPC case has.
 Run::
 
     bash benchmarks/peers/setup_acados.sh                        # once: the acados venv
-    PYTHONPATH=. .venv/bin/python benchmarks/peers.py [--quick]   # from the repository root
+    .venv/bin/python benchmarks/peers.py [--quick]   # from the repository root
 
 Writes ``out/bench/peers.json`` (``--json``); the acados side's build output goes to
 ``out/bench/peers_acados.log``, its generated code to ``out/bench/peers_acados/``.

@@ -60,7 +60,7 @@ an order of magnitude slower.
 
 Run::
 
-    PYTHONPATH=. .venv/bin/python benchmarks/realtime_mpc.py [--quick]    # from the repository root
+    .venv/bin/python benchmarks/realtime_mpc.py [--quick]    # from the repository root
 
 Writes ``out/bench/realtime_mpc.json`` and ``.md``. No speed is asserted: the goals are
 reported as met or missed. The goals (``GOALS``), for the RTI controller as built by

@@ -52,7 +52,7 @@ printed as met or not met, not asserted.
 
 Run::
 
-    PYTHONPATH=. .venv/bin/python benchmarks/rest_to_rest.py [--quick]    # from the repository root
+    .venv/bin/python benchmarks/rest_to_rest.py [--quick]    # from the repository root
 
 Options: ``--repeats R`` (default 5), ``--quick`` (repeats 2, no opti baseline on the rows with
 substeps > 1, which are the slow ones), ``--rows SUBSTR`` (only rows whose label contains it,

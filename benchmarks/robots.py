@@ -43,7 +43,7 @@ No speed is asserted anywhere.
 
 Run::
 
-    PYTHONPATH=. .venv/bin/python benchmarks/robots.py [--quick] [--robots planar_2dof ur5] [--repeats 3]
+    .venv/bin/python benchmarks/robots.py [--quick] [--robots planar_2dof ur5] [--repeats 3]
 
 ``--quick``: the arm only, 1 repeat, 1 s closed loops (the smoke test). Writes
 ``out/bench/robots.json`` (``--json``) and the tables as markdown beside it.
