@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import numpy as np
@@ -147,6 +148,37 @@ def test_a_stopped_campaign_restarts_with_only_the_missing_scenarios(tmp_path, c
     rows = _table(out)
     assert len(rows) == 8 and len({r["scenario_id"] for r in rows}) == 8
     assert {r["scenario_id"]: r["finished_at"] for r in rows if r["scenario_id"] in first} == first  # not rerun
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_campaign_and_a_restart_runs_only_the_missing_scenarios(tmp_path):
+    """A real Ctrl-C: SIGINT to the command's whole process group (the terminal's way, the
+    Dask workers included) once a few rows are in; exit 130, then a restart completes the rest."""
+    spec = _spec(tmp_path, CTC_SPEC.replace("duration = 0.5", "duration = 1.0").replace("count = 2", "count = 6"))
+    out = tmp_path / "out"
+    args = [PINMPC, "campaign", "run", str(spec), "--out", str(out), "--workers", "2", "--no-progress",
+            "--batch-size", "1"]
+    store = ResultStore(out)
+    proc = subprocess.Popen(args, cwd=tmp_path, env=ENV, start_new_session=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        while proc.poll() is None and (not store.parts.is_dir() or len(store.done_ids()) < 2):
+            time.sleep(0.05)
+        assert proc.poll() is None, f"the campaign ended before it could be interrupted: {proc.communicate()}"
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    done = store.done_ids()
+    assert 2 <= len(done) < 24
+    rerun = subprocess.run(args, cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=600)
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"24 scenarios: {len(done)} already done, {24 - len(done)} run now" in rerun.stdout
+    rows = _table(out)
+    assert len(rows) == 24 and len({r["scenario_id"] for r in rows}) == 24
+    assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
 
 
 def test_a_scenario_that_raises_is_recorded_as_failed_and_the_campaign_goes_on(tmp_path, monkeypatch):
