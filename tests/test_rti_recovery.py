@@ -180,6 +180,26 @@ def test_soft_qp_is_the_hard_qp_when_that_is_feasible(problem, arm, form):
     assert qp.soft_violation < 1e-6
 
 
+def test_the_soft_qp_runs_within_its_own_iteration_limits(problem, arm, monkeypatch):
+    """The soft QP runs on the failure path: its work is capped by its own limits (not the hard
+    QP's 1000 x 200 Newton steps, which took minutes on panda's condensed QP)."""
+    import mpc.rti.qp as rti_qp
+
+    ctrl = RTIController(problem, qp="condensed", affine_feedback=False)
+    plant = Plant(arm, ctrl.dt)
+    y = plant.reset(problem.x0)
+    for _ in range(4):
+        y = plant.make_step(ctrl.make_step(y))
+    qp = ctrl.qp
+    qp.load()
+    qp.embed(y + np.array([0.5, -0.5, 3.0, 0.0]) - ctrl.w[: ctrl.nx])
+    assert qp.solve_soft(ctrl.soft_penalty)  # within the default limits
+    monkeypatch.setattr(rti_qp, "SOFT_QP_MAX_ITERATIONS", 1)
+    monkeypatch.setattr(rti_qp, "SOFT_QP_MAX_INNER_ITERATIONS", 2)
+    assert not qp.solve_soft(ctrl.soft_penalty)
+    assert 1 <= qp.iterations <= 2 and "MAX_ITER" in str(qp.status)
+
+
 def test_rollout_is_the_problems_discrete_dynamics(problem):
     F = discrete_dynamics(problem.model.f, problem.integrator, problem.substeps)
     rollout = rollout_function(problem)

@@ -45,6 +45,19 @@ def test_riccati_is_a_qp_form_of_the_controller(riccati):
     assert not riccati.affine_feedback  # an interior point has no active set to map
 
 
+def test_the_default_qp_form_is_condensed_for_few_torque_unknowns_and_riccati_beyond(problem):
+    from mpc.rti import resolve_qp_form
+    from mpc.rti.controller import CONDENSED_MAX_CONTROLS
+
+    assert RTIController(problem).qp_form == "condensed"  # the arm: N nu = 20
+    assert resolve_qp_form("auto", 20, 7) == "riccati"  # panda: 140
+    assert resolve_qp_form("auto", CONDENSED_MAX_CONTROLS, 1) == "condensed"
+    assert resolve_qp_form("auto", CONDENSED_MAX_CONTROLS + 1, 1) == "riccati"
+    assert resolve_qp_form("sparse", 20, 7) == "sparse"  # a named form is kept
+    with pytest.raises(ProblemError, match="unknown QP form 'dense': choose one of condensed, sparse, riccati, auto"):
+        RTIController(problem, qp="dense")
+
+
 def test_riccati_rti_iterated_to_convergence_is_the_full_nlp_solution(problem, riccati, nlp_solution):
     info = riccati.iterate(X_TEST, max_iter=50, tol=1e-10)
     assert info["converged"], info

@@ -79,7 +79,7 @@ class RTISpec(_Controller):
     """Real-time iteration (:class:`mpc.rti.RTIController`)."""
 
     kind: Literal["rti"]
-    qp: Literal["condensed", "sparse"] = "condensed"
+    qp: Literal["auto", "condensed", "sparse", "riccati"] = "auto"
     horizon: Positive | None = None
     sampling: Positive | None = None
 

@@ -72,7 +72,7 @@ from .condensing import (
                          condensing_ops,
                          numpy_condensing,
 )
-from .controller import QP_FORMS, RECOVERIES, RTIController, RTIStepRecord
+from .controller import QP_FORMS, RECOVERIES, RTIController, RTIStepRecord, resolve_qp_form
 from .functions import (
                          BufferedFunction,
                          compiled_rti_functions,
@@ -98,6 +98,6 @@ __all__ = [
     "AffineMap", "BufferedFunction", "CondensedQP", "LinearisedStages", "NumpyCondenser", "OcpQpResult",
     "OcpQpSolver", "RTIController", "RTIQP", "RTIStepRecord", "RiccatiQP", "SparseQP",
     "compiled_rti_functions", "condensed_rows", "condensing_function", "condensing_ops", "least_squares_residuals",
-    "numpy_condensing", "path_function", "path_rows", "rollout_function", "rti_functions", "sensitivity_dynamics",
-    "stage_function",
+    "numpy_condensing", "path_function", "path_rows", "resolve_qp_form", "rollout_function", "rti_functions",
+    "sensitivity_dynamics", "stage_function",
 ]

@@ -46,8 +46,25 @@ from .sparse import SparseQP
 logger = logging.getLogger(__name__)
 
 _QP_CLASSES: dict[str, type[RTIQP]] = {"condensed": CondensedQP, "sparse": SparseQP, "riccati": RiccatiQP}
-#: The QP forms of :class:`RTIController` (``qp=``).
-QP_FORMS = tuple(_QP_CLASSES)
+#: The QP forms of :class:`RTIController` (``qp=``); 'auto' picks one (:func:`resolve_qp_form`).
+QP_FORMS = (*_QP_CLASSES, "auto")
+#: Under ``qp='auto'``, horizons with at most this many torque unknowns (N nu) get the
+#: condensed QP, longer ones the Riccati QP. The condensed QP's dense factorisation grows as
+#: (N nu)³, the Riccati recursion as N (nx + nu)³; measured by ``benchmarks/realtime_mpc.py``
+#: (step medians, condensed / Riccati): the arm (N nu = 20) 0.8x, the 6-PGK (60) 1.0x, UR5
+#: (120) 1.5x, panda (140) 1.3-1.4x.
+CONDENSED_MAX_CONTROLS = 60
+
+
+def resolve_qp_form(qp: str, steps: int, nu: int) -> str:
+    """The QP form for ``qp`` on a horizon of ``steps`` intervals with ``nu`` controls: itself,
+    or for 'auto' 'condensed' up to :data:`CONDENSED_MAX_CONTROLS` unknowns (its affine
+    feedback makes the shortest feedback), else 'riccati'."""
+    if qp not in QP_FORMS:
+        raise ProblemError(f"unknown QP form '{qp}': choose one of {', '.join(QP_FORMS)}")
+    if qp != "auto":
+        return qp
+    return "condensed" if steps * nu <= CONDENSED_MAX_CONTROLS else "riccati"
 #: What :class:`RTIController` does when the QP fails (``recovery=``).
 RECOVERIES = ("relinearise", "none")
 
@@ -93,8 +110,10 @@ class RTIController(ScheduledReferences):
             :func:`mpc.policy.resolve_hessian`) or 'exact' (Hessian of the Lagrangian,
             each stage block's eigenvalues clipped at ``regularization``).
         qp: 'condensed' (dense proxqp on the torque steps), 'sparse' (sparse proxqp on
-            the stage-wise QP) or 'riccati' (HPIPM's Riccati interior point on the
-            stage-wise QP, :mod:`mpc.rti.riccati`; no affine feedback).
+            the stage-wise QP), 'riccati' (HPIPM's Riccati interior point on the
+            stage-wise QP, :mod:`mpc.rti.riccati`; no affine feedback) or 'auto'
+            (condensed for short horizons of few controls, else riccati:
+            :func:`resolve_qp_form`); :attr:`qp_form` is the form chosen.
         warm_start: start each QP from the shifted previous multipliers (and a zero
             primal step, i.e. the shifted previous primal solution); False starts proxqp
             cold (its equality-constrained initial guess).
@@ -149,7 +168,7 @@ class RTIController(ScheduledReferences):
         problem: OptimalControlProblem,
         *,
         hessian: str = "gauss-newton",
-        qp: str = "condensed",
+        qp: str = "auto",
         warm_start: bool = True,
         predictor: bool = True,
         affine_feedback: bool = True,
@@ -175,8 +194,7 @@ class RTIController(ScheduledReferences):
             raise ProblemError("the RTI controller takes terminal='equality' or 'cost', not 'task': use "
                                "terminal='cost' (the objective's task residual is in the terminal cost)")
         hessian = resolve_hessian(hessian, problem.model.f, solver="rti")
-        if qp not in QP_FORMS:
-            raise ProblemError(f"unknown QP form '{qp}': choose one of {', '.join(QP_FORMS)}")
+        qp = resolve_qp_form(qp, problem.steps, problem.nu)
         if problem.path_constraint is not None and hessian == "exact":
             raise ProblemError("hessian='exact' does not include the path_constraint's curvature: "
                                "use hessian='gauss-newton' for a problem with a path constraint")

@@ -60,6 +60,12 @@ _INF = 1e20
 #: that needs more is declared failed and recovered (:meth:`RTIController._recover`)
 #: instead of stalling the control loop.
 QP_MAX_INNER_ITERATIONS = 200
+#: The soft QP's (:meth:`RTIQP.solve_soft`) outer and inner iteration limits: it runs
+#: on the failure path, once per failed sample, so its work is bounded to a few thousand
+#: Newton steps (panda's condensed soft QP after a large state jump ran 80 000 of them,
+#: 2 minutes, under the hard QP's limits, and still did not converge).
+SOFT_QP_MAX_ITERATIONS = 100
+SOFT_QP_MAX_INNER_ITERATIONS = 30
 
 class RTIQP(ABC):
     """One QP form of the RTI on a proxqp solver (see the module's docstring for the protocol).
@@ -203,7 +209,8 @@ class RTIQP(ABC):
         else:
             qp = proxsuite.proxqp.sparse.QP(n_var, n_eq, n_rows)
         self._configure(qp)
-        qp.settings.max_iter = self._qp.settings.max_iter  # follows set_options
+        qp.settings.max_iter = min(self._qp.settings.max_iter, SOFT_QP_MAX_ITERATIONS)  # follows set_options
+        qp.settings.max_iter_in = SOFT_QP_MAX_INNER_ITERATIONS
         qp.settings.initial_guess = _COLD
         qp.init(Hs, gs, As, None if A is None else b, Cs, ls, us)
         qp.solve()

@@ -40,8 +40,8 @@ def _controller(args: argparse.Namespace, problem: Any, reference: Any = None) -
     if args.solver == "rti":
         from mpc.rti import RTIController
 
-        qp = args.qp or "condensed"
-        return RTIController(problem, qp=qp, offset_free=args.offset_free, reference=reference), f"rti ({qp})"
+        rti = RTIController(problem, qp=args.qp or "auto", offset_free=args.offset_free, reference=reference)
+        return rti, f"rti ({rti.qp_form})"
     controller = NMPC(problem, args.solver, offset_free=args.offset_free, reference=reference)
     return controller, f"{controller.ocp.solver_name} ({controller.ocp.hessian} Hessian)"
 
@@ -159,7 +159,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "or reduced")
     p.add_argument("--solver", choices=[*SOLVERS, "rti"], default="auto",
                    help="NLP solver re-solved every step, or 'rti': one SQP real-time iteration on proxqp")
-    p.add_argument("--qp", choices=QP_FORMS, default=None, help="QP form of --solver rti (default condensed)")
+    p.add_argument("--qp", choices=QP_FORMS, default=None, help="QP form of --solver rti (default auto: condensed for N nu <= 60, else riccati)")
     add_outputs(p, "the closed loop")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_mpc)
