@@ -2,8 +2,9 @@
 the steady state once the cache is warm.
 
 Per robot (``--robots``: planar_2dof, ur5, panda, kinova and the 6-PGK's own problem) and
-per source tree (``--tree NAME=PATH``, default this checkout as 'after'; e.g. ``--tree
-before=/tmp/before`` for a copy of an older checkout with the same compiled bridge), the
+per source tree (``--tree NAME=PATH``, default the installed package; e.g. ``--tree
+before=/tmp/before`` for a copy of an older checkout with the same compiled extensions
+copied into it), the
 trees interleaved and each command run ``--repeats`` times (medians):
 
 ``cold solve``  ``pinmpc solve PROBLEM --robot R --json`` in a fresh ``PINMPC_CACHE_DIR``:
@@ -48,6 +49,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parent.parent
 
 DEFAULT_JSON = ROOT / "out" / "bench" / "first_solve.json"
+#: Without ``--tree``: the commands of the installed package, run from the repository root.
+INSTALLED = ROOT
 ROBOTS = ("planar_2dof", "ur5", "panda", "kinova", "pgk6")
 
 
@@ -72,9 +75,13 @@ def _run(tree: Path, args: list[str], cache: Path) -> dict[str, Any]:
     """One command in ``tree`` with ``cache``: wall time, exit code, its JSON's figures."""
     out = Path(args[-1])
     out.unlink(missing_ok=True)
-    env = dict(os.environ, PYTHONPATH=str(tree), PINMPC_CACHE_DIR=str(cache), OPENBLAS_NUM_THREADS="1")
+    env = dict(os.environ, PINMPC_CACHE_DIR=str(cache), OPENBLAS_NUM_THREADS="1")
+    cwd = cache.parent  # outside the repository: ``-m`` puts the working directory on sys.path
+    if tree != INSTALLED:
+        env["PYTHONPATH"] = str(tree)
+        cwd = tree
     start = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "pinmpc", *args], capture_output=True, text=True, env=env, cwd=tree,
+    proc = subprocess.run([sys.executable, "-m", "pinmpc", *args], capture_output=True, text=True, env=env, cwd=cwd,
                           check=False)
     row: dict[str, Any] = {"wall_s": time.perf_counter() - start, "code": proc.returncode}
     if proc.returncode != 0 or not out.exists():
@@ -194,7 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--robots", nargs="+", default=list(ROBOTS), choices=ROBOTS)
     ap.add_argument("--tree", action="append", default=[], metavar="NAME=PATH",
-                    help="a source tree to run the commands from (repeatable; default: after=this checkout)")
+                    help="a source tree to run the commands from, with its compiled extensions copied in "
+                         "(repeatable; default: the installed package)")
     ap.add_argument("--repeats", type=int, default=1, help="cold runs (a new cache each)")
     ap.add_argument("--warm-runs", type=int, default=3, help="warm runs after each cold one (medians)")
     ap.add_argument("--kinds", nargs="+", default=["solve", "rti"], choices=["solve", "rti"])
@@ -203,8 +211,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gcc-all", action="store_true", help="also time gcc on sources that would build in the background")
     ap.add_argument("--json", type=Path, default=DEFAULT_JSON)
     args = ap.parse_args(argv)
-    trees = dict(t.split("=", 1) for t in args.tree) if args.tree else {"after": str(ROOT)}
-    trees = {k: Path(v).resolve() for k, v in trees.items()}
+    trees = {k: Path(v).resolve() for k, v in (t.split("=", 1) for t in args.tree)} or {"installed": INSTALLED}
+    for name, tree in trees.items():
+        if tree != INSTALLED and not list((tree / "toolkit").glob("_bridge*.so")):
+            ap.error(f"--tree {name}={tree}: no compiled bridge in its toolkit/ (copy the built toolkit/_bridge*.so, "
+                    "mpc/rti/_hpipm*.so and pinmpc/_sigint*.so there, or leave --tree out to run the installed package)")
     report: dict[str, Any] = {"trees": {k: str(v) for k, v in trees.items()}, "repeats": args.repeats}
     if not args.no_commands:
         print("commands (empty cache, then warm):")

@@ -154,13 +154,13 @@ OCP_ROWS: dict[str, Callable[[OptimalControlProblem], OCPSolver]] = {
     "pinmpc-fatrop": lambda pb: OCPSolver(pb, "fatrop"),  # a free horizon as a state on every node
 }
 MPC_ROWS: dict[str, Callable[[OptimalControlProblem], Any]] = {
-    "pinmpc-rti": lambda pb: RTIController(pb),  # the default: condensed QP on proxqp, affine feedback
+    "pinmpc-rti": lambda pb: RTIController(pb),  # the default (qp='auto'): here the condensed QP, affine feedback
     "pinmpc-rti-sparse": lambda pb: RTIController(pb, qp="sparse"),
     **({"pinmpc-rti-riccati": lambda pb: RTIController(pb, qp="riccati")} if "riccati" in QP_FORMS else {}),
     "pinmpc-nmpc-fatrop": lambda pb: NMPC(pb, "fatrop"),  # the full NLP every step (reference)
 }
 PANDA_MPC_ROWS: dict[str, Callable[[OptimalControlProblem], Any]] = {
-    "pinmpc-rti": lambda pb: RTIController(pb),  # condensed
+    "pinmpc-rti": lambda pb: RTIController(pb, qp="condensed"),  # the default here (qp='auto') is the riccati row
     "pinmpc-rti-sparse": lambda pb: RTIController(pb, qp="sparse"),
     **({"pinmpc-rti-riccati": lambda pb: RTIController(pb, qp="riccati")} if "riccati" in QP_FORMS else {}),
     "pinmpc-nmpc": lambda pb: NMPC(pb),  # the full NLP every step (reference): IPOPT, Gauss-Newton

@@ -22,8 +22,9 @@ What is measured, per case:
 
 Controllers (all on the same problem object, so the same horizon, model and cost):
 
-``rti-condensed``  :class:`mpc.rti.RTIController` as built by default: Gauss-Newton,
-                   condensed QP on proxqp's dense solver, the QP's solution at the
+``rti-condensed``  :class:`mpc.rti.RTIController` with ``qp='condensed'`` (the default
+                   ``qp='auto'`` picks it up to N nu = 60: the arm, the 6-PGK; beyond,
+                   ``rti-riccati``): Gauss-Newton, condensed QP on proxqp's dense solver, the QP's solution at the
                    predicted state in the preparation (the previous active set verified,
                    else proxqp) and the affine feedback: that solution's exact affine map
                    of δx₀ on its active set, checked at δx₀ (proxqp solves if it fails).
@@ -63,13 +64,13 @@ Run::
     .venv/bin/python benchmarks/realtime_mpc.py [--quick]    # from the repository root
 
 Writes ``out/bench/realtime_mpc.json`` and ``.md``. No speed is asserted: the goals are
-reported as met or missed. The goals (``GOALS``), for the RTI controller as built by
-default: arm feedback ≤ 50 µs, arm step median ≤ 0.3 ms and p99 ≤ 1 ms, UR5 step median
-≤ 2 ms, closed-loop cost within 2 % of the full-NLP MPC's (arm, UR5, parallel robot), the
-arm within 1e-3 of x_f, the parallel robot's limits held on every applied node; and the
+reported as met or missed. The goals (``GOALS``), for the condensed RTI controller: arm
+feedback ≤ 50 µs, arm step median ≤ 0.3 ms and p99 ≤ 1 ms, UR5 step median ≤ 2 ms,
+closed-loop cost within 2 % of the full-NLP MPC's (arm, UR5, parallel robot), the arm
+within 1e-3 of x_f, the parallel robot's limits held on every applied node; and the
 real-time targets of both the condensed and the Riccati form: panda step median ≤ 0.5 ms,
-arm step median ≤ 40 µs. The
-machine may be shared: the load average is recorded before and after.
+arm step median ≤ 40 µs. The machine may be shared: the load average is recorded before
+and after.
 """
 
 from __future__ import annotations
