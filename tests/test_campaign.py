@@ -159,8 +159,11 @@ def test_ctrl_c_stops_the_campaign_and_a_restart_runs_only_the_missing_scenarios
     args = [PINMPC, "campaign", "run", str(spec), "--out", str(out), "--workers", "2", "--no-progress",
             "--batch-size", "1"]
     store = ResultStore(out)
+    # A terminal's foreground command has SIGINT at its default even when this test runs in the
+    # background (where the shell starts it ignored, and the command would rightly keep ignoring it).
     proc = subprocess.Popen(args, cwd=tmp_path, env=ENV, start_new_session=True, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         while proc.poll() is None and (not store.parts.is_dir() or len(store.done_ids()) < 2):
             time.sleep(0.05)

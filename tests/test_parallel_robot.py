@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import shutil
 import tomllib
 
@@ -76,10 +77,21 @@ def test_bundled_robot_is_the_24_dof_tree_with_18_constraints(pgk6):
     assert robot_geometry(tree) == geometry
 
 
+_NUMBER = re.compile(r"-?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?")
+
+
+def _same_up_to_rounding(got: str, committed: str) -> None:
+    """The texts are equal, numbers within 1e-12 relative: the last digit of a generated angle
+    depends on the CPU's BLAS kernel (OpenBLAS picks it at run time), not on the geometry."""
+    assert _NUMBER.split(got) == _NUMBER.split(committed)
+    np.testing.assert_allclose([float(x) for x in _NUMBER.findall(got)],
+                               [float(x) for x in _NUMBER.findall(committed)], rtol=1e-12, atol=1e-15)
+
+
 def test_committed_files_are_up_to_date(tmp_path):
     urdf, side = generate(bundled_urdf_dir() / "pgk6_geometry.toml", tmp_path)
-    assert urdf.read_text() == (bundled_urdf_dir() / "pgk6.urdf").read_text()
-    assert side.read_text() == (bundled_urdf_dir() / "pgk6.toml").read_text()
+    _same_up_to_rounding(urdf.read_text(), (bundled_urdf_dir() / "pgk6.urdf").read_text())
+    _same_up_to_rounding(side.read_text(), (bundled_urdf_dir() / "pgk6.toml").read_text())
 
 
 def test_changed_parameter_regenerates_a_consistent_robot(tmp_path, pgk6):

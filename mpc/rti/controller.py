@@ -65,6 +65,8 @@ def resolve_qp_form(qp: str, steps: int, nu: int) -> str:
     if qp != "auto":
         return qp
     return "condensed" if steps * nu <= CONDENSED_MAX_CONTROLS else "riccati"
+
+
 #: What :class:`RTIController` does when the QP fails (``recovery=``).
 RECOVERIES = ("relinearise", "none")
 

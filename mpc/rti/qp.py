@@ -67,6 +67,7 @@ QP_MAX_INNER_ITERATIONS = 200
 SOFT_QP_MAX_ITERATIONS = 100
 SOFT_QP_MAX_INNER_ITERATIONS = 30
 
+
 class RTIQP(ABC):
     """One QP form of the RTI on a proxqp solver (see the module's docstring for the protocol).
 
