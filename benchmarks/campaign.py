@@ -72,27 +72,9 @@ def _spec(scenarios: int, duration: float, controller: str) -> Any:
     }, "benchmark")
 
 
-def bench_sequential(spec: Any) -> dict[str, Any]:
-    from mpc.campaign import expand
-    from mpc.campaign.worker import clear_cache, run_scenario
-
-    scenarios = expand(spec)
-    clear_cache()
-    start = time.perf_counter()
-    rows = [run_scenario(sc)[0] for sc in scenarios]
-    wall = time.perf_counter() - start
-    busy = sum(r["wall_time_s"] for r in rows)
-    return {"label": "sequential", "workers": 1, "scenarios": len(rows), "wall_s": wall,
-            "scenarios_per_s": len(rows) / wall, "first_result_s": rows[0]["wall_time_s"],
-            "overhead_per_scenario_s": (wall - busy) / len(rows),
-            "errors": sum(r["status"] != "ok" for r in rows), "busy_s": busy}
-
-
-def _run_half(args: tuple[Any, int, int, float]) -> tuple[float, float, int]:
-    """One process's share of :func:`bench_processes`: (its loop's wall s, its scenarios'
-    summed wall s, errors), the loop started at ``t_start`` (time.time) so that both halves
-    start together."""
-    spec, part, parts, t_start = args
+def _loop(spec: Any, part: int = 0, parts: int = 1, t_start: float = 0.0) -> tuple[float, list[dict[str, Any]]]:
+    """The plain loop over the spec's scenarios ``[part::parts]`` in this process, one reused
+    controller per key, started at ``t_start`` (time.time; 0: now): (its wall s, its rows)."""
     from mpc.campaign import expand
     from mpc.campaign.worker import clear_cache, run_scenario
 
@@ -101,7 +83,27 @@ def _run_half(args: tuple[Any, int, int, float]) -> tuple[float, float, int]:
     time.sleep(max(0.0, t_start - time.time()))
     start = time.perf_counter()
     rows = [run_scenario(sc)[0] for sc in scenarios]
-    return time.perf_counter() - start, sum(r["wall_time_s"] for r in rows), sum(r["status"] != "ok" for r in rows)
+    return time.perf_counter() - start, rows
+
+
+def _busy_errors(rows: list[dict[str, Any]]) -> tuple[float, int]:
+    """The scenarios' summed wall time (s) and the count of failed ones."""
+    return sum(r["wall_time_s"] for r in rows), sum(r["status"] != "ok" for r in rows)
+
+
+def bench_sequential(spec: Any) -> dict[str, Any]:
+    wall, rows = _loop(spec)
+    busy, errors = _busy_errors(rows)
+    return {"label": "sequential", "workers": 1, "scenarios": len(rows), "wall_s": wall,
+            "scenarios_per_s": len(rows) / wall, "first_result_s": rows[0]["wall_time_s"],
+            "overhead_per_scenario_s": (wall - busy) / len(rows), "errors": errors, "busy_s": busy}
+
+
+def _run_half(args: tuple[Any, int, int, float]) -> tuple[float, float, int]:
+    """One process's share of :func:`bench_processes`: (its loop's wall s, its scenarios'
+    summed wall s, errors); both halves start at the same ``t_start``."""
+    wall, rows = _loop(*args)
+    return (wall, *_busy_errors(rows))
 
 
 def bench_processes(spec: Any, processes: int = 2) -> dict[str, Any]:
@@ -200,8 +202,8 @@ def main(argv: list[str] | None = None) -> int:
         first = "-" if r["first_result_s"] is None else format(r["first_result_s"], ".2f")
         print(f"{r['label']:<15}{r['wall_s']:>9.1f}{r['scenarios_per_s']:>9.2f}{r['speedup_vs_sequential']:>9.2f}x"
               f"{per_round:>20}{first:>9}{1e3 * r['overhead_per_scenario_s']:>18.1f}{r['errors']:>8d}")
-    payload = {"repeats": args.repeats, "scenarios": args.scenarios, "duration_s": args.duration, "controller": args.controller,
-               "cores": os.cpu_count(), "rows": rows}
+    payload = {"repeats": args.repeats, "scenarios": args.scenarios, "duration_s": args.duration,
+               "controller": args.controller, "cores": os.cpu_count(), "rows": rows}
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(payload, indent=1) + "\n")
     print(f"wrote {args.json}")

@@ -49,8 +49,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parent.parent
 
 DEFAULT_JSON = ROOT / "out" / "bench" / "first_solve.json"
-#: Without ``--tree``: the commands of the installed package, run from the repository root.
-INSTALLED = ROOT
 ROBOTS = ("planar_2dof", "ur5", "panda", "kinova", "pgk6")
 
 
@@ -71,13 +69,14 @@ def _wait_for_background(cache: Path, timeout_s: float = 900.0) -> float:
     return time.perf_counter() - start
 
 
-def _run(tree: Path, args: list[str], cache: Path) -> dict[str, Any]:
-    """One command in ``tree`` with ``cache``: wall time, exit code, its JSON's figures."""
+def _run(tree: Path | None, args: list[str], cache: Path) -> dict[str, Any]:
+    """One command in ``tree`` (None: the installed package) with ``cache``: wall time, exit
+    code, its JSON's figures."""
     out = Path(args[-1])
     out.unlink(missing_ok=True)
     env = dict(os.environ, PINMPC_CACHE_DIR=str(cache), OPENBLAS_NUM_THREADS="1")
     cwd = cache.parent  # outside the repository: ``-m`` puts the working directory on sys.path
-    if tree != INSTALLED:
+    if tree is not None:
         env["PYTHONPATH"] = str(tree)
         cwd = tree
     start = time.perf_counter()
@@ -98,7 +97,7 @@ def _run(tree: Path, args: list[str], cache: Path) -> dict[str, Any]:
     return row
 
 
-def _warm(tree: Path, args: list[str], cache: Path, runs: int) -> dict[str, Any]:
+def _warm(tree: Path | None, args: list[str], cache: Path, runs: int) -> dict[str, Any]:
     """The command ``runs`` times on the warm cache: the medians, and every run."""
     all_runs = [_run(tree, args, cache) for _ in range(runs)]
     out: dict[str, Any] = {"runs": all_runs}
@@ -112,7 +111,7 @@ def _warm(tree: Path, args: list[str], cache: Path, runs: int) -> dict[str, Any]
     return out
 
 
-def bench_commands(trees: dict[str, Path], robots: list[str], repeats: int, warm_runs: int = 1,
+def bench_commands(trees: dict[str, Path | None], robots: list[str], repeats: int, warm_runs: int = 1,
                    kinds: tuple[str, ...] = ("solve", "rti")) -> dict[str, Any]:
     rows: dict[str, dict[str, list[dict[str, Any]]]] = {}
     with tempfile.TemporaryDirectory(prefix="first_solve_") as tmp:
@@ -211,12 +210,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gcc-all", action="store_true", help="also time gcc on sources that would build in the background")
     ap.add_argument("--json", type=Path, default=DEFAULT_JSON)
     args = ap.parse_args(argv)
-    trees = {k: Path(v).resolve() for k, v in (t.split("=", 1) for t in args.tree)} or {"installed": INSTALLED}
+    trees: dict[str, Path | None] = ({k: Path(v).resolve() for k, v in (t.split("=", 1) for t in args.tree)}
+                                     or {"installed": None})
     for name, tree in trees.items():
-        if tree != INSTALLED and not list((tree / "toolkit").glob("_bridge*.so")):
-            ap.error(f"--tree {name}={tree}: no compiled bridge in its toolkit/ (copy the built toolkit/_bridge*.so, "
-                    "mpc/rti/_hpipm*.so and pinmpc/_sigint*.so there, or leave --tree out to run the installed package)")
-    report: dict[str, Any] = {"trees": {k: str(v) for k, v in trees.items()}, "repeats": args.repeats}
+        if tree is not None and not list((tree / "toolkit").glob("_bridge*.so")):
+            ap.error(f"--tree {name}={tree}: no compiled bridge in its toolkit/ (copy the built "
+                     "toolkit/_bridge*.so, mpc/rti/_hpipm*.so and pinmpc/_sigint*.so there, or leave --tree out "
+                     "to run the installed package)")
+    report: dict[str, Any] = {"trees": {k: str(v or "installed package") for k, v in trees.items()},
+                              "repeats": args.repeats}
     if not args.no_commands:
         print("commands (empty cache, then warm):")
         report["commands"] = bench_commands(trees, args.robots, args.repeats, args.warm_runs, tuple(args.kinds))

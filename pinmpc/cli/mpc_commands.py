@@ -9,6 +9,7 @@ import numpy as np
 
 from mpc.catalogue import CATALOGUE, problem_entry
 from mpc.rti import QP_FORMS
+from mpc.rti.controller import CONDENSED_MAX_CONTROLS
 from mpc.solvers import SOLVERS
 from toolkit.validation import as_periods
 
@@ -159,7 +160,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "or reduced")
     p.add_argument("--solver", choices=[*SOLVERS, "rti"], default="auto",
                    help="NLP solver re-solved every step, or 'rti': one SQP real-time iteration on proxqp")
-    p.add_argument("--qp", choices=QP_FORMS, default=None, help="QP form of --solver rti (default auto: condensed for N nu <= 60, else riccati)")
+    p.add_argument("--qp", choices=QP_FORMS, default=None,
+                   help=f"QP form of --solver rti (default auto: condensed for N nu <= {CONDENSED_MAX_CONTROLS}, "
+                        "else riccati)")
     add_outputs(p, "the closed loop")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_mpc)
