@@ -24,10 +24,11 @@ Controllers (all on the same problem object, so the same horizon, model and cost
 
 ``rti-condensed``  :class:`mpc.rti.RTIController` with ``qp='condensed'`` (the default
                    ``qp='auto'`` picks it up to N nu = 60: the arm, the 6-PGK; beyond,
-                   ``rti-riccati``): Gauss-Newton, condensed QP on proxqp's dense solver, the QP's solution at the
-                   predicted state in the preparation (the previous active set verified,
-                   else proxqp) and the affine feedback: that solution's exact affine map
-                   of δx₀ on its active set, checked at δx₀ (proxqp solves if it fails).
+                   ``rti-riccati``): Gauss-Newton, condensed QP on proxqp's dense solver,
+                   the QP's solution at the predicted state in the preparation (the
+                   previous active set verified, else proxqp) and the affine feedback: that
+                   solution's exact affine map of δx₀ on its active set, checked at δx₀
+                   (proxqp solves if it fails).
 ``rti-condensed-proxqp``  ``affine_feedback=False``: proxqp solves at the predicted state in
                    the preparation and again, restarted from that solution with its
                    factorisation, in the feedback.
