@@ -19,7 +19,7 @@ trees interleaved and each command run ``--repeats`` times (medians):
                 (preparation + feedback).
 
 Then, in this process (this tree only), per robot: the C of f + its Jacobian, CasADi's AD
-against Pinocchio's analytic derivatives (``mpc.policy.state_jacobian``): instructions,
+against Pinocchio's analytic derivatives (``mpc.transcription.hessian.state_jacobian``): instructions,
 MB of C, generation time, gcc time at the -O level the cache would use. The machine is
 shared: compare only figures of one run. No speed is asserted anywhere.
 
@@ -143,14 +143,14 @@ def _median(runs: list[dict[str, Any]], phase: str, field: str) -> float | None:
 def bench_sources(robots: list[str]) -> dict[str, Any]:
     """f + Jacobian per robot: CasADi's AD against the analytic derivatives."""
     from mpc import codegen
-    from mpc.model import robot_model
-    from mpc.policy import state_jacobian
+    from mpc.formulation.model import robot_model
+    from mpc.transcription.hessian import state_jacobian
     from toolkit.robot import load_robot
 
     out: dict[str, Any] = {}
     for robot in robots:
         if robot == "pgk6":
-            from mpc.pgk6 import platform_model
+            from mpc.presets.pgk6 import platform_model
             from toolkit.pgk6 import load_pgk6
 
             model = platform_model(load_pgk6())

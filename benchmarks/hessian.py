@@ -1,20 +1,20 @@
 """Exact vs Gauss-Newton Hessian: what ``OCPSolver(hessian='auto')`` chooses, and why.
 
-For dynamics ẋ = f(x, u) above ``mpc.solvers.LARGE_DYNAMICS_INSTRUCTIONS`` CasADi
+For dynamics ẋ = f(x, u) above ``mpc.nlp.solver.LARGE_DYNAMICS_INSTRUCTIONS`` CasADi
 instructions the exact Hessian of RK4 ∘ f is too large to compile, so it runs on CasADi's
 virtual machine; 'auto' then compiles f once with its Jacobian
-(``mpc.codegen.compiled_function``), lets the NLP call it, and gives IPOPT the Gauss-Newton
+(``mpc.codegen.build.compiled_function``), lets the NLP call it, and gives IPOPT the Gauss-Newton
 Hessian (the cost's; no second derivative of f). Rows (cold start: interpolation guess, no
 warm start; same process, round-robin over the methods):
 
 ``arm``    seed 001's tracking problem, RK4, N = 100 (f: 92 instructions): auto = exact
            Hessian, FATROP, whole NLP compiled; against Gauss-Newton (IPOPT, compiled f).
-``ur5``    UR5 joint-space tracking (``mpc.problem.joint_space_problem``), N = 40 with 2 RK4
+``ur5``    UR5 joint-space tracking (``mpc.formulation.problem.joint_space_problem``), N = 40 with 2 RK4
            substeps (f: 1362 instructions): auto = Gauss-Newton; against the exact Hessian
            with FATROP and with IPOPT (VM: 21-44 MB of C, not compiled).
-``pgk6``   the 6-PGK platform's tracking problem (``mpc.pgk6.pgk6_problem``, N = 15, path
+``pgk6``   the 6-PGK platform's tracking problem (``mpc.presets.pgk6.pgk6_problem``, N = 15, path
            constraints; f: 9 k instructions): auto = Gauss-Newton; against exact IPOPT (VM).
-``ur5-mpc`` (closed loop) ``mpc.controller.joint_space_mpc_problem`` (N = 20, 0.05 s), 1 s of
+``ur5-mpc`` (closed loop) ``mpc.nlp.nmpc.joint_space_mpc_problem`` (N = 20, 0.05 s), 1 s of
            warm-started NMPC on UR5: auto (Gauss-Newton, IPOPT) against FATROP (exact, VM).
 
 Per row and method: iterations, median solve time (``Plan.solve_time_s``), build time, cost,
@@ -46,8 +46,8 @@ DEFAULT_JSON = Path(__file__).resolve().parent.parent / "out" / "bench" / "hessi
 
 
 def _problems(quick: bool) -> dict[str, tuple[Any, list[tuple[str, dict[str, Any]]]]]:
-    from mpc.pgk6 import pgk6_problem
-    from mpc.presets import joint_space_problem, seed_problem
+    from mpc.presets.pgk6 import pgk6_problem
+    from mpc.presets.problems import joint_space_problem, seed_problem
     from toolkit.robot import load_robot
 
     ur5 = load_robot("ur5")
@@ -65,7 +65,7 @@ def _problems(quick: bool) -> dict[str, tuple[Any, list[tuple[str, dict[str, Any
 
 
 def bench_solves(repeats: int, baseline_repeats: int, quick: bool) -> dict[str, Any]:
-    from mpc.solvers import OCPSolver
+    from mpc.nlp.solver import OCPSolver
 
     out: dict[str, Any] = {}
     for label, (problem, methods) in _problems(quick).items():
@@ -100,9 +100,9 @@ def bench_solves(repeats: int, baseline_repeats: int, quick: bool) -> dict[str, 
 
 
 def bench_ur5_mpc(duration: float) -> dict[str, Any]:
-    from mpc.closed_loop import run_closed_loop
-    from mpc.controller import NMPC
-    from mpc.presets import joint_space_mpc_problem
+    from mpc.control.closed_loop import run_closed_loop
+    from mpc.nlp.nmpc import NMPC
+    from mpc.presets.problems import joint_space_mpc_problem
     from toolkit.plant import Plant
     from toolkit.robot import load_robot
 

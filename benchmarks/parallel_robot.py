@@ -53,8 +53,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from dynamics import JIT_FLAGS, _median, _per_call, _per_point  # noqa: E402  (benchmarks/dynamics.py)
 
 from toolkit.pgk6 import PGK6, load_pgk6  # noqa: E402
-from toolkit.symbolic import jit_compiled  # noqa: E402
 from toolkit.results import write_json  # noqa: E402
+from toolkit.symbolic import jit_compiled  # noqa: E402
 
 DEFAULT_JSON = Path(__file__).resolve().parent.parent / "out" / "bench" / "parallel_robot.json"
 
@@ -141,8 +141,8 @@ def bench_nmpc(repeats: int, baseline_repeats: int) -> dict[str, Any]:
     problems with IPOPT: the default (Gauss-Newton Hessian, dynamics compiled once with their
     Jacobian) against the same on CasADi's VM and against the exact Hessian on the VM (the
     exact-Hessian C code is 134 MB: not compilable), all in this process."""
-    from mpc.pgk6 import pgk6_problem
-    from mpc.solvers import OCPSolver
+    from mpc.nlp.solver import OCPSolver
+    from mpc.presets.pgk6 import pgk6_problem
 
     out: dict[str, Any] = {}
     for objective in ("tracking", "min-time"):
@@ -172,7 +172,7 @@ def bench_nmpc(repeats: int, baseline_repeats: int) -> dict[str, Any]:
 
 def bench_closed_loop(duration: float) -> dict[str, Any]:
     """Receding-horizon NMPC (warm-started IPOPT, default Hessian) in closed loop with the tree simulator."""
-    from mpc.pgk6 import closed_loop_on_tree, mpc_problem
+    from mpc.presets.pgk6 import closed_loop_on_tree, mpc_problem
 
     problem = mpc_problem()
     start = time.perf_counter()

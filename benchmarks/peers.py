@@ -33,7 +33,7 @@ terminal condition, the same initial guess, and solves the same NLP: RK4 per int
               time scaling t = τT with T a decision variable (IPOPT), or FATROP with T a
               state on every node (T_{k+1} = T_k, ``pinmpc-fatrop``);
               acados: T as a fifth state with dT/dτ = 0 and dx/dτ = T f(x, u), cost Σ Δτ T.
-``mpc``       the default set-point MPC (``mpc.presets.seed_mpc_problem``: N = 10, Δt 0.1 s,
+``mpc``       the default set-point MPC (``mpc.presets.problems.seed_mpc_problem``: N = 10, Δt 0.1 s,
               LQR with Bryson-scaled R, Riccati terminal cost), 10 s closed loop from
               x0 = (−5, −4, 0, 0) to (π/2, 0, 0, 0). The plant is pinmpc's (``toolkit.plant.Plant``,
               fine RK4 of ABA, 20 steps per period) simulated here for both: acados gets the
@@ -48,7 +48,7 @@ terminal condition, the same initial guess, and solves the same NLP: RK4 per int
               solve and u₀; preparation = the rti_phase 1 solve); step 0, the initial solve to
               convergence, is left out of the statistics. Closed-loop cost Σ Δt l(x_k, u_k) on
               the true states and ‖x_K − x_f‖, computed here alike.
-``panda_mpc`` the project's real-time target: ``mpc.presets.joint_space_mpc_problem`` on
+``panda_mpc`` the project's real-time target: ``mpc.presets.problems.joint_space_mpc_problem`` on
               panda (7 DoF, fingers locked; ``pinmpc mpc rest-to-rest --robot panda``: N = 20,
               Δt 0.05 s, one RK4 step per interval, Q = I, Bryson-scaled R on u − g(q_f),
               Riccati terminal cost; URDF torque, velocity and joint-position bounds), 5 s
@@ -103,16 +103,18 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from mpc.catalogue import problem_entry
-from mpc.closed_loop import ClosedLoopResult, run_closed_loop
-from mpc.controller import NMPC
-from mpc.objectives import StageReference
-from mpc.presets import joint_space_mpc_problem, seed_mpc_problem
-from mpc.problem import OptimalControlProblem
+from mpc.control.closed_loop import ClosedLoopResult, run_closed_loop
+from mpc.formulation.objectives import StageReference
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.nlp.nmpc import NMPC
+from mpc.nlp.solver import OCPSolver
+from mpc.presets.catalogue import problem_entry
+from mpc.presets.problems import joint_space_mpc_problem, seed_mpc_problem
 from mpc.rti import RTIController
 from mpc.rti.controller import QP_FORMS, RTIStepRecord
-from mpc.solvers import OCPSolver
-from mpc.transcription import MultipleShooting
+from mpc.transcription import guesses
+from mpc.transcription.guesses import nlp_layout
+from mpc.transcription.multiple_shooting import MultipleShooting
 from toolkit import dynamics
 from toolkit.plant import Plant
 from toolkit.results import write_json
@@ -258,7 +260,7 @@ def problem_spec(problem: OptimalControlProblem) -> dict[str, Any]:
 
 def initial_guess(problem: OptimalControlProblem) -> tuple[np.ndarray, np.ndarray]:
     """pinmpc's interpolation guess as acados' states (N+1, nx [+ T]) and scaled inputs (N, nu)."""
-    X, U, T = problem.layout.unpack(problem.initial_guess("interpolation"))
+    X, U, T = nlp_layout(problem).unpack(guesses.initial_guess(problem, "interpolation"))
     if T is not None:
         X = np.hstack([X, np.full((X.shape[0], 1), T)])
     return X, U
@@ -359,7 +361,7 @@ class AcadosOCP:
 
 class AcadosController:
     """acados' MPC as a pinmpc controller (``make_step(y) -> u``, ``records``) for
-    :func:`mpc.closed_loop.run_closed_loop`: the step runs on the server, its times are
+    :func:`mpc.control.closed_loop.run_closed_loop`: the step runs on the server, its times are
     measured there."""
 
     def __init__(self, ocp: AcadosOCP):
@@ -398,7 +400,7 @@ def solution_figures(problem: OptimalControlProblem, X: np.ndarray, U: np.ndarra
     """Objective, pinmpc's constraint violation and final errors of a solution (X (N+1, nx),
     scaled inputs U (N, nu), T), all evaluated by pinmpc's transcription and plant."""
     ms = _transcription(problem)
-    w = problem.layout.pack(X[:, : problem.nx], U, T)
+    w = nlp_layout(problem).pack(X[:, : problem.nx], U, T)
     p = ms.parameters(problem.x0, problem.xf)
     g = np.array(ms.defects_fn(w, p)).reshape(-1)
     viol = max(float(np.max(np.abs(g))), float(np.max(np.maximum(ms.lbw - w, 0.0))),
@@ -470,7 +472,7 @@ def ocp_case(case: str, problem: OptimalControlProblem, rounds: int, repeats: in
     rows: dict[str, dict[str, Any]] = dict(pinmpc)
     for name, solver in built.items():
         plan = last[name]
-        X, U, T = problem.layout.unpack(plan.w)
+        X, U, T = nlp_layout(problem).unpack(plan.w)
         rows[name] = {**time_stats(times[name]), "iterations": plan.iterations, "success": plan.success,
                       "status": plan.status, "solver": solver.solver_name, "hessian": solver.hessian,
                       "build_s": build_s[name], **solution_figures(problem, X, U, T)}
@@ -485,7 +487,7 @@ def ocp_case(case: str, problem: OptimalControlProblem, rounds: int, repeats: in
                       "status": f"acados status {r['status'][-1]}", "acados_cost": r["acados_cost"],
                       "build_s": solver.build_s, **solution_figures(problem, X, U, T)}
         if reference is not None:  # is acados' solution a local optimum of pinmpc's NLP too?
-            plan = reference.solve(warm_start=problem.layout.pack(X[:, : problem.nx], U, T), replay_controls=False)
+            plan = reference.solve(warm_start=nlp_layout(problem).pack(X[:, : problem.nx], U, T), replay_controls=False)
             rows[name]["pinmpc_from_this_solution"] = {"objective": plan.cost, "status": plan.status,
                                                        "iterations": plan.iterations}
     return _with_comparisons(case, problem, rows)

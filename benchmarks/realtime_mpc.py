@@ -2,14 +2,14 @@
 
 What is measured, per case:
 
-``arm``  seed 001's 2-DoF arm, the default MPC of ``mpc.controller.seed_mpc_problem``
+``arm``  seed 001's 2-DoF arm, the default MPC of ``mpc.nlp.nmpc.seed_mpc_problem``
          (prediction 1 s, sampling 0.1 s, N = 10, RK4, LQR stage cost with Bryson-scaled R,
          Riccati terminal cost), 10 s closed loop from x0 = (-5, -4, 0, 0) to
          xf = (π/2, 0, 0, 0), nominal plant (fine RK4 of Pinocchio's ABA, no noise).
-``ur5``  UR5 joint-space rest-to-rest, ``mpc.controller.joint_space_mpc_problem`` (N = 20,
+``ur5``  UR5 joint-space rest-to-rest, ``mpc.nlp.nmpc.joint_space_mpc_problem`` (N = 20,
          sampling 0.05 s, horizon 1 s, URDF torque/velocity/position limits), 3 s closed loop.
 ``panda`` the same on Franka's panda (7 DoF, fingers locked: nx = 14, nu = 7, N = 20), 3 s.
-``pgk6`` the 6-PGK parallel robot's platform, ``mpc.pgk6.mpc_problem`` (N = 10, sampling
+``pgk6`` the 6-PGK parallel robot's platform, ``mpc.presets.pgk6.mpc_problem`` (N = 10, sampling
          0.05 s, RK4 on the symbolic reduced dynamics, LQR cost, |τ_a| ≤ 60 N) with a
          terminal cost (β = 100) and the slider speed bound lowered to 0.3 m/s so that the
          path constraint (strokes, slider speeds, rod angles on every node) is active
@@ -17,7 +17,7 @@ What is measured, per case:
          0.05) m rolled 10°, plant: RK4 of the reduced dynamics
          (:class:`toolkit.pgk6.plant.ReducedPlant`). Reference: IPOPT (FATROP does not take
          the path constraint's layout) with the Gauss-Newton Hessian on the dynamics compiled
-         once with their Jacobian (``mpc.codegen.compiled_function``); the RTI code links to
+         once with their Jacobian (``mpc.codegen.build.compiled_function``); the RTI code links to
          the same compiled dynamics.
 
 Controllers (all on the same problem object, so the same horizon, model and cost):
@@ -39,7 +39,7 @@ Controllers (all on the same problem object, so the same horizon, model and cost
                    multipliers), feedback hot-started from the prediction's solution.
 ``rti-riccati-nopred``  HPIPM without the prediction solve: one warm-started solve per
                    step, in the feedback.
-``nmpc-fatrop``, ``nmpc-ipopt``  :class:`mpc.controller.NMPC`: the full NLP re-solved every
+``nmpc-fatrop``, ``nmpc-ipopt``  :class:`mpc.nlp.nmpc.NMPC`: the full NLP re-solved every
                    step, warm-started from the shifted previous solution (compiled C when the
                    generated source is small enough, else CasADi's virtual machine).
 
@@ -92,9 +92,9 @@ import casadi as ca
 import numpy as np
 import proxsuite
 
-from mpc.closed_loop import ClosedLoopResult, run_closed_loop
-from mpc.controller import NMPC
-from mpc.presets import joint_space_mpc_problem, seed_mpc_problem
+from mpc.control.closed_loop import ClosedLoopResult, run_closed_loop
+from mpc.nlp.nmpc import NMPC
+from mpc.presets.problems import joint_space_mpc_problem, seed_mpc_problem
 from mpc.rti import RTIController
 from toolkit.pgk6.plant import ReducedPlant
 from toolkit.plant import Plant
@@ -272,7 +272,7 @@ def bench_case(case: str, repeats: int, quick: bool) -> dict[str, Any]:
         problem = seed_mpc_problem(robot)
         duration = 10.0
     elif case == "pgk6":
-        from mpc.pgk6 import mpc_problem
+        from mpc.presets.pgk6 import mpc_problem
 
         problem = mpc_problem(velocity_limit=PGK6_SPEED, terminal="cost", terminal_weight=100.0)
         robot = problem.model.source

@@ -81,11 +81,10 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-
-from mpc.presets import seed_problem
-from mpc.solvers import OCPSolver
 from mpc.exceptions import SolverError
-from toolkit.plant import replay
+from mpc.nlp.solver import OCPSolver
+from mpc.presets.problems import seed_problem
+from toolkit.plant import replay_on_robot
 from toolkit.robot import load_robot
 
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / "out" / "bench"
@@ -105,7 +104,7 @@ SEED_REPORT: dict[tuple[str, str, int], dict[str, Any]] = {
     ("min-time", "euler", 100): {"iterations": 88, "time_s": 2.7, "T": 2.26},
     ("min-time-energy", "rk4", 50): {"iterations": 377, "time_s": 40.0, "T": 8.8},
 }
-# Our default discretisation per objective before the substeps search (mpc.problem.SEED_SETTINGS
+# Our default discretisation per objective before the substeps search (mpc.formulation.problem.SEED_SETTINGS
 # gives the steps; the integrator is RK4 for every objective).
 DEFAULT_STEPS = {"tracking": 100, "lqr": 100, "min-time": 100, "min-time-energy": 50}
 
@@ -229,7 +228,7 @@ class OptiBaseline:
 
     def replay_error(self) -> float:
         pb, last = self.problem, self.last
-        xr = replay(pb.model.robot, pb.x0, last["u"], last["T"] / pb.steps, substeps=50)
+        xr = replay_on_robot(pb.model.robot, pb.x0, last["u"], last["T"] / pb.steps, substeps=50)
         return float(np.linalg.norm(xr[-1] - pb.xf))
 
 
@@ -321,7 +320,7 @@ def run_row(row: Row, repeats: int, with_baseline: bool, log=print) -> dict[str,
         built[name] = OCPSolver(pb, name)
     if with_baseline:
         X0, Ut0, T0 = auto.transcription.layout.unpack(auto.transcription.initial_guess("interpolation"))
-        built["opti"] = OptiBaseline(pb, X0, Ut0 * pb.u_max, auto.transcription.horizon_guess())
+        built["opti"] = OptiBaseline(pb, X0, Ut0 * pb.u_max, auto.problem.nominal_horizon())
 
     runs: dict[str, list[dict[str, Any]]] = {k: [] for k in built}
     for r in range(repeats):

@@ -2,10 +2,10 @@
 
 Robots: seed 001's planar arm ``planar_2dof``, ``ur5``, ``panda``, ``kinova`` (example-robot-data)
 and the 6-PGK parallel robot ``pgk6``. Every problem comes from the catalogue
-(:func:`mpc.catalogue.problem_entry`): ``rest-to-rest`` for the arms, ``pgk6-rest-to-rest``
+(:func:`mpc.presets.catalogue.problem_entry`): ``rest-to-rest`` for the arms, ``pgk6-rest-to-rest``
 for the parallel robot, as ``pinmpc`` poses them. What is measured, per robot:
 
-``build``   the tracking OCP's solver (``mpc.solvers.OCPSolver``, 'auto') and the set-point
+``build``   the tracking OCP's solver (``mpc.nlp.solver.OCPSolver``, 'auto') and the set-point
             MPC's RTI controller (``mpc.rti.RTIController``) built **cold** (each in a fresh,
             empty compile cache: ``PINMPC_CACHE_DIR`` set to a new temporary folder, deleted
             afterwards: generation of the C, gcc and the load) and **warm** (the configured
@@ -27,7 +27,7 @@ for the parallel robot, as ``pinmpc`` poses them. What is measured, per robot:
             joint-space target configuration, ``setup.ocp(system, "frame", position=...)``).
 ``mpc``     the set-point MPC (``setup.mpc(system, setup.horizon, setup.sampling)``) in closed loop
             for ``--duration`` s on the catalogue's default plant (``setup.plant``; pgk6: the 24-DoF
-            tree simulator), by the full-NLP ``mpc.controller.NMPC`` (warm-started) and by the RTI
+            tree simulator), by the full-NLP ``mpc.nlp.nmpc.NMPC`` (warm-started) and by the RTI
             controller: per-step ``make_step`` time, median and p99 over every step of every
             repeat except step 0 (the initial solve, reported as ``first``), final error
             ‖x_K − x_f‖, failed steps; ``NMPC/RTI`` the ratio of their step medians (same process).
@@ -73,11 +73,11 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from mpc.catalogue import problem_entry
-from mpc.closed_loop import ClosedLoopResult, run_closed_loop
-from mpc.controller import NMPC
+from mpc.control.closed_loop import ClosedLoopResult, run_closed_loop
+from mpc.nlp.nmpc import NMPC
+from mpc.nlp.solver import OCPSolver
+from mpc.presets.catalogue import problem_entry
 from mpc.rti import RTIController
-from mpc.solvers import OCPSolver
 from toolkit.results import write_json
 
 OUT = Path(__file__).resolve().parent.parent / "out" / "bench"

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from toolkit.exceptions import ParameterError, PinmpcError
 
+__all__ = ["ProblemError", "SolverError"]
+
 
 class ProblemError(ParameterError):
     """An optimal-control problem is ill-posed: bad bounds, horizon, steps, states."""

@@ -1,6 +1,7 @@
-"""The architecture's rules, checked on the source: layering, module size, no branches on
-robot or problem names outside the catalogue, type hints that resolve, a repository that
-cites only itself."""
+"""The architecture's rules, checked on the source: layering (no import circle, no private
+import across modules, each mpc package importing only the layers below it), module size,
+public names declared, no branches on robot or problem names outside the catalogue, type
+hints that resolve, a repository that cites only itself."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import pkgutil
 import re
 import typing
 from pathlib import Path
+from typing import Any
 
 import casadi  # noqa: F401  (loads libcasadi before any extension module that links to it)
 import pytest
@@ -22,8 +24,18 @@ PACKAGES = (*LIBRARIES, "pinmpc")
 #: Robot and problem names that only the catalogue (and the robot loader's tables) may branch on.
 NAMES = {"planar_2dof", "ur5", "ur3", "ur10", "panda", "pgk6", "double_pendulum", "kinova", "rest-to-rest",
          "pgk6-rest-to-rest", "tracking", "lqr", "min-time", "min-time-energy"}
-ALLOWED = {"mpc/catalogue.py"}
+ALLOWED = {"mpc/presets/catalogue.py"}
 MAX_LINES = 600
+#: The packages of mpc, bottom up: each imports only packages of the rows before its own.
+MPC_LAYERS = (
+    ("exceptions",),
+    ("codegen", "formulation", "control"),
+    ("transcription",),
+    ("analysis",),
+    ("nlp", "rti"),
+    ("presets",),
+    ("campaign",),
+)
 
 
 def _sources(packages=PACKAGES):
@@ -46,6 +58,148 @@ def _modules(packages=PACKAGES):
             if spec is not None and (spec.origin or "").endswith(".so"):
                 continue  # compiled extensions: no Python source or hints (their wrappers load them)
             yield importlib.import_module(info.name)
+
+
+def _module_name(root: Path, path: Path) -> str:
+    parts = path.relative_to(root).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _compiled_extension(folder: Path, name: str) -> bool:
+    """Whether ``from <folder's package> import name`` takes a compiled extension module (a
+    private name that is neither a Python module nor defined by the package's __init__):
+    built by CMake, it is absent from a source tree that was never built."""
+    init = folder / "__init__.py"
+    if not name.startswith("_") or not init.exists() or (folder / f"{name}.py").exists():
+        return False
+    defined = {t.id for n in ast.parse(init.read_text()).body if isinstance(n, (ast.Assign, ast.AnnAssign))
+               for t in (n.targets if isinstance(n, ast.Assign) else [n.target]) if isinstance(t, ast.Name)}
+    defined |= {n.name for n in ast.parse(init.read_text()).body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+    return name not in defined
+
+
+def import_graph(root: Path = ROOT, packages=PACKAGES) -> dict[str, dict[str, list[tuple[str, int]]]]:
+    """module -> {imported module: [(imported name or '', line)]} over every import statement
+    of the packages' sources, function-local ones included. ``from pkg import name`` counts
+    as an import of the module ``pkg.name`` when that is a module of the tree; compiled
+    extensions (``_bridge``, ``_hpipm``, ...) are leaves and are left out."""
+    paths = {_module_name(root, p): p for pkg in packages for p in sorted((root / pkg).rglob("*.py"))}
+    graph: dict[str, dict[str, list[tuple[str, int]]]] = {}
+    for name, path in paths.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        edges = graph.setdefault(name, {})
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                targets = [(a.name, "") for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    module = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    module = node.module or ""
+                targets = []
+                for a in node.names:
+                    sub = f"{module}.{a.name}"
+                    if sub not in paths and _compiled_extension(root.joinpath(*module.split(".")), a.name):
+                        continue
+                    targets.append((sub, "") if sub in paths else (module, a.name))
+            else:
+                continue
+            for target, imported in targets:
+                while target and target not in paths:
+                    target = target.rpartition(".")[0]
+                if target and target != name:
+                    edges.setdefault(target, []).append((imported, node.lineno))
+    return graph
+
+
+def import_cycles(graph: dict[str, dict[str, Any]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.get(v, {}):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1 or v in graph.get(v, {}):
+                cycles.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return cycles
+
+
+def test_there_is_no_import_circle():
+    cycles = import_cycles(import_graph())
+    assert not cycles, "import circles: " + "; ".join(" <-> ".join(c) for c in cycles)
+
+
+def test_the_circle_check_finds_a_planted_circle(tmp_path):
+    pkg = tmp_path / "demo"
+    (pkg / "inner").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "inner" / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from demo.inner.b import f\n")
+    (pkg / "inner" / "b.py").write_text("def f():\n    from ..a import g  # a function-local import closes it\n")
+    (pkg / "c.py").write_text("from demo import a\n")
+    assert import_cycles(import_graph(tmp_path, ("demo",))) == [["demo.a", "demo.inner.b"]]
+
+
+def test_no_module_imports_a_private_name_of_another():
+    offenders = [f"{module}:{line}: {target}.{name}" for module, edges in import_graph().items()
+                 for target, names in edges.items() for name, line in names
+                 if name.startswith("_") and not name.startswith("__")]
+    assert not offenders
+
+
+def test_each_mpc_package_imports_only_the_layers_below_it():
+    layer = {pkg: i for i, row in enumerate(MPC_LAYERS) for pkg in row}
+    packages = {p.name for p in (ROOT / "mpc").iterdir() if p.is_dir() and (p / "__init__.py").exists()}
+    packages |= {p.stem for p in (ROOT / "mpc").glob("*.py") if p.stem != "__init__"}
+    assert packages == set(layer), "MPC_LAYERS must name every package and module of mpc"
+    upward = []
+    for module, edges in import_graph().items():
+        parts = module.split(".")
+        if parts[0] != "mpc" or len(parts) < 2:
+            continue
+        for target in edges:
+            tparts = target.split(".")
+            if tparts[0] == "mpc" and len(tparts) > 1 and tparts[1] != parts[1] \
+                    and layer[tparts[1]] >= layer[parts[1]]:
+                upward.append(f"{module} -> {target}")
+    assert not upward
+
+
+def test_every_module_declares_its_public_names():
+    missing = []
+    for path in _sources():
+        tree = ast.parse(path.read_text())
+        defined = [n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))
+                   and not n.name.startswith("_")]
+        declared = any(isinstance(n, ast.Assign) and any(getattr(t, "id", "") == "__all__" for t in n.targets)
+                       for n in tree.body)
+        if (defined or path.name == "__init__.py" and len(tree.body) > 1) and not declared:
+            missing.append(_rel(path))
+    assert not missing
 
 
 def test_toolkit_does_not_import_mpc_or_the_application():

@@ -1,12 +1,12 @@
-"""mpc.catalogue: every problem is posed on its robots from data, including robots beyond the seeds'."""
+"""mpc.presets.catalogue: every problem is posed on its robots from data, including robots beyond the seeds'."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from mpc.catalogue import CATALOGUE, problem_entry
 from mpc.exceptions import ProblemError
+from mpc.presets.catalogue import CATALOGUE, problem_entry
 
 
 @pytest.mark.parametrize("problem, robot", [("rest-to-rest", None), ("rest-to-rest", "ur5"),
@@ -30,7 +30,7 @@ def test_mismatch_presets_and_factors():
     name, setup = problem_entry("rest-to-rest").setup(None)
     arm = setup.load(name)
     seed = setup.mismatch(arm, "seed")
-    from mpc.seed import lumped_parameters
+    from mpc.presets.seed import lumped_parameters
 
     lp = lumped_parameters(seed)
     assert lp["b1"] == pytest.approx(180.0) and lp["b2"] == pytest.approx(45.0)

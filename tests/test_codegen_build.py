@@ -1,4 +1,4 @@
-"""How generated C is built (mpc.codegen, toolkit.compiler): translation units compiled at
+"""How generated C is built (mpc.codegen.build, toolkit.compiler): translation units compiled at
 once and linked into one library, the -O level per unit, a Jacobian given instead of
 CasADi's AD, and the progress records that the ``pinmpc`` command shows on stderr."""
 
@@ -17,8 +17,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from mpc import codegen, codegen_background, codegen_units
-from mpc.codegen import (
+from mpc import codegen
+from mpc.codegen import background as codegen_background
+from mpc.codegen import build as codegen_build
+from mpc.codegen import cache as codegen_cache
+from mpc.codegen import units as codegen_units
+from mpc.codegen.build import (
     BuildEvent,
     compiled_function,
     generated_units,
@@ -131,14 +135,14 @@ def test_a_jacobian_of_the_wrong_shape_is_refused_by_name():
 
 
 def test_every_build_is_announced_and_its_end_too(cache, caplog):
-    with caplog.at_level(logging.INFO, logger="mpc.codegen.build"):
+    with caplog.at_level(logging.INFO, logger="mpc.codegen.progress"):
         compiled_function(chain("announced", 3))
     events = [r.pinmpc_build for r in caplog.records if hasattr(r, "pinmpc_build")]
     assert [e.phase for e in events] == ["start", "done"]
     assert events[0].functions == ("announced", "jac_announced") and events[0].source_bytes > 0
     assert events[1].elapsed_s > 0
     caplog.clear()
-    with caplog.at_level(logging.INFO, logger="mpc.codegen.build"):
+    with caplog.at_level(logging.INFO, logger="mpc.codegen.progress"):
         compiled_function(chain("announced", 3))  # from the cache: nothing to announce
     assert not [r for r in caplog.records if hasattr(r, "pinmpc_build")]
 
@@ -153,7 +157,7 @@ class _Stream(io.StringIO):
 
 
 def _record(event: BuildEvent) -> logging.LogRecord:
-    record = logging.LogRecord("mpc.codegen.build", logging.INFO, __file__, 0, "msg", (), None)
+    record = logging.LogRecord("mpc.codegen.progress", logging.INFO, __file__, 0, "msg", (), None)
     record.pinmpc_build = event
     return record
 
@@ -197,7 +201,7 @@ def test_the_command_shows_a_build_on_stderr(tmp_path):
     root = Path(__file__).resolve().parents[1]
     code = ("import sys; from pinmpc.cli.common import BuildProgress, install_build_progress; "
             "BuildProgress.DELAY_S = 0.0; install_build_progress(); "
-            "import casadi as ca; from mpc.codegen import compiled_function; "
+            "import casadi as ca; from mpc.codegen.build import compiled_function; "
             "x = ca.SX.sym('x', 2); compiled_function(ca.Function('shown', [x], [ca.sin(x)]))")
     env = {"PYTHONPATH": str(root), "PINMPC_CACHE_DIR": str(tmp_path), "PATH": "/usr/bin:/bin",
            "OPENBLAS_NUM_THREADS": "1"}
@@ -216,7 +220,7 @@ def _optimised_in_cache(cache, name: str):
             pid = int(lock.read_text().strip() or 0)
         except (OSError, ValueError):
             continue
-        while codegen._pid_alive(pid):  # not our child: poll until it has gone
+        while codegen_cache.pid_alive(pid):  # not our child: poll until it has gone
             time.sleep(0.1)
     libs = [p for p in cache.glob(f"{name}_*.so") if codegen.sidecar_path(p).exists()
             and "-O0" not in json.loads(codegen.sidecar_path(p).read_text())["flags"]]
@@ -225,10 +229,10 @@ def _optimised_in_cache(cache, name: str):
 
 
 def test_a_very_large_source_is_built_at_O0_then_optimised_in_the_background(cache, monkeypatch, caplog):
-    monkeypatch.setattr(codegen, "BACKGROUND_MIN_BYTES", 0)
+    monkeypatch.setattr(codegen_build, "BACKGROUND_MIN_BYTES", 0)
     monkeypatch.setenv(codegen_background.BACKGROUND_ENV, "1")
     f = chain("bg", 5)
-    with caplog.at_level(logging.INFO, logger="mpc.codegen.build"):
+    with caplog.at_level(logging.INFO, logger="mpc.codegen.progress"):
         quick, info = compiled_function(f)
     events = [r.pinmpc_build for r in caplog.records if hasattr(r, "pinmpc_build")]
     assert [e.phase for e in events] == ["start", "done"]
@@ -245,7 +249,7 @@ def test_a_very_large_source_is_built_at_O0_then_optimised_in_the_background(cac
 
 
 def test_background_builds_can_be_switched_off(cache, monkeypatch):
-    monkeypatch.setattr(codegen, "BACKGROUND_MIN_BYTES", 0)
+    monkeypatch.setattr(codegen_build, "BACKGROUND_MIN_BYTES", 0)
     monkeypatch.setenv(codegen_background.BACKGROUND_ENV, "0")
     _, info = compiled_function(chain("fg", 3))
     assert info["compiled"] and "-O0" not in json.loads(codegen.sidecar_path(Path(info["path"])).read_text())["flags"]
@@ -254,10 +258,10 @@ def test_background_builds_can_be_switched_off(cache, monkeypatch):
 def test_both_builds_of_a_large_source_and_the_vm_agree_bit_for_bit(cache, monkeypatch):
     """What a first run computes with the quick -O0 build is what the next runs compute with
     the optimised one (and what CasADi's VM computes): f and its Jacobian of a UR5."""
-    from mpc.model import robot_model
+    from mpc.formulation.model import robot_model
     from toolkit.robot import load_robot
 
-    monkeypatch.setattr(codegen, "BACKGROUND_MIN_BYTES", 0)
+    monkeypatch.setattr(codegen_build, "BACKGROUND_MIN_BYTES", 0)
     monkeypatch.setenv(codegen_background.BACKGROUND_ENV, "1")
     f = robot_model(load_robot("ur5")).f
     quick, info = compiled_function(f)

@@ -1,4 +1,4 @@
-"""Fault injection into the compiled-code cache (mpc.codegen): damaged entries, an
+"""Fault injection into the compiled-code cache (mpc.codegen.build): damaged entries, an
 unwritable cache, a killed compilation, a full disk.
 
 Each test has its own ``PINMPC_CACHE_DIR`` and temporary folder and compiles a tiny CasADi
@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 
 from mpc import codegen
+from mpc.codegen import cache as codegen_cache
 from mpc.codegen import compiled_function, compiled_nlpsol
 from mpc.exceptions import SolverError
 
@@ -38,7 +39,7 @@ EXPECTED = [np.sin(1.0) * 1.0, np.sin(2.0) * 1.0]
 # The child's program: compile (or load) the tiny function and print its value.
 CHILD = textwrap.dedent("""
     import casadi as ca
-    from mpc.codegen import compiled_function
+    from mpc.codegen.build import compiled_function
     x = ca.SX.sym("x", 2)
     fc, info = compiled_function(ca.Function("tiny", [x], [ca.sin(x) * x[0]]))
     print(fc([1.0, 2.0]).full().ravel().tolist(), info["cached"])
@@ -151,9 +152,9 @@ def test_missing_or_unreadable_sidecar_means_damaged(cache, caplog):
 def test_a_verified_entry_is_hashed_once_per_process(cache, monkeypatch):
     lib = built(cache)
     calls: list[Path] = []
-    real = codegen._sha256
-    monkeypatch.setattr(codegen, "_sha256", lambda p: calls.append(p) or real(p))
-    codegen._verified.clear()  # as a new process
+    real = codegen_cache._sha256
+    monkeypatch.setattr(codegen_cache, "_sha256", lambda p: calls.append(p) or real(p))
+    codegen_cache._verified.clear()  # as a new process
     for _ in range(3):
         _, info = compiled_function(tiny())
         assert info["cached"]
@@ -166,7 +167,7 @@ def test_load_failure_after_the_check_rebuilds_once_then_one_line_error(cache, c
     lib = built_in_child(cache)  # not loaded here: a loaded library is found again by its name
     junk = b"\0" * 64
     damage(lib, junk)
-    codegen.sidecar_path(lib).write_text(json.dumps({"size": len(junk), "sha256": codegen._sha256(lib),
+    codegen.sidecar_path(lib).write_text(json.dumps({"size": len(junk), "sha256": codegen_cache._sha256(lib),
                                                      "flags": ["-O2", *codegen.CFLAGS]}))
     with caplog.at_level(logging.WARNING, logger="mpc.codegen"):
         fc, info = compiled_function(tiny())
@@ -232,7 +233,7 @@ def test_unwritable_cache_falls_back_to_the_vm_with_one_warning(cache, monkeypat
 
 
 def test_unwritable_cache_gives_the_rti_its_vm_functions(cache, monkeypatch):
-    from mpc.presets import seed_mpc_problem
+    from mpc.presets.problems import seed_mpc_problem
     from mpc.rti.functions import compiled_rti_functions
     from toolkit.robot import load_robot
 
@@ -281,7 +282,7 @@ def test_full_disk_while_writing_the_sidecar_leaves_nothing(cache, monkeypatch):
         Path(dst).write_text(text[:3])
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
 
-    monkeypatch.setattr(codegen, "_write_text", full, raising=False)
+    monkeypatch.setattr(codegen_cache, "_write_text", full, raising=False)
     f = tiny()
     fc, info = compiled_function(f)
     assert fc is f and info.get("compiled") is False and "No space left" in info["reason"]

@@ -10,13 +10,13 @@ import pinocchio as pin
 import pytest
 
 from mpc.exceptions import ProblemError
-from mpc.model import robot_model
+from mpc.formulation.model import robot_model
 from toolkit import dynamics
 from toolkit.continuous_joints import angle_chart_model
 from toolkit.control_laws import RobotDynamics
 from toolkit.exceptions import DimensionError, ParameterError
 from toolkit.robot import load_robot, load_urdf
-from toolkit.simulation import Scenario
+from toolkit.simulation import TrackingExperiment
 from toolkit.visualization import animate
 
 LINK = """
@@ -180,10 +180,10 @@ def test_every_feature_accepts_the_robot_and_free_flyers_are_refused_by_joint(ki
     np.testing.assert_allclose(np.array(model.f(x, np.zeros(robot.nv))).ravel(),
                                dynamics.state_derivative(robot, x, np.zeros(robot.nv)), atol=1e-9)
     assert RobotDynamics(robot).nv == robot.nv
-    Scenario(plant=robot, duration=0.1, dt=0.01)
+    TrackingExperiment(plant=robot, duration=0.1, dt=0.01)
     with pytest.raises(ProblemError, match=r"nq = 13 != nv = 12, joints 'root_joint' \(JointModelFreeFlyer"):
         robot_model(ur5_free_flyer)
-    for refuse in (RobotDynamics, lambda r: Scenario(plant=r, duration=0.1, dt=0.01),
+    for refuse in (RobotDynamics, lambda r: TrackingExperiment(plant=r, duration=0.1, dt=0.01),
                    lambda r: dynamics.state_derivative(r, np.zeros(25), np.zeros(12))):
         with pytest.raises(ParameterError, match="'root_joint' \\(JointModelFreeFlyer, nq 7, nv 6\\)"):
             refuse(ur5_free_flyer)

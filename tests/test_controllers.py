@@ -21,10 +21,10 @@ from toolkit.cost_study import chain_robot
 from toolkit.dynamics import JointFriction
 from toolkit.exceptions import DimensionError, ParameterError, PinmpcError
 from toolkit.simulation import (
-    Scenario,
+    TrackingExperiment,
     mismatched_robot,
     plot_results,
-    run_scenario,
+    run_tracking_experiment,
     simulate_closed_loop,
     summary_table,
 )
@@ -186,7 +186,7 @@ def test_ctc_error_dynamics_match_the_critically_damped_response(name, request):
     omega = np.linspace(4.0, 9.0, n)
     e_q = np.linspace(0.08, -0.05, n)  # q(0) − q_d(0)
     e_v = np.linspace(-0.3, 0.2, n)  # q̇(0) − q̇_d(0)
-    scenario = Scenario(robot, duration=1.2, dt=0.01, zero_order_hold=False, substeps=4,
+    scenario = TrackingExperiment(robot, duration=1.2, dt=0.01, zero_order_hold=False, substeps=4,
                         initial_error=e_q, v0=ref.sample(0).v + e_v)
     res = simulate_closed_loop(scenario, ComputedTorque(robot, ref, omega))
     analytic = critically_damped_error(res.t, -e_q, -e_v, omega)
@@ -196,7 +196,7 @@ def test_ctc_error_dynamics_match_the_critically_damped_response(name, request):
 
 def test_ctc_error_dynamics_with_the_adaptive_integrator(planar):
     ref = planar_reference()
-    scenario = Scenario(planar, duration=0.8, dt=0.02, zero_order_hold=False, integrator="adaptive",
+    scenario = TrackingExperiment(planar, duration=0.8, dt=0.02, zero_order_hold=False, integrator="adaptive",
                         initial_error=[0.05, -0.1])
     res = simulate_closed_loop(scenario, NewtonEuler(planar, ref, 8.0))
     analytic = critically_damped_error(res.t, [-0.05, 0.1], [0.0, 0.0], 8.0)
@@ -207,7 +207,7 @@ def test_sampled_ctc_error_is_first_order_in_the_control_period(planar):
     ref = planar_reference()
     errs = []
     for dt in (4e-3, 2e-3):
-        scenario = Scenario(planar, duration=1.5, dt=dt, substeps=1)
+        scenario = TrackingExperiment(planar, duration=1.5, dt=dt, substeps=1)
         errs.append(simulate_closed_loop(scenario, ComputedTorque(planar, ref, 8.0)).max_error)
     assert 1.6 < errs[0] / errs[1] < 2.4
 
@@ -215,12 +215,12 @@ def test_sampled_ctc_error_is_first_order_in_the_control_period(planar):
 def test_pd_gravity_holds_a_static_pose(planar):
     q_star = np.array([-1.0, 0.6])
     hold = QuinticTrajectory(q_star, q_star, 1.0)
-    res = simulate_closed_loop(Scenario(planar, duration=1.0, dt=2e-3, substeps=2),
+    res = simulate_closed_loop(TrackingExperiment(planar, duration=1.0, dt=2e-3, substeps=2),
                                PDGravity(planar, hold, 6.0))
     np.testing.assert_allclose(res.error, 0.0, atol=1e-10)
     np.testing.assert_allclose(res.tau[-1], dynamics.gravity(planar, q_star), rtol=1e-9)
     # from a displaced start it returns to the pose (Takegaki-Arimoto)
-    res = simulate_closed_loop(Scenario(planar, duration=3.0, dt=2e-3, substeps=2, initial_error=[0.1, -0.1]),
+    res = simulate_closed_loop(TrackingExperiment(planar, duration=3.0, dt=2e-3, substeps=2, initial_error=[0.1, -0.1]),
                                PDGravity(planar, hold, 6.0))
     assert res.final_error < 0.01 * 0.1
 
@@ -229,7 +229,7 @@ def test_torque_limits_are_respected_and_reported(planar):
     ref = planar_reference()
     limit = np.array([900.0, 300.0])
     ctrl = ComputedTorque(planar, ref, 10.0, torque_limit=limit)
-    res = simulate_closed_loop(Scenario(planar, duration=1.5, dt=2e-3, substeps=2, initial_error=0.2), ctrl)
+    res = simulate_closed_loop(TrackingExperiment(planar, duration=1.5, dt=2e-3, substeps=2, initial_error=0.2), ctrl)
     assert np.all(np.abs(res.tau) <= limit + 1e-12)
     assert res.saturated.any() and ctrl.saturated_steps > 0
     assert 0 < res.saturation_fraction < 1
@@ -261,7 +261,7 @@ def test_mismatched_model_scales_the_dynamics(planar, rng):
 
 def test_mismatch_and_friction_degrade_ctc(planar):
     ref = planar_reference()
-    scenario = Scenario(planar, duration=1.5, dt=2e-3, substeps=2)
+    scenario = TrackingExperiment(planar, duration=1.5, dt=2e-3, substeps=2)
     exact = simulate_closed_loop(scenario, ComputedTorque(planar, ref, 8.0)).rms_error
     wrong = simulate_closed_loop(scenario, ComputedTorque(mismatched_robot(planar, -0.3), ref, 8.0)).rms_error
     scenario.friction = JointFriction(viscous=30.0, coulomb=20.0)
@@ -271,13 +271,13 @@ def test_mismatch_and_friction_degrade_ctc(planar):
 
 def test_run_scenario_compares_all_controllers_with_the_same_noise(planar, tmp_path):
     ref = planar_reference()
-    scenario = Scenario(planar, duration=0.4, dt=4e-3, substeps=1, noise_std_q=1e-3, noise_std_v=1e-2, seed=7)
+    scenario = TrackingExperiment(planar, duration=0.4, dt=4e-3, substeps=1, noise_std_q=1e-3, noise_std_v=1e-2, seed=7)
     controllers = [make_controller(n, planar, ref, 8.0) for n in CONTROLLERS]
-    results = run_scenario(scenario, controllers)
+    results = run_tracking_experiment(scenario, controllers)
     assert list(results) == list(CONTROLLERS)
     again = simulate_closed_loop(scenario, make_controller("ctc", planar, ref, 8.0))
     np.testing.assert_array_equal(again.q, results["ctc"].q)
-    other = simulate_closed_loop(Scenario(planar, duration=0.4, dt=4e-3, substeps=1, noise_std_q=1e-3,
+    other = simulate_closed_loop(TrackingExperiment(planar, duration=0.4, dt=4e-3, substeps=1, noise_std_q=1e-3,
                                           noise_std_v=1e-2, seed=8), make_controller("ctc", planar, ref, 8.0))
     assert not np.allclose(other.q, again.q)
     rows = summary_table(results)
@@ -301,16 +301,11 @@ def test_controllers_keep_their_own_clock(planar):
     assert ctrl.t == pytest.approx(0.03) and [r.t for r in ctrl.records] == pytest.approx([0.0, 0.01, 0.02])
     ctrl.reset()
     assert ctrl.t == 0.0 and ctrl.records == [] and ctrl.steps == 0
-    import toolkit.controllers
-
-    toolkit.controllers._warned.discard("make_step")  # it warns once per process
-    with pytest.warns(DeprecationWarning):  # the former make_step(t, q, v) still works
-        np.testing.assert_array_equal(ctrl.make_step(0.5, q, v), ctrl.torque(0.5, q, v)[0])
 
 
 def test_plants_controllers_and_models_follow_the_protocols(planar):
-    from mpc.controller import NMPC
-    from mpc.presets import seed_mpc_problem
+    from mpc.nlp.nmpc import NMPC
+    from mpc.presets.problems import seed_mpc_problem
     from toolkit.control_laws import RobotDynamics
     from toolkit.pgk6 import TreePlant, load_pgk6
     from toolkit.pgk6.control import PlatformDynamics, make_platform_controller
@@ -329,22 +324,22 @@ def test_plants_controllers_and_models_follow_the_protocols(planar):
 
 def test_one_replay_serves_every_plant(planar):
     from toolkit.loop import replay as replay_on
-    from toolkit.plant import Plant, replay
+    from toolkit.plant import Plant, replay_on_robot
 
     u = np.array([[300.0, 50.0], [-200.0, 10.0], [0.0, 0.0]])
     x0 = np.array([-1.0, 0.5, 0.0, 0.0])
     xs = replay_on(Plant(planar, 0.05, substeps=10), x0, u, [0.05, 0.02, 0.05])
-    np.testing.assert_array_equal(xs, replay(planar, x0, u, [0.05, 0.02, 0.05], substeps=10))
+    np.testing.assert_array_equal(xs, replay_on_robot(planar, x0, u, [0.05, 0.02, 0.05], substeps=10))
     assert xs.shape == (4, 4) and not np.allclose(xs[1], xs[0])
 
 
 def test_one_closed_loop_serves_computed_torque_and_the_mpc_layer(planar):
-    from mpc.closed_loop import run_closed_loop
+    from mpc.control.closed_loop import run_closed_loop
     from toolkit.loop import run_loop
     from toolkit.plant import Plant
 
     ref = planar_reference()
-    scenario = Scenario(planar, duration=0.2, dt=4e-3, substeps=2, initial_error=0.05)
+    scenario = TrackingExperiment(planar, duration=0.2, dt=4e-3, substeps=2, initial_error=0.05)
     tracked = simulate_closed_loop(scenario, ComputedTorque(planar, ref, 8.0))
     ctrl = ComputedTorque(planar, ref, 8.0, dt=4e-3)
     x0 = np.concatenate(scenario.initial_state(ctrl))
@@ -419,7 +414,7 @@ def test_bad_scenario_and_trajectory_inputs_raise_package_errors(planar):
                    {"duration": 1.0, "zero_order_hold": False, "noise_std_v": 0.1},
                    {"duration": 1.0, "initial_error": "big"}, {"duration": 1.0, "friction": 3.0}):
         with pytest.raises(ParameterError):
-            Scenario(planar, **kwargs)
+            TrackingExperiment(planar, **kwargs)
     with pytest.raises(ParameterError):
         mismatched_robot(planar, -1.5)
     with pytest.raises(ParameterError):

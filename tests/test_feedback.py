@@ -7,18 +7,19 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_discrete_are
 
-from mpc import feedback as fb
-from mpc.objectives import LQR
-from mpc.presets import joint_space_problem, seed_problem
-from mpc.solvers import OCPSolver
-from mpc.terminal import riccati_terminal_weight
+from mpc.analysis import feedback as fb
+from mpc.formulation.objectives import LQR
+from mpc.formulation.terminal import riccati_terminal_weight
+from mpc.nlp.solver import OCPSolver
+from mpc.presets.problems import joint_space_problem, seed_problem
+from mpc.transcription.guesses import initial_guess, nlp_layout
 from pinmpc.cli.solve_commands import replay_notes
 from toolkit.integrators import discrete_dynamics
 
 
 def _plan_like(pb, rng):
     """States along the interpolation guess and inputs inside the bounds: any point to linearise at."""
-    X, Ut, _ = pb.layout.unpack(pb.initial_guess("interpolation"))
+    X, Ut, _ = nlp_layout(pb).unpack(initial_guess(pb, "interpolation"))
     U = rng.uniform(-0.3, 0.3, Ut.shape) * pb.u_max
     return X + 0.05 * rng.standard_normal(X.shape), U
 

@@ -10,10 +10,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from mpc import codegen, codegen_units
+from mpc import codegen
 from mpc.codegen import generated_units, jacobian_like
-from mpc.model import robot_model
-from mpc.policy import state_jacobian
+from mpc.codegen import units as codegen_units
+from mpc.formulation.model import robot_model
+from mpc.transcription.hessian import state_jacobian
 from toolkit import dynamics
 
 ROBOTS = ["planar", "ur5", "panda"]
@@ -104,7 +105,7 @@ def _static_bodies(unit: str, name: str) -> int:
 
 @pytest.mark.slow
 def test_rti_units_compile_each_shared_part_once_and_match_one_unit(tmp_path, monkeypatch, ur5):
-    from mpc.presets import joint_space_mpc_problem
+    from mpc.presets.problems import joint_space_mpc_problem
     from mpc.rti.functions import rti_functions
 
     monkeypatch.setenv("PINMPC_CACHE_DIR", str(tmp_path))

@@ -1,4 +1,4 @@
-"""Gauss-Newton Hessian and dynamics compiled once (mpc.codegen.compiled_function).
+"""Gauss-Newton Hessian and dynamics compiled once (mpc.codegen.build.compiled_function).
 
 The Gauss-Newton Hessian changes the path of the iterates, not the KKT point: every solve
 here is compared with the exact-Hessian solve of the same problem.
@@ -12,12 +12,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from mpc.codegen import compiled_function
+from mpc.codegen.build import compiled_function
 from mpc.exceptions import ProblemError
-from mpc.pgk6 import pgk6_problem
-from mpc.presets import joint_space_problem, seed_problem
-from mpc.solvers import LARGE_DYNAMICS_INSTRUCTIONS, OCPSolver, resolve_hessian
-from mpc.transcription import MultipleShooting, continuous_dynamics
+from mpc.formulation.model import continuous_dynamics
+from mpc.nlp.solver import LARGE_DYNAMICS_INSTRUCTIONS, OCPSolver, resolve_hessian
+from mpc.presets.pgk6 import pgk6_problem
+from mpc.presets.problems import joint_space_problem, seed_problem
+from mpc.transcription.multiple_shooting import MultipleShooting
 from toolkit.pgk6 import load_pgk6
 from toolkit.robot import load_robot
 

@@ -1,4 +1,4 @@
-"""mpc.model: the dynamic model a problem is posed on (f, limits, derivatives, replay)."""
+"""mpc.formulation.model: the dynamic model a problem is posed on (f, limits, derivatives, replay)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from mpc.exceptions import ProblemError
-from mpc.model import DynamicModel, robot_model
+from mpc.formulation.model import DynamicModel, robot_model
 from toolkit import dynamics
-from toolkit.plant import replay
+from toolkit.plant import replay_on_robot
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +62,7 @@ def test_replay_on_f_equals_the_numeric_plant(arm_model, planar, rng):
     x0 = np.array([-5.0, -4.0, 0.5, -0.3])
     u = rng.uniform(-200.0, 200.0, (8, 2))
     ours = arm_model.replay(x0, u, 0.05, substeps=10)
-    np.testing.assert_allclose(ours, replay(planar, x0, u, 0.05, substeps=10), atol=1e-9)
+    np.testing.assert_allclose(ours, replay_on_robot(planar, x0, u, 0.05, substeps=10), atol=1e-9)
     assert ours.shape == (9, 4) and arm_model.replay(x0, np.zeros((0, 2)), 0.1).shape == (1, 4)
 
 

@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from mpc.closed_loop import run_closed_loop
-from mpc.controller import NMPC
+from mpc.control.closed_loop import run_closed_loop
 from mpc.exceptions import ProblemError
-from mpc.presets import seed_mpc_problem
-from mpc.seed import lumped_parameters, mismatched_arm
-from mpc.solvers import OCPSolver
-from mpc.terminal import riccati_terminal_weight
-from toolkit.plant import Plant, replay
+from mpc.formulation.terminal import riccati_terminal_weight
+from mpc.nlp.nmpc import NMPC
+from mpc.nlp.solver import OCPSolver
+from mpc.presets.problems import seed_mpc_problem
+from mpc.presets.seed import lumped_parameters, mismatched_arm
+from toolkit.plant import Plant, replay_on_robot
 
 
 def test_mismatch_model_has_the_seed_parameters(planar):
@@ -63,7 +63,7 @@ def test_mpc_under_mismatch_stays_near_target_while_open_loop_misses(planar_modu
     # Open loop: the OCP's controls computed on the wrong model, replayed on the true arm.
     plan = OCPSolver(pb.with_(terminal="equality", horizon=3.0, steps=30)).solve()
     assert plan.success
-    xr = replay(planar_module, pb.x0, plan.u, plan.T / plan.steps)
+    xr = replay_on_robot(planar_module, pb.x0, plan.u, plan.T / plan.steps)
     assert np.linalg.norm(xr[-1] - pb.xf) > 10 * res.final_error
 
 
@@ -91,14 +91,14 @@ def test_failed_step_falls_back_to_previous_plan(planar_module):
 
 
 def test_nmpc_needs_fixed_horizon(planar_module):
-    from mpc.presets import seed_problem
+    from mpc.presets.problems import seed_problem
 
     with pytest.raises(ProblemError, match="fixed prediction horizon"):
         NMPC(seed_problem("min-time", steps=10))
 
 
 def test_closed_loop_cost_works_with_every_objective(planar_module):
-    from mpc.objectives import Tracking
+    from mpc.formulation.objectives import Tracking
 
     pb = seed_mpc_problem(planar_module, horizon=0.5, sampling=0.1).with_(objective=Tracking())
     ctrl = NMPC(pb)

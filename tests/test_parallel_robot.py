@@ -427,7 +427,7 @@ def test_cli_track_writes_json_and_plot(capsys, tmp_path):
 @pytest.mark.slow
 def test_nmpc_min_time_rest_to_rest_respects_the_actuator_limits(pgk6, capsys, tmp_path):
     """`pinmpc solve pgk6-rest-to-rest`: RK4 multiple shooting on the symbolic reduced dynamics."""
-    from mpc.pgk6 import pgk6_problem, replay_on_tree
+    from mpc.presets.pgk6 import pgk6_problem, replay_on_tree
     from pinmpc.cli import main
 
     out = tmp_path / "plan.json"
@@ -454,9 +454,9 @@ def test_nmpc_min_time_rest_to_rest_respects_the_actuator_limits(pgk6, capsys, t
 
 def test_nmpc_problem_hooks_refuse_bad_input(pgk6):
     from mpc.exceptions import ProblemError
-    from mpc.pgk6 import pgk6_problem
-    from mpc.solvers import OCPSolver
-    from mpc.transcription import MultipleShooting
+    from mpc.nlp.solver import OCPSolver
+    from mpc.presets.pgk6 import pgk6_problem
+    from mpc.transcription.multiple_shooting import MultipleShooting
 
     problem = pgk6_problem("tracking", model=pgk6, steps=4)
     # Path constraint: the actuator positions of the nodes are IK of the platform pose.
@@ -491,7 +491,7 @@ def test_nmpc_problem_hooks_refuse_bad_input(pgk6):
 @pytest.mark.slow
 def test_nmpc_closed_loop_on_the_tree_simulator(pgk6):
     """Receding-horizon NMPC on the reduced dynamics, the plant the 24-DoF tree (constraint dynamics)."""
-    from mpc.pgk6 import closed_loop_on_tree, mpc_problem
+    from mpc.presets.pgk6 import closed_loop_on_tree, mpc_problem
 
     problem = mpc_problem(pgk6, horizon=0.4, steps=4)
     result = closed_loop_on_tree(problem, 0.2)

@@ -1,4 +1,4 @@
-"""mpc.problem and mpc.objectives: the problem owns its facts (terminal weight parsed once,
+"""mpc.formulation.problem and mpc.formulation.objectives: the problem owns its facts (terminal weight parsed once,
 layout and bounds, costs on numbers, least-squares residuals)."""
 
 from __future__ import annotations
@@ -7,10 +7,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from mpc.closed_loop import run_closed_loop
-from mpc.controller import NMPC
+from mpc.control.closed_loop import run_closed_loop
 from mpc.exceptions import ProblemError
-from mpc.objectives import (
+from mpc.formulation.objectives import (
     LQR,
     OBJECTIVES,
     MinTime,
@@ -18,8 +17,10 @@ from mpc.objectives import (
     Tracking,
     objective_from_name,
 )
-from mpc.presets import seed_mpc_problem, seed_problem
-from mpc.transcription import MultipleShooting
+from mpc.nlp.nmpc import NMPC
+from mpc.presets.problems import seed_mpc_problem, seed_problem
+from mpc.transcription.guesses import decision_bounds, initial_guess, nlp_layout
+from mpc.transcription.multiple_shooting import MultipleShooting
 from toolkit.plant import Plant
 
 
@@ -53,17 +54,17 @@ def test_bad_terminal_weights_are_refused(problem, weight, needle):
 
 def test_layout_and_bounds_are_the_problems(problem):
     pb = problem.with_(q_min=[-6.0, -6.0], q_max=[6.0, 6.0])
-    lbw, ubw = pb.decision_bounds()
+    lbw, ubw = decision_bounds(pb)
     ms = MultipleShooting(pb)
     np.testing.assert_array_equal(lbw, ms.lbw)
-    assert pb.layout.n_w == lbw.size == 4 * 11 + 2 * 10
-    X, U, T = pb.layout.unpack(ubw)
+    assert nlp_layout(pb).n_w == lbw.size == 4 * 11 + 2 * 10
+    X, U, T = nlp_layout(pb).unpack(ubw)
     np.testing.assert_array_equal(X[1:, 2:], np.full((10, 2), 1.5 * np.pi))
     np.testing.assert_array_equal(X[1:, :2], np.full((10, 2), 6.0))
     assert np.all(np.isinf(X[0]))  # node 0 is the given start: no bound that could make it infeasible
     np.testing.assert_array_equal(U, np.ones((10, 2))) and T is None
-    w = pb.initial_guess()
-    np.testing.assert_array_equal(pb.layout.unpack(pb.layout.shift(w))[0][:-1], pb.layout.unpack(w)[0][1:])
+    w = initial_guess(pb)
+    np.testing.assert_array_equal(nlp_layout(pb).unpack(nlp_layout(pb).shift(w))[0][:-1], nlp_layout(pb).unpack(w)[0][1:])
 
 
 @pytest.mark.parametrize("name", list(OBJECTIVES))

@@ -1,4 +1,4 @@
-"""Targets, references and disturbances as run-time parameters (mpc.reference, mpc.offset_free).
+"""Targets, references and disturbances as run-time parameters (mpc.formulation.references, mpc.control.offset_free).
 
 A new target or reference must not recompile (the generated source, hence the cache key,
 does not contain it); the input reference u_ref = the holding torque lets a set-point MPC
@@ -10,14 +10,18 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from mpc.closed_loop import run_closed_loop
-from mpc.controller import NMPC
+from mpc.control.closed_loop import run_closed_loop
+from mpc.control.offset_free import DisturbanceEstimator
 from mpc.exceptions import ProblemError
-from mpc.offset_free import DisturbanceEstimator
-from mpc.presets import joint_space_mpc_problem, seed_mpc_problem
-from mpc.reference import ReferenceSchedule, Trajectory, reference_inputs
+from mpc.formulation.references import (
+    ReferenceSchedule,
+    ReferenceTrajectory,
+    reference_inputs,
+)
+from mpc.nlp.nmpc import NMPC
+from mpc.nlp.solver import OCPSolver
+from mpc.presets.problems import joint_space_mpc_problem, seed_mpc_problem
 from mpc.rti import RTIController, compiled_rti_functions
-from mpc.solvers import OCPSolver
 from toolkit.plant import Plant
 from toolkit.simulation import mismatched_robot
 
@@ -127,7 +131,7 @@ def test_rti_tracks_a_moving_reference(arm, hold_problem):
     t = np.arange(int(T / dt) + pb.steps + 1) * dt
     q = pb.xf[:2] + 0.3 * np.column_stack([np.sin(t), np.sin(0.7 * t)])
     v = 0.3 * np.column_stack([np.cos(t), 0.7 * np.cos(0.7 * t)])
-    ref = Trajectory.from_states(pb.model, dt, np.hstack([q, v]))
+    ref = ReferenceTrajectory.from_states(pb.model, dt, np.hstack([q, v]))
     ctrl = RTIController(pb, reference=ref)
     x0 = np.concatenate([q[0], v[0]])
     res = run_closed_loop(ctrl, Plant(arm, dt, substeps=10), x0, T)
@@ -140,9 +144,9 @@ def test_rti_tracks_a_moving_reference(arm, hold_problem):
 def test_schedule_refuses_a_trajectory_of_the_wrong_shape_or_period(hold_problem):
     schedule = ReferenceSchedule(hold_problem)
     with pytest.raises(ProblemError, match="widths"):
-        schedule.set_trajectory(Trajectory(hold_problem.dt, np.zeros((5, 3)), np.zeros((5, 2)), np.zeros((5, 0))))
+        schedule.set_trajectory(ReferenceTrajectory(hold_problem.dt, np.zeros((5, 3)), np.zeros((5, 2)), np.zeros((5, 0))))
     with pytest.raises(ProblemError, match="sampled every"):
-        schedule.set_trajectory(Trajectory(0.01, np.zeros((5, 4)), np.zeros((5, 2)), np.zeros((5, 0))))
+        schedule.set_trajectory(ReferenceTrajectory(0.01, np.zeros((5, 4)), np.zeros((5, 2)), np.zeros((5, 0))))
 
 
 def test_seed_mpc_keeps_the_seeds_absolute_torque_cost(arm):
@@ -155,7 +159,7 @@ def test_seed_mpc_keeps_the_seeds_absolute_torque_cost(arm):
 def test_weights_given_at_run_time_equal_the_problem_built_with_them(hold_problem):
     """w multiplies the least-squares rows: R x 10 at run time = the problem with 10 R, on
     the NLP and on the RTI (whose compiled source does not change)."""
-    from mpc.objectives import LQR
+    from mpc.formulation.objectives import LQR
 
     pb = hold_problem
     Q, R = pb.objective.matrices(pb.nx, pb.nu)

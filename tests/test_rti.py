@@ -12,13 +12,15 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from mpc import pgk6
-from mpc.closed_loop import run_closed_loop
-from mpc.controller import NMPC
+from mpc.control.closed_loop import run_closed_loop
 from mpc.exceptions import ProblemError
-from mpc.model import DynamicModel
-from mpc.objectives import Objective
-from mpc.presets import seed_mpc_problem, seed_problem
+from mpc.formulation.model import DynamicModel
+from mpc.formulation.objectives import Objective
+from mpc.nlp.nmpc import NMPC
+from mpc.nlp.solver import OCPSolver
+from mpc.presets import pgk6
+from mpc.presets.problems import seed_mpc_problem, seed_problem
+from mpc.presets.seed import mismatched_arm
 from mpc.rti import (
     CONDENSED_OUTPUTS,
     NumpyCondenser,
@@ -26,9 +28,8 @@ from mpc.rti import (
     condensing_function,
     stage_function,
 )
-from mpc.seed import mismatched_arm
-from mpc.solvers import OCPSolver
-from mpc.transcription import MultipleShooting
+from mpc.transcription.guesses import initial_guess
+from mpc.transcription.multiple_shooting import MultipleShooting
 from toolkit.plant import Plant
 from toolkit.robot import load_robot
 
@@ -268,7 +269,7 @@ D0 = np.array([0.01, -0.02, 0.05, 0.0])  # a measured offset from the predicted 
 
 
 def _protocol_qp(cls, pb, funs, x=X_TEST):
-    w = pb.initial_guess("interpolation", x)
+    w = initial_guess(pb, "interpolation", x)
     w[: pb.nx] = x  # the iterate starts at the measurement (as RTIController.iterate)
     qp = cls(pb, funs, w, np.zeros(pb.nx * pb.steps), pb.parameters(), hessian="gauss-newton", regularization=0.0,
              warm_start=True, eps_abs=1e-10, max_iter=1000)

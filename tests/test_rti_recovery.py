@@ -12,11 +12,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mpc.closed_loop import run_closed_loop
-from mpc.controller import NMPC
+from mpc.control.closed_loop import run_closed_loop
 from mpc.exceptions import ProblemError
-from mpc.presets import seed_mpc_problem
+from mpc.nlp.nmpc import NMPC
+from mpc.presets.problems import seed_mpc_problem
 from mpc.rti import RTIController, rollout_function
+from mpc.transcription.guesses import initial_guess, nlp_layout
 from toolkit.integrators import discrete_dynamics
 from toolkit.plant import Plant
 from toolkit.robot import load_robot
@@ -204,10 +205,10 @@ def test_rollout_is_the_problems_discrete_dynamics(problem):
     F = discrete_dynamics(problem.model.f, problem.integrator, problem.substeps)
     rollout = rollout_function(problem)
     rng = np.random.default_rng(0)
-    w = problem.initial_guess("interpolation", problem.x0)
-    X, U, _ = problem.layout.unpack(w)
+    w = initial_guess(problem, "interpolation", problem.x0)
+    X, U, _ = nlp_layout(problem).unpack(w)
     U = rng.uniform(-1.0, 1.0, U.shape)
-    w = problem.layout.pack(X, U, None)
+    w = nlp_layout(problem).pack(X, U, None)
     got = np.array(rollout(w, problem.parameters())).T
     x = X[0]
     for k in range(problem.steps):

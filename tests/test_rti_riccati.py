@@ -13,14 +13,15 @@ import pytest
 import test_rti as base
 import test_rti_recovery as recovery
 
-from mpc import pgk6
-from mpc.closed_loop import run_closed_loop
-from mpc.controller import NMPC
+from mpc.control.closed_loop import run_closed_loop
 from mpc.exceptions import ProblemError
-from mpc.presets import joint_space_mpc_problem
+from mpc.nlp.nmpc import NMPC
+from mpc.nlp.solver import OCPSolver
+from mpc.presets import pgk6
+from mpc.presets.problems import joint_space_mpc_problem
 from mpc.rti import QP_FORMS, RiccatiQP, RTIController, SparseQP, compiled_rti_functions
 from mpc.rti.riccati import IPM_MAX_ITER
-from mpc.solvers import OCPSolver
+from mpc.transcription.guesses import initial_guess
 from toolkit.plant import Plant
 from toolkit.robot import load_robot
 
@@ -88,7 +89,7 @@ def test_riccati_takes_the_sparse_qps_step_through_the_protocol(problem, termina
     x = X_TEST + offset * (pb.xf - X_TEST) * 0.9
     steps, multipliers = {}, {}
     for cls in (SparseQP, RiccatiQP):
-        w = pb.initial_guess("interpolation", x)
+        w = initial_guess(pb, "interpolation", x)
         w[: pb.nx] = x
         qp = cls(pb, funs, w, np.zeros(pb.nx * pb.steps), pb.parameters(), hessian="gauss-newton",
                  regularization=0.0, warm_start=True, eps_abs=1e-10, max_iter=1000)

@@ -1,20 +1,19 @@
 """Cartesian tasks: frame residuals through the bridge, inverse kinematics, reach and circle."""
 
+import casadi as ca
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from mpc.closed_loop import run_closed_loop
+from mpc.control.closed_loop import run_closed_loop
 from mpc.exceptions import ProblemError
-from mpc.presets import circle_problem, reach_problem
+from mpc.formulation.tasks import FrameTask
+from mpc.nlp.solver import solve
+from mpc.presets.problems import circle_problem, reach_problem
 from mpc.rti import RTIController
-from mpc.solvers import solve
-from mpc.tasks import FrameTask
 from pinmpc.cli import main
 from toolkit.inverse_kinematics import frame_inverse_kinematics
 from toolkit.plant import Plant
-
-import casadi as ca
 
 
 def test_frame_task_residual_is_pinocchios_frame_placement(ur5, rng):
@@ -91,7 +90,7 @@ def test_bad_targets_exit_2_with_one_line_naming_them(argv, message, capsys):
 def test_too_coarse_intervals_are_solved_again_finer(ur5):
     """UR5's rest-to-rest at one RK4 substep is flagged by the discretisation check; with
     refine=True the solve is repeated at the substeps the check found sufficient."""
-    from mpc.presets import joint_space_problem
+    from mpc.presets.problems import joint_space_problem
 
     pb = joint_space_problem(ur5, substeps=1)
     plan = solve(pb, refine=True)
@@ -103,8 +102,8 @@ def test_too_coarse_intervals_are_solved_again_finer(ur5):
 
 
 def test_stiffness_substeps_grow_with_the_interval_and_the_arms_stiffness(ur5, planar):
-    from mpc.feedback import stiffness_substeps
-    from mpc.presets import joint_space_problem
+    from mpc.analysis.feedback import stiffness_substeps
+    from mpc.presets.problems import joint_space_problem
 
     pb = joint_space_problem(ur5, substeps=1)
     s = stiffness_substeps(pb)

@@ -4,16 +4,13 @@ import numpy as np
 import pytest
 
 from mpc.exceptions import ProblemError
-from mpc.model import robot_model
-from mpc.objectives import LQR, Tracking
-from mpc.problem import (
-    OptimalControlProblem,
-    RestToRestProblem,
-    joint_space_problem,
-    seed_problem,
-)
-from mpc.solvers import OCPSolver, solve
-from mpc.transcription import MultipleShooting
+from mpc.formulation.model import robot_model
+from mpc.formulation.objectives import LQR, Tracking
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.nlp.solver import OCPSolver, solve
+from mpc.presets.problems import joint_space_problem, seed_problem
+from mpc.transcription.guesses import nlp_layout
+from mpc.transcription.multiple_shooting import MultipleShooting
 from toolkit.exceptions import PinmpcError
 from toolkit.integrators import euler_step, rk4_step
 
@@ -143,22 +140,6 @@ def test_bad_problems_raise(planar, kwargs, needle):
         OptimalControlProblem(model=robot_model(planar, **{"u_max": 1000.0, **limits}), **base)
 
 
-def test_the_old_problem_spelling_still_builds_the_same_problem(planar):
-    with pytest.warns(DeprecationWarning, match="RestToRestProblem"):
-        old = RestToRestProblem(robot=planar, x0=[-5, -4, 0, 0], xf=[np.pi / 2, 0, 0, 0], objective=Tracking(),
-                                u_max=1000.0, v_max=3.0)
-    assert isinstance(old, OptimalControlProblem) and old.model.robot is planar
-    np.testing.assert_array_equal(old.u_max, [1000.0, 1000.0])
-    np.testing.assert_array_equal(old.v_max, [3.0, 3.0])
-    # The presets' old import paths keep working.
-    import mpc.controller
-    import mpc.presets
-    import mpc.problem
-
-    assert mpc.problem.seed_problem is mpc.presets.seed_problem
-    assert mpc.controller.seed_mpc_problem is mpc.presets.seed_mpc_problem
-
-
 def test_unknown_objective_and_free_time_rules(planar):
     with pytest.raises(ProblemError, match="unknown objective 'fastest'"):
         seed_problem("fastest")
@@ -181,13 +162,13 @@ def test_same_transcription_solves_ur5(ur5):
 
 
 def test_the_stagewise_time_layout_round_trips_and_holds_t_on_every_node():
-    from mpc.layout import StagewiseTimeLayout
+    from mpc.transcription.layout import StagewiseTimeLayout
 
     pb = seed_problem("min-time", steps=3)
-    lay = StagewiseTimeLayout(pb.layout)
-    w = np.arange(pb.layout.n_w, dtype=float) + 1.0  # T = the last entry
+    lay = StagewiseTimeLayout(nlp_layout(pb))
+    w = np.arange(nlp_layout(pb).n_w, dtype=float) + 1.0  # T = the last entry
     wt = lay.from_standard(w)
-    assert wt.size == pb.layout.n_w + pb.steps
+    assert wt.size == nlp_layout(pb).n_w + pb.steps
     np.testing.assert_array_equal(lay.to_standard(wt), w)
     blocks = wt[: 3 * (4 + 1 + 2)].reshape(3, 7)  # [x_k, T_k, ũ_k] per stage
     np.testing.assert_array_equal(blocks[:, 4], w[-1])
@@ -200,7 +181,7 @@ def test_the_stagewise_time_nlp_has_the_same_defects_and_cost_as_the_plain_one()
     pb = seed_problem("min-time", steps=4, integrator="rk4")
     plain, staged = MultipleShooting(pb), MultipleShooting(pb, stagewise_time=True)
     rng = np.random.default_rng(3)
-    w = rng.uniform(-1, 1, pb.layout.n_w)
+    w = rng.uniform(-1, 1, nlp_layout(pb).n_w)
     w[-1] = 1.7
     p = plain.parameters(pb.x0, pb.xf)
     wt = staged.to_nlp(w)
@@ -216,7 +197,7 @@ def test_fatrop_solves_the_free_horizon_as_a_state_and_plans_keep_the_plain_layo
     pb = seed_problem("min-time", steps=30, integrator="rk4")
     ip, fa = OCPSolver(pb, "ipopt").solve(), OCPSolver(pb, "fatrop").solve()
     assert ip.success and fa.success, (ip.status, fa.status)
-    assert fa.w.size == pb.layout.n_w and fa.lam_w.size == pb.layout.n_w and fa.lam_g.size == ip.lam_g.size
+    assert fa.w.size == nlp_layout(pb).n_w and fa.lam_w.size == nlp_layout(pb).n_w and fa.lam_g.size == ip.lam_g.size
     assert fa.constraint_violation < 1e-8 and fa.terminal_error < 1e-6
     # Both are local minima of a nonconvex problem; each is a KKT point the other can confirm.
     again = OCPSolver(pb, "ipopt").solve(warm_start=fa)

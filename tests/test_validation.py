@@ -5,12 +5,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from mpc.closed_loop import run_closed_loop
-from mpc.controller import NMPC
+from mpc.control.closed_loop import run_closed_loop
 from mpc.exceptions import ProblemError
-from mpc.model import robot_model
-from mpc.presets import joint_space_mpc_problem, seed_mpc_problem, seed_problem
-from mpc.solvers import OCPSolver
+from mpc.formulation.model import robot_model
+from mpc.nlp.nmpc import NMPC
+from mpc.nlp.solver import OCPSolver
+from mpc.presets.problems import joint_space_mpc_problem, seed_mpc_problem, seed_problem
+from mpc.transcription.guesses import initial_guess
 from toolkit import dynamics
 from toolkit.exceptions import (
     DimensionError,
@@ -312,7 +313,7 @@ def test_problem_numbers_are_validated(lqr, planar):
     with pytest.raises(ProblemError, match="substeps must be an integer >= 1, got 1.5"):
         lqr.with_(substeps=1.5)
     with pytest.raises(ProblemError, match=r"x_init must have shape \(4,\)"):
-        lqr.initial_guess("interpolation", [0.0, 0.0])
+        initial_guess(lqr, "interpolation", [0.0, 0.0])
     with pytest.raises(ProblemError, match="OptimalControlProblem, got str"):
         OCPSolver("lqr")
 

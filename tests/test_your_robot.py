@@ -9,10 +9,10 @@ RK4 plant. The notebook runs panda; here UR5 and kinova (6 DoF each, quick).
 import numpy as np
 import pytest
 
-from mpc.closed_loop import run_closed_loop
-from mpc.presets import circle_problem, reach_problem
+from mpc.control.closed_loop import run_closed_loop
+from mpc.nlp.solver import solve
+from mpc.presets.problems import circle_problem, reach_problem
 from mpc.rti import RTIController
-from mpc.solvers import solve
 from toolkit.plant import Plant
 from toolkit.robot import load_robot
 

@@ -19,6 +19,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO
 
+__all__ = ["MAX_JOBS", "build_library", "run_compiler", "run_compilers"]
+
 #: Compiler processes at once: a large generated source takes gcc up to ~4.5 GB.
 MAX_JOBS = 2
 _POLL_S = 0.02

@@ -41,7 +41,6 @@ clipped joints are reported (``last_saturated``, ``saturated_steps``).
 from __future__ import annotations
 
 import logging
-import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -54,7 +53,7 @@ from .control_laws import as_dynamics
 from .exceptions import DimensionError, ParameterError
 from .protocols import DynamicsProtocol
 from .robot import Robot
-from .trajectories import Reference, ReferenceSample
+from .trajectories import JointReference, ReferenceSample
 from .validation import as_finite, as_positive, as_vector
 
 logger = logging.getLogger(__name__)
@@ -172,7 +171,6 @@ class TorqueStep:
     saturated: np.ndarray
 
 
-_warned: set[str] = set()
 
 
 class Controller(ABC):
@@ -201,12 +199,12 @@ class Controller(ABC):
 
     name: ClassVar[str] = "controller"
 
-    def __init__(self, robot: ControllerModel, reference: Reference,
+    def __init__(self, robot: ControllerModel, reference: JointReference,
                  gains: Gains | float | Sequence[float] | np.ndarray = 10.0, *, torque_limit: TorqueLimit = None,
                  dt: float = 1e-3) -> None:
         self.dynamics = as_dynamics(robot)
         n = self.dynamics.nv
-        if not isinstance(reference, Reference):
+        if not isinstance(reference, JointReference):
             raise ParameterError(f"reference must have .dim and .sample(t), got {type(reference).__name__}")
         if reference.dim != n:
             raise DimensionError(f"reference has {reference.dim} joints, robot '{self.dynamics.name}' has nq = {n}")
@@ -280,21 +278,9 @@ class Controller(ABC):
         self.records.append(TorqueStep(t, self.last_saturated))
         return tau
 
-    def make_step(self, y: Any, *legacy: Any) -> np.ndarray:
+    def make_step(self, y: Any) -> np.ndarray:
         """Torque τ (N m), limits applied, for the measured state y = (q, q̇) (2n,) at the
-        controller's time t (s); then t += dt.
-
-        The former spelling ``make_step(t, q, v)`` (time given, clock untouched) still works
-        and warns once.
-        """
-        if legacy:
-            if len(legacy) != 2:
-                raise ParameterError("make_step takes the measurement y = (q, v), or (t, q, v)")
-            if "make_step" not in _warned:
-                _warned.add("make_step")
-                warnings.warn("Controller.make_step(t, q, v) is deprecated: use make_step(y) with the "
-                              "controller's own clock, or torque(t, q, v)", DeprecationWarning, stacklevel=2)
-            return self._step_at(y, *legacy)
+        controller's time t (s); then t += dt (:meth:`torque` takes a time instead)."""
         n = self.dynamics.nv
         y = as_vector(y, 2 * n, "y")
         tau = self._step_at(self.t, y[:n], y[n:])
@@ -355,7 +341,7 @@ class PDGravity(Controller):
 
     name = "pd-gravity"
 
-    def __init__(self, robot: ControllerModel, reference: Reference,
+    def __init__(self, robot: ControllerModel, reference: JointReference,
                  gains: Gains | float | Sequence[float] | np.ndarray = 10.0, *, torque_limit: TorqueLimit = None,
                  dt: float = 1e-3, inertia: float | Sequence[float] | np.ndarray | None = None) -> None:
         super().__init__(robot, reference, gains, torque_limit=torque_limit, dt=dt)
@@ -374,7 +360,7 @@ CONTROLLERS: dict[str, type[Controller]] = {
 }
 
 
-def make_controller(name: str, robot: ControllerModel, reference: Reference,
+def make_controller(name: str, robot: ControllerModel, reference: JointReference,
                     gains: Gains | float | Sequence[float] | np.ndarray = 10.0, *,
                     torque_limit: TorqueLimit = None, table: dict[str, type[Controller]] | None = None,
                     dt: float = 1e-3) -> Controller:

@@ -31,6 +31,11 @@ from .robot import Robot
 from .symbolic import REFERENCE_FRAMES
 from .validation import as_nonnegative, as_per_component, as_vector, check_symbolic_size
 
+__all__ = ["ExternalWrench", "JointFriction", "coriolis_matrix", "difference", "external_torque", "forward_dynamics",
+           "forward_dynamics_derivatives", "frame_jacobian", "frame_placement", "gravity", "integrate",
+           "inverse_dynamics", "inverse_dynamics_derivatives", "kinetic_energy", "mass_matrix", "nonlinear_effects",
+           "potential_energy", "state_derivative"]
+
 CasadiType = (ca.SX, ca.MX, ca.DM)
 _PIN_REFERENCE = {
     "world": pin.ReferenceFrame.WORLD,

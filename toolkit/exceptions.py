@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+__all__ = ["BridgeError", "DimensionError", "InvalidURDFError", "ParameterError", "PinmpcError", "RobotLoadError",
+           "UnknownRobotError"]
+
 
 class PinmpcError(Exception):
     """Base class of every error pinmpc raises on purpose."""

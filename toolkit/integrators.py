@@ -16,6 +16,9 @@ from scipy.integrate import solve_ivp
 
 from .exceptions import ParameterError, PinmpcError
 
+__all__ = ["INTEGRATORS", "SimulatedTrajectory", "discrete_dynamics", "euler_step", "integrator_step", "rk4_step",
+           "simulate"]
+
 Dynamics = Callable[[Any, Any], Any]
 
 
@@ -66,7 +69,7 @@ def discrete_dynamics(f: ca.Function, integrator: str, substeps: int) -> ca.Func
 
 
 @dataclass
-class Trajectory:
+class SimulatedTrajectory:
     """A simulated trajectory: times t (N,), states x (N, nx)."""
 
     t: np.ndarray
@@ -82,7 +85,7 @@ def simulate(
     rtol: float = 1e-11,
     atol: float = 1e-11,
     method: str = "DOP853",
-) -> Trajectory:
+) -> SimulatedTrajectory:
     """Integrate ẋ = f(t, x) from x0 over [0, t_final] with an adaptive high-order method."""
     if not t_final > 0:
         raise ParameterError(f"t_final must be positive, got {t_final}")
@@ -90,4 +93,4 @@ def simulate(
                     t_eval=t_eval, rtol=rtol, atol=atol)
     if not sol.success:
         raise PinmpcError(f"simulation failed: {sol.message}")
-    return Trajectory(t=sol.t, x=sol.y.T)
+    return SimulatedTrajectory(t=sol.t, x=sol.y.T)

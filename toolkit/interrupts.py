@@ -12,6 +12,8 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
+__all__ = ["check", "deferred", "deferring", "register", "requested"]
+
 _checks: list[Callable[[], bool]] = []
 _deferring = 0
 

@@ -23,6 +23,8 @@ from .exceptions import ParameterError
 from .robot import Robot
 from .validation import as_vector
 
+__all__ = ["IKResult", "frame_inverse_kinematics"]
+
 
 @dataclass
 class IKResult:

@@ -4,7 +4,7 @@ r"""One closed loop and one open-loop replay, for any plant and any controller.
 ``make_step(y) -> u`` on a plant's ``make_step(u) -> y``), recording the true states,
 the measurements, the inputs and the controllers' step times. Computed-torque tracking
 (:func:`toolkit.simulation.simulate_closed_loop`, :func:`toolkit.pgk6.control.simulate_tracking`)
-and MPC (``mpc.closed_loop.run_closed_loop``) are thin layers over it that add their own
+and MPC (``mpc.control.closed_loop.run_closed_loop``) are thin layers over it that add their own
 metrics. :func:`replay` applies piecewise-constant inputs to any plant.
 
 The closed loop runs with the BLAS/OpenMP libraries limited to one thread

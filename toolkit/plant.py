@@ -22,6 +22,8 @@ from .loop import replay as replay_on
 from .robot import Robot
 from .validation import as_int, as_per_component, as_positive, as_vector
 
+__all__ = ["Plant", "replay_on_robot"]
+
 
 @dataclass
 class Plant:
@@ -109,7 +111,7 @@ class Plant:
         return self.x + self._rng.normal(0.0, self._std)
 
 
-def replay(robot: Robot, x0: np.ndarray, u: np.ndarray, dt: float | np.ndarray, substeps: int = 50,
+def replay_on_robot(robot: Robot, x0: np.ndarray, u: np.ndarray, dt: float | np.ndarray, substeps: int = 50,
            **disturbances: Any) -> np.ndarray:
     """States (N+1, nx) reached by applying piecewise-constant controls u (N, nu), each held
     dt (s, scalar or (N,)), to ``robot`` from x0: :func:`toolkit.loop.replay` on a

@@ -13,7 +13,7 @@ Shaped like do-mpc's simulator and controller: a closed loop reads as its block 
   :class:`~toolkit.pgk6.plant.ReducedPlant` and :class:`~toolkit.pgk6.plant.TreePlant`.
 * :class:`ControllerProtocol`: anything that turns a measurement into an input and keeps
   its own clock (t += dt per step). Implemented by the computed-torque family
-  (:mod:`toolkit.controllers`) and the MPC controllers (``mpc.controller.NMPC``,
+  (:mod:`toolkit.controllers`) and the MPC controllers (``mpc.nlp.nmpc.NMPC``,
   ``mpc.rti.RTIController``).
 * :class:`DynamicsProtocol`: the model a computed-torque law evaluates,
   M(q) q̈ + h(q, q̇) = τ with h = C(q, q̇) q̇ + G(q) in generalised coordinates, and the

@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+__all__ = ["atomic_write", "save_figure", "write_json"]
+
 
 def atomic_write(path: str | Path, write: Callable[[Path], Any]) -> Path:
     """Call ``write(tmp)`` on a temporary path beside ``path``, then rename it to ``path``.

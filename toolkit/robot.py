@@ -22,10 +22,19 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pinocchio as pin
 
-from .continuous_joints import angle_chart_model, chart_configuration, manifold_configuration, manifold_nq, \
-    non_vector_joints
+from .continuous_joints import (
+    angle_chart_model,
+    chart_configuration,
+    manifold_configuration,
+    manifold_nq,
+    non_vector_joints,
+)
 from .exceptions import InvalidURDFError, RobotLoadError, UnknownRobotError
 from .side_data import apply_side_data, read_side_data
+
+__all__ = ["EXAMPLE_ROBOTS", "INERTIA_TOLERANCE", "NEGLIGIBLE_INERTIA", "Robot", "available_robots",
+           "bundled_urdf_dir", "check_model_physics", "check_urdf", "example_robot_data_dir", "inertia_fault",
+           "load_robot", "load_urdf"]
 
 if TYPE_CHECKING:
     from .symbolic import SymbolicDynamics

@@ -43,12 +43,12 @@ from .validation import as_vector
 logger = logging.getLogger(__name__)
 
 __all__ = [
-    "Scenario",
+    "TrackingExperiment",
     "SimulationResult",
     "mismatched_robot",
     "plot_results",
-    "run_scenario",
-    "scenario_plant",
+    "run_tracking_experiment",
+    "experiment_plant",
     "simulate_closed_loop",
     "summary_table",
 ]
@@ -88,7 +88,7 @@ def mismatched_robot(robot: Robot, scale: float, *, rng: np.random.Generator | N
 
 
 @dataclass
-class Scenario:
+class TrackingExperiment:
     """One closed-loop experiment, shared by every controller that runs it.
 
     Attributes:
@@ -136,17 +136,17 @@ class Scenario:
         for name in ("duration", "dt"):
             value = getattr(self, name)
             if not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) or value <= 0:
-                raise ParameterError(f"Scenario.{name} must be a positive number (s), got {value!r}")
+                raise ParameterError(f"TrackingExperiment.{name} must be a positive number (s), got {value!r}")
         if self.dt > self.duration:
-            raise ParameterError(f"Scenario.dt = {self.dt} s exceeds the duration {self.duration} s")
+            raise ParameterError(f"TrackingExperiment.dt = {self.dt} s exceeds the duration {self.duration} s")
         if not isinstance(self.substeps, (int, np.integer)) or self.substeps < 1:
-            raise ParameterError(f"Scenario.substeps must be a positive integer, got {self.substeps!r}")
+            raise ParameterError(f"TrackingExperiment.substeps must be a positive integer, got {self.substeps!r}")
         if self.integrator not in ("rk4", "adaptive"):
-            raise ParameterError(f"Scenario.integrator must be 'rk4' or 'adaptive', got '{self.integrator}'")
+            raise ParameterError(f"TrackingExperiment.integrator must be 'rk4' or 'adaptive', got '{self.integrator}'")
         for name in ("noise_std_q", "noise_std_v"):
             value = getattr(self, name)
             if not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) or value < 0:
-                raise ParameterError(f"Scenario.{name} must be a non-negative standard deviation, got {value!r}")
+                raise ParameterError(f"TrackingExperiment.{name} must be a non-negative standard deviation, got {value!r}")
         if not self.zero_order_hold and (self.noise_std_q > 0 or self.noise_std_v > 0):
             raise ParameterError("measurement noise needs a sampled controller (zero_order_hold=True)")
         if np.ndim(self.initial_error) == 0:
@@ -155,9 +155,9 @@ class Scenario:
             except (TypeError, ValueError):
                 ok = False
             if not ok:
-                raise ParameterError(f"Scenario.initial_error must be finite (rad), got {self.initial_error!r}")
+                raise ParameterError(f"TrackingExperiment.initial_error must be finite (rad), got {self.initial_error!r}")
         if self.friction is not None and not isinstance(self.friction, JointFriction):
-            raise ParameterError("Scenario.friction must be a toolkit.dynamics.JointFriction")
+            raise ParameterError("TrackingExperiment.friction must be a toolkit.dynamics.JointFriction")
 
     @property
     def steps(self) -> int:
@@ -274,7 +274,7 @@ class SimulationResult:
         return d
 
 
-def _plant_rhs(scenario: Scenario):
+def _plant_rhs(scenario: TrackingExperiment):
     plant, friction, wrench = scenario.plant, scenario.friction, scenario.wrench
 
     def f(x: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -283,7 +283,7 @@ def _plant_rhs(scenario: Scenario):
     return f
 
 
-def scenario_plant(scenario: Scenario) -> Plant:
+def experiment_plant(scenario: TrackingExperiment) -> Plant:
     """The sampled plant of a zero-order-hold scenario (its integrator, disturbances, noise)."""
     n = scenario.plant.nv
     std = np.concatenate([np.full(n, scenario.noise_std_q), np.full(n, scenario.noise_std_v)])
@@ -292,7 +292,7 @@ def scenario_plant(scenario: Scenario) -> Plant:
                  integrator=scenario.integrator, rtol=scenario.rtol, atol=scenario.atol)
 
 
-def simulate_closed_loop(scenario: Scenario, controller: Controller) -> SimulationResult:
+def simulate_closed_loop(scenario: TrackingExperiment, controller: Controller) -> SimulationResult:
     """Run ``controller`` on ``scenario`` and record every dt (s).
 
     The scenario's control period becomes the controller's sampling period
@@ -308,7 +308,7 @@ def simulate_closed_loop(scenario: Scenario, controller: Controller) -> Simulati
     x = np.concatenate([q0, v0])
     N = scenario.steps
     if scenario.zero_order_hold:
-        trace = run_loop(controller, scenario_plant(scenario), x, N, final_input=True)
+        trace = run_loop(controller, experiment_plant(scenario), x, N, final_input=True)
         return SimulationResult.from_trace(controller, trace)
     controller.reset()
     f = _plant_rhs(scenario)
@@ -342,10 +342,10 @@ def simulate_closed_loop(scenario: Scenario, controller: Controller) -> Simulati
     return SimulationResult.from_run(controller, t_grid, X[:, :n], X[:, n:], TAU, SAT)
 
 
-def run_scenario(scenario: Scenario, controllers: Sequence[Controller]) -> dict[str, SimulationResult]:
+def run_tracking_experiment(scenario: TrackingExperiment, controllers: Sequence[Controller]) -> dict[str, SimulationResult]:
     """Run every controller on the same scenario (same initial state rule, same noise)."""
     if not controllers:
-        raise ParameterError("run_scenario needs at least one controller")
+        raise ParameterError("run_tracking_experiment needs at least one controller")
     results: dict[str, SimulationResult] = {}
     for c in controllers:
         key = c.name if c.name not in results else f"{c.name}#{len(results)}"

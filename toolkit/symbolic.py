@@ -24,6 +24,9 @@ import pinocchio as pin
 
 from .exceptions import BridgeError, ParameterError
 
+__all__ = ["REFERENCE_FRAMES", "PointConstraint", "SymbolicDynamics", "casadi_name", "jit_compiled",
+           "symbolic_dynamics"]
+
 logger = logging.getLogger(__name__)
 
 REFERENCE_FRAMES = {

@@ -26,7 +26,7 @@ __all__ = [
     "JointTrajectory",
     "PeriodicTrajectory",
     "QuinticTrajectory",
-    "Reference",
+    "JointReference",
     "ReferenceSample",
     "quintic_time_law",
     "sample_trajectory",
@@ -64,7 +64,7 @@ class JointTrajectory:
 
 
 @runtime_checkable
-class Reference(Protocol):
+class JointReference(Protocol):
     """Anything that gives the desired joint motion at time t."""
 
     @property
@@ -216,7 +216,7 @@ class PeriodicTrajectory:
                 f"frequency={self.frequency.tolist()}, ramp={self.ramp})")
 
 
-def sample_trajectory(reference: Reference, t: Sequence[float] | np.ndarray) -> JointTrajectory:
+def sample_trajectory(reference: JointReference, t: Sequence[float] | np.ndarray) -> JointTrajectory:
     """Sample ``reference`` on the time grid ``t`` (s)."""
     times = np.asarray(t, dtype=np.float64).reshape(-1)
     if times.size == 0 or not np.all(np.isfinite(times)):

@@ -17,6 +17,9 @@ import numpy as np
 
 from .exceptions import DimensionError, ParameterError, PinmpcError
 
+__all__ = ["as_finite", "as_int", "as_matrix", "as_nonnegative", "as_per_component", "as_periods", "as_positive",
+           "as_rows", "as_vector", "check_symbolic_size"]
+
 ErrorType = type[PinmpcError]
 
 

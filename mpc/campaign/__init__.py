@@ -7,11 +7,11 @@ deterministic ids, :mod:`.worker` runs one (reusing each worker's controllers),
 row per scenario, resumable); :mod:`.report` draws it.
 """
 
-from .report import write_report
-from .runner import RunSummary, run_campaign
-from .scenarios import Scenario, expand
-from .spec import CampaignError, CampaignSpec, load_spec, parse_spec
-from .store import ResultStore
+from mpc.campaign.report import write_report
+from mpc.campaign.runner import RunSummary, run_campaign
+from mpc.campaign.scenarios import Scenario, expand
+from mpc.campaign.spec import CampaignError, CampaignSpec, load_spec, parse_spec
+from mpc.campaign.store import ResultStore
 
 __all__ = ["CampaignError", "CampaignSpec", "ResultStore", "RunSummary", "Scenario", "expand", "load_spec",
            "parse_spec", "run_campaign", "write_report"]

@@ -19,10 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from toolkit.results import write_json
-
-from .spec import METRICS, CampaignError
-from .store import ResultStore
+from mpc.campaign.spec import METRICS, CampaignError
+from mpc.campaign.store import ResultStore
+from toolkit.results import save_figure, write_json
 
 logger = logging.getLogger(__name__)
 
@@ -80,8 +79,6 @@ def summarise(table: Any) -> dict[str, Any]:
 def _heatmaps(c: dict[str, np.ndarray], path: Path) -> Path:
     import matplotlib.pyplot as plt
 
-    from toolkit.results import save_figure
-
     panels = sorted({(r, k) for r, k in zip(c["robot"], c["controller"])})
     mms = _mismatch_order(set(c["mismatch"]))
     noises = sorted({float(n) for n in c["noise_std"]})
@@ -122,8 +119,6 @@ def _heatmaps(c: dict[str, np.ndarray], path: Path) -> Path:
 def _distributions(c: dict[str, np.ndarray], metrics: list[str], path: Path) -> Path:
     import matplotlib.pyplot as plt
 
-    from toolkit.results import save_figure
-
     groups = _groups(c)
     fig, axes = plt.subplots(len(metrics), 1, figsize=(max(6.0, 0.55 * len(groups) + 2), 3.0 * len(metrics)),
                              squeeze=False)
@@ -147,8 +142,6 @@ def _distributions(c: dict[str, np.ndarray], metrics: list[str], path: Path) -> 
 
 def _step_times(c: dict[str, np.ndarray], path: Path) -> Path:
     import matplotlib.pyplot as plt
-
-    from toolkit.results import save_figure
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for ax, metric in zip(axes, ("step_time_median_s", "step_time_p99_s")):

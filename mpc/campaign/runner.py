@@ -32,10 +32,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .scenarios import Scenario, expand
-from .spec import CampaignError, CampaignSpec
-from .store import ResultStore
-from .worker import run_batch
+from mpc.campaign.scenarios import Scenario, expand
+from mpc.campaign.spec import CampaignError, CampaignSpec
+from mpc.campaign.store import ResultStore
+from mpc.campaign.worker import run_batch
 
 logger = logging.getLogger(__name__)
 
@@ -80,10 +80,10 @@ def _batch_size(n: int, workers: int) -> int:
 
 
 def _failed_rows(batch: list[Scenario], error: str) -> list[dict[str, Any]]:
-    from .worker import _nan_metrics
+    from mpc.campaign.worker import nan_metrics
 
     now = time.time()
-    return [{**sc.parameters(), **_nan_metrics(), "error": error, "wall_time_s": 0.0, "worker": "",
+    return [{**sc.parameters(), **nan_metrics(), "error": error, "wall_time_s": 0.0, "worker": "",
              "finished_at": now} for sc in batch]
 
 

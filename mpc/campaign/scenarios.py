@@ -14,7 +14,7 @@ import json
 from dataclasses import dataclass, field
 from typing import Any
 
-from .spec import CampaignSpec
+from mpc.campaign.spec import CampaignSpec
 
 __all__ = ["Scenario", "expand", "mismatch_label"]
 

@@ -2,10 +2,10 @@
 
 A campaign is a product of robots x controllers x model mismatches x noise levels x
 random draws (noise seeds and initial-state perturbations) of one catalogue problem
-(:mod:`mpc.catalogue`), each a closed loop of ``duration`` seconds::
+(:mod:`mpc.presets.catalogue`), each a closed loop of ``duration`` seconds::
 
     name = "arm-robustness"
-    problem = "rest-to-rest"           # a problem of mpc.catalogue
+    problem = "rest-to-rest"           # a problem of mpc.presets.catalogue
     robots = ["planar_2dof"]           # default: the problem's own robot
     duration = 3.0                     # s, every closed loop
     # x0 = [0.0, 0.0, 0.0, 0.0]        # nominal initial state (default: the problem's)
@@ -42,8 +42,10 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field
 
+from mpc.presets.catalogue import CATALOGUE
 from toolkit.exceptions import ParameterError, PinmpcError
 from toolkit.side_data import Finite, NonNegative, Positive, Schema, validate
+from toolkit.validation import as_periods
 
 __all__ = ["CTC_KINDS", "CampaignError", "CampaignSpec", "check_spec", "load_spec", "parse_spec"]
 
@@ -67,7 +69,7 @@ class _Controller(Schema):
 
 
 class MPCSpec(_Controller):
-    """Full-NLP NMPC (:class:`mpc.controller.NMPC`); horizon and sampling default to the setup's (s)."""
+    """Full-NLP NMPC (:class:`mpc.nlp.nmpc.NMPC`); horizon and sampling default to the setup's (s)."""
 
     kind: Literal["nmpc"]
     solver: Literal["auto", "ipopt", "fatrop", "sqp"] = "auto"
@@ -161,10 +163,6 @@ def load_spec(path: str | Path) -> CampaignSpec:
 
 def check_spec(spec: CampaignSpec, source: str | Path = "campaign") -> None:
     """What only the catalogue knows: problem, robots, mismatch presets, noise, simulator."""
-    from mpc.catalogue import CATALOGUE
-
-    from toolkit.validation import as_periods
-
     def fail(field: str, message: str) -> None:
         raise CampaignError(f"{source}: {field}: {message}")
 
@@ -196,9 +194,7 @@ def check_spec(spec: CampaignSpec, source: str | Path = "campaign") -> None:
             fail("simulator", f"'{spec.simulator}' is not a plant of {robot} (choose {', '.join(setup.simulators)})")
         sized = {"x0": spec.x0, "draws.x0_std": spec.draws.x0_std if isinstance(spec.draws.x0_std, list) else None}
         if any(v is not None for v in sized.values()):
-            from .worker import _system  # the problem's state size needs its model: only then
-
-            nx = _system(setup, robot)[1].nx
+            nx = setup.default_system(robot)[1].nx  # the state size needs the model: built only then
             for field, value in sized.items():
                 if value is not None and len(value) != nx:
                     fail(field, f"has {len(value)} entries; the {spec.problem} state of {robot} has {nx}")

@@ -26,7 +26,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .spec import CampaignError
+from mpc.campaign.spec import CampaignError
 
 logger = logging.getLogger(__name__)
 

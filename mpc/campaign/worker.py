@@ -23,7 +23,16 @@ from typing import Any
 
 import numpy as np
 
-from .scenarios import Scenario
+from mpc.campaign.scenarios import Scenario
+from mpc.control.closed_loop import run_closed_loop
+from mpc.nlp.nmpc import NMPC
+from mpc.presets.catalogue import problem_entry
+from mpc.rti import RTIController
+from toolkit.controllers import make_controller
+from toolkit.pgk6.control import PlatformDynamics
+from toolkit.robot import Robot
+from toolkit.trajectories import QuinticTrajectory
+from toolkit.validation import as_per_component, as_vector
 
 logger = logging.getLogger(__name__)
 
@@ -49,12 +58,8 @@ def _cached(key: str, build: Any) -> tuple[Any, bool]:
 def _tracking_dynamics(model: Any) -> Any:
     """A controller model the computed-torque laws take: a Robot as is, a parallel robot
     through its platform dynamics (toolkit.pgk6.control)."""
-    from toolkit.robot import Robot
-
     if isinstance(model, Robot):
         return model
-    from toolkit.pgk6.control import PlatformDynamics
-
     return PlatformDynamics(model)
 
 
@@ -69,15 +74,9 @@ def _build_controller(sc: Scenario, setup: Any, system: Any, problem: Any, x0: n
         sampling = c["sampling"] or setup.sampling
         pb = setup.mpc(model, horizon, sampling)
         if c["kind"] == "rti":
-            from mpc.rti import RTIController
 
             return RTIController(pb, qp=c["qp"])
-        from mpc.controller import NMPC
-
         return NMPC(pb, c["solver"])
-    from toolkit.controllers import make_controller
-    from toolkit.trajectories import QuinticTrajectory
-
     nq = problem.nx // 2
     move = c["move_time"] or 0.7 * sc.duration
     reference = QuinticTrajectory(x0[:nq], problem.xf[:nq], move)
@@ -87,8 +86,6 @@ def _build_controller(sc: Scenario, setup: Any, system: Any, problem: Any, x0: n
 
 def _x0(sc: Scenario, x0: np.ndarray) -> tuple[np.ndarray, float]:
     """The perturbed initial state and the perturbation's norm (seeded by the draw)."""
-    from toolkit.validation import as_per_component
-
     std = as_per_component(sc.x0_std, x0.size, "draws.x0_std (rad, rad/s)")
     if not np.any(std > 0):
         return x0.copy(), 0.0
@@ -126,7 +123,7 @@ def _rms_error(controller: Any, problem: Any, t: np.ndarray, x: np.ndarray) -> f
     return float(np.sqrt(np.mean(np.sum((x[:, :n] - q_ref) ** 2, axis=1))))
 
 
-def _nan_metrics() -> dict[str, Any]:
+def nan_metrics() -> dict[str, Any]:
     nan = float("nan")
     return {"status": "error", "error": "", "success": False, "final_error": nan, "rms_error": nan,
             "max_torque": nan, "constraint_violation": nan, "step_time_median_s": nan, "step_time_p99_s": nan,
@@ -144,18 +141,14 @@ def run_scenario(sc: Scenario, keep_trajectory: bool = False) -> tuple[dict[str,
     of ``make_step``, ``steps``, ``failed_steps``, ``cost``, ``wall_time_s`` (the whole
     scenario, a controller build included), ``build_time_s`` (0 when reused), the worker.
     """
-    from mpc.catalogue import problem_entry
-    from mpc.closed_loop import run_closed_loop
-    from toolkit.validation import as_vector
-
     start = time.perf_counter()
-    row = {**sc.parameters(), **_nan_metrics()}
+    row = {**sc.parameters(), **nan_metrics()}
     trajectory = None
     try:
         robot_name, setup = problem_entry(sc.problem).setup(sc.robot)
         row["robot"] = robot_name
         sys_key = f"system:{sc.problem}:{robot_name}"
-        (system, problem), _ = _cached(sys_key, lambda: _system(setup, robot_name))
+        (system, problem), _ = _cached(sys_key, lambda: setup.default_system(robot_name))
         nominal = problem.x0 if sc.x0 is None else as_vector(sc.x0, problem.nx, "x0 (the campaign's initial state)")
         t_build = time.perf_counter()
         controller, reused = _cached(sc.controller_key,
@@ -184,12 +177,6 @@ def run_scenario(sc: Scenario, keep_trajectory: bool = False) -> tuple[dict[str,
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
     row["finished_at"] = time.time()
     return row, trajectory
-
-
-def _system(setup: Any, robot_name: str) -> tuple[Any, Any]:
-    """The true system and its problem at the setup's defaults (x0, x_f and limits)."""
-    system = setup.load(robot_name)
-    return system, setup.mpc(system, setup.horizon, setup.sampling)
 
 
 def run_batch(scenarios: list[Scenario], keep_trajectories: bool = False

@@ -1,7 +1,7 @@
 r"""Real-time iteration (RTI) NMPC: one SQP step per sampling instant on proxqp.
 
 The RTI scheme (Diehl, Bock, Schlöder 2005) replaces the full NLP solve of
-:class:`~mpc.controller.NMPC` by a single Gauss-Newton SQP step per sampling instant,
+:class:`~mpc.nlp.nmpc.NMPC` by a single Gauss-Newton SQP step per sampling instant,
 split in two phases:
 
 * **preparation** (before the new state is known): fold the last QP step into the
@@ -22,7 +22,7 @@ at the measured state and solves the QP with exact-penalty soft state bounds
 (:meth:`RTIController._recover`, :meth:`RTIQP.solve_soft`), so it recovers instead of
 holding the previous plan's torque.
 
-The transcription is :class:`~mpc.transcription.MultipleShooting`'s: stage-wise
+The transcription is :class:`~mpc.transcription.multiple_shooting.MultipleShooting`'s: stage-wise
 ``w = [x₀, ũ₀, …, x_N]`` with scaled torques ``ũ = u / u_max``, the same discrete
 dynamics F(x, u, Δt) and the same bounds, so iterated to convergence on a fixed state
 the RTI converges to the full NLP's solution (a fixed point of SQP is a KKT point).
@@ -37,11 +37,11 @@ nodes k = 1..N, ``lower ≤ h(x̄_k) + ∂h/∂x(x̄_k) Δx_k ≤ upper`` (finit
 is the measurement). H is the Gauss-Newton Hessian 2 J_rᵀ J_r of the least-squares cost,
 or the exact Hessian of the Lagrangian with eigenvalue clipping per stage
 (``hessian='exact'``); which one, and how the dynamics enter the generated code, is
-:mod:`mpc.policy`'s decision.
+:mod:`mpc.transcription.hessian`'s decision.
 
 The package, along the scheme's seams:
 
-* :mod:`~mpc.rti.linearisation`: least-squares residuals, RK4 sensitivities, the stage
+* :mod:`~mpc.rti.linearisation`: least-squares residuals, the stage
   and terminal functions and the horizon-wide stage function (CasADi);
 * :mod:`~mpc.rti.condensing`: the two condensers (generated CasADi function, NumPy);
 * :mod:`~mpc.rti.functions`: the hot-loop functions, compiled once (cached on disk) and
@@ -55,15 +55,15 @@ The package, along the scheme's seams:
 
 Example::
 
-    from mpc.controller import seed_mpc_problem
+    from mpc.nlp.nmpc import seed_mpc_problem
     from mpc.rti import RTIController
     ctrl = RTIController(seed_mpc_problem(load_robot("planar_2dof")))
     u = ctrl.make_step(y)          # same shape as NMPC.make_step
 """
 
-from .affine import AffineMap
-from .condensed import CondensedQP
-from .condensing import (
+from mpc.rti.affine import AffineMap
+from mpc.rti.condensed import CondensedQP
+from mpc.rti.condensing import (
                          CONDENSED_OUTPUTS,
                          NUMPY_CONDENSING_OPS,
                          NumpyCondenser,
@@ -72,8 +72,14 @@ from .condensing import (
                          condensing_ops,
                          numpy_condensing,
 )
-from .controller import QP_FORMS, RECOVERIES, RTIController, RTIStepRecord, resolve_qp_form
-from .functions import (
+from mpc.rti.controller import (
+                         QP_FORMS,
+                         RECOVERIES,
+                         RTIController,
+                         RTIStepRecord,
+                         resolve_qp_form,
+)
+from mpc.rti.functions import (
                          BufferedFunction,
                          compiled_rti_functions,
                          path_function,
@@ -81,17 +87,16 @@ from .functions import (
                          rollout_function,
                          rti_functions,
 )
-from .hpipm import OcpQpResult, OcpQpSolver
-from .linearisation import (
+from mpc.rti.hpipm import OcpQpResult, OcpQpSolver
+from mpc.rti.linearisation import (
                          STAGE_OUTPUTS,
                          least_squares_residuals,
-                         sensitivity_dynamics,
                          stage_function,
 )
-from .qp import RTIQP
-from .riccati import RiccatiQP
-from .sparse import SparseQP
-from .stages import LinearisedStages
+from mpc.rti.qp import RTIQP
+from mpc.rti.riccati import RiccatiQP
+from mpc.rti.sparse import SparseQP
+from mpc.rti.stages import LinearisedStages
 
 __all__ = [
     "CONDENSED_OUTPUTS", "NUMPY_CONDENSING_OPS", "QP_FORMS", "RECOVERIES", "STAGE_OUTPUTS",
@@ -99,5 +104,5 @@ __all__ = [
     "OcpQpSolver", "RTIController", "RTIQP", "RTIStepRecord", "RiccatiQP", "SparseQP",
     "compiled_rti_functions", "condensed_rows", "condensing_function", "condensing_ops", "least_squares_residuals",
     "numpy_condensing", "path_function", "path_rows", "resolve_qp_form", "rollout_function", "rti_functions",
-    "sensitivity_dynamics", "stage_function",
+    "stage_function",
 ]

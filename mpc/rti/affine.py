@@ -16,6 +16,8 @@ from types import SimpleNamespace
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
+__all__ = ["AffineMap"]
+
 
 class AffineMap:
     r"""The predicted solution's affine map of δ0 for a condensed QP held in these arrays.

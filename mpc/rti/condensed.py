@@ -22,12 +22,14 @@ import casadi as ca
 import numpy as np
 import proxsuite
 
-from ..problem import OptimalControlProblem
-from .affine import AffineMap
-from .condensing import NumpyCondenser, condensed_rows, numpy_condensing
-from .functions import BufferedFunction
-from .qp import RTIQP, stage_shift
-from .stages import LinearisedStages
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.rti.affine import AffineMap
+from mpc.rti.condensing import NumpyCondenser, condensed_rows, numpy_condensing
+from mpc.rti.functions import BufferedFunction
+from mpc.rti.qp import RTIQP, stage_shift
+from mpc.rti.stages import LinearisedStages
+
+__all__ = ["CondensedQP"]
 
 
 class CondensedQP(RTIQP):

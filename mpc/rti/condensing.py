@@ -21,8 +21,12 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..problem import OptimalControlProblem
-from .linearisation import STAGE_OUTPUTS
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.rti.linearisation import STAGE_OUTPUTS
+from mpc.transcription.guesses import decision_bounds, nlp_layout
+
+__all__ = ["CONDENSED_OUTPUTS", "NUMPY_CONDENSING_OPS", "NumpyCondenser", "condensed_rows", "condensing_function",
+           "condensing_ops", "numpy_condensing"]
 
 #: Outputs of the condensing, in order (see :func:`condensing_function`).
 CONDENSED_OUTPUTS = ("H", "g0", "G", "C", "l0", "u0", "Phi", "T", "Aeq", "b0", "PhiN", "E", "e0")
@@ -34,7 +38,7 @@ NUMPY_CONDENSING_OPS = 100_000
 def condensed_rows(problem: OptimalControlProblem) -> np.ndarray:
     """Indices (into the stage-major state vector [x_0; …; x_N]) of the state entries of
     x_1..x_N with a finite bound: the condensed QP's state-bound rows."""
-    lbw, ubw = problem.decision_bounds()
+    lbw, ubw = decision_bounds(problem)
     nx, nz, N = problem.nx, problem.nx + problem.nu, problem.steps
     rows = []
     for k in range(1, N + 1):
@@ -70,7 +74,7 @@ def condensing_function(problem: OptimalControlProblem,
     (unrolled scalar code, small problems) or ca.MX (matrix operations); default by size.
     """
     pb = problem
-    lbw, ubw = pb.decision_bounds()
+    lbw, ubw = decision_bounds(pb)
     nx, nu, N = pb.nx, pb.nu, pb.steps
     nz, nU = nx + nu, N * nu
     if sym is None:
@@ -78,10 +82,10 @@ def condensing_function(problem: OptimalControlProblem,
     c, J = sym.sym("c", nx, N), sym.sym("jac", nx, nz * N)
     grad, hess = sym.sym("grad", nz, N), sym.sym("hess", nz, nz * N)
     gN, HN = sym.sym("gN", nx), sym.sym("HN", nx, nx)
-    w = sym.sym("w", pb.layout.n_w)
+    w = sym.sym("w", nlp_layout(pb).n_w)
     p = sym.sym("p", pb.reference_layout.size)
     x_ref_N = pb.reference_layout.symbolic(p)[0][:, N]
-    X, xN, U, _ = pb.layout.symbolic(w)
+    X, xN, U, _ = nlp_layout(pb).symbolic(w)
     A = [J[:, k * nz: k * nz + nx] for k in range(N)]
     B = [J[:, k * nz + nx: (k + 1) * nz] for k in range(N)]
     Q = [hess[:nx, k * nz: k * nz + nx] for k in range(N)]
@@ -160,7 +164,7 @@ class NumpyCondenser:
     def __init__(self, problem: OptimalControlProblem, stage_outputs: list[np.ndarray], w: np.ndarray,
                  p: np.ndarray):
         pb = problem
-        lbw, ubw = pb.decision_bounds()
+        lbw, ubw = decision_bounds(pb)
         nx, nu, N = pb.nx, pb.nu, pb.steps
         nz, nU = nx + nu, N * nu
         self.nx, self.nu, self.N, self.nU = nx, nu, N, nU

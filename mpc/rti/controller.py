@@ -29,19 +29,26 @@ from typing import Any
 
 import numpy as np
 
+from mpc.control.offset_free import DisturbanceEstimator
+from mpc.control.records import StepRecord
+from mpc.exceptions import ProblemError
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.formulation.references import (
+    ReferenceSchedule,
+    ReferenceTrajectory,
+    ScheduledReferences,
+)
+from mpc.rti.condensed import CondensedQP
+from mpc.rti.functions import BufferedFunction, compiled_rti_functions
+from mpc.rti.qp import RTIQP
+from mpc.rti.riccati import RiccatiQP
+from mpc.rti.sparse import SparseQP
+from mpc.transcription import guesses
+from mpc.transcription.guesses import nlp_layout
+from mpc.transcription.hessian import resolve_hessian
 from toolkit import threads
 
-from ..controller import StepRecord
-from ..exceptions import ProblemError
-from ..offset_free import DisturbanceEstimator
-from ..policy import resolve_hessian
-from ..problem import OptimalControlProblem
-from ..reference import ReferenceSchedule, ScheduledReferences, Trajectory
-from .condensed import CondensedQP
-from .functions import BufferedFunction, compiled_rti_functions
-from .qp import RTIQP
-from .riccati import RiccatiQP
-from .sparse import SparseQP
+__all__ = ["CONDENSED_MAX_CONTROLS", "QP_FORMS", "RECOVERIES", "RTIController", "RTIStepRecord", "resolve_qp_form"]
 
 logger = logging.getLogger(__name__)
 
@@ -73,7 +80,7 @@ RECOVERIES = ("relinearise", "none")
 
 @dataclass
 class RTIStepRecord(StepRecord):
-    """A :class:`~mpc.controller.StepRecord` plus the RTI's phase times.
+    """A :class:`~mpc.nlp.nmpc.StepRecord` plus the RTI's phase times.
 
     ``iterations`` counts proxqp (or HPIPM) iterations of this step's QP (its prediction solve in the
     previous preparation plus the feedback solve; 0 when the previous active set gave the
@@ -100,7 +107,7 @@ class RTIStepRecord(StepRecord):
 
 
 class RTIController(ScheduledReferences):
-    """Real-time iteration NMPC with ``make_step(y) -> u`` (drop-in for :class:`~mpc.controller.NMPC`).
+    """Real-time iteration NMPC with ``make_step(y) -> u`` (drop-in for :class:`~mpc.nlp.nmpc.NMPC`).
 
     Args:
         problem: fixed-horizon :class:`OptimalControlProblem` (its x0 is ignored: each step
@@ -109,7 +116,7 @@ class RTIController(ScheduledReferences):
             Gauss-Newton Hessian only: the constraint's curvature is not modelled) are
             supported.
         hessian: 'gauss-newton' (least-squares objectives; also what 'auto' gives, see
-            :func:`mpc.policy.resolve_hessian`) or 'exact' (Hessian of the Lagrangian,
+            :func:`mpc.transcription.hessian.resolve_hessian`) or 'exact' (Hessian of the Lagrangian,
             each stage block's eigenvalues clipped at ``regularization``).
         qp: 'condensed' (dense proxqp on the torque steps), 'sparse' (sparse proxqp on
             the stage-wise QP), 'riccati' (HPIPM's Riccati interior point on the
@@ -148,7 +155,7 @@ class RTIController(ScheduledReferences):
             seed arm's multipliers stay below 10 even under measurement noise: the default
             1e4 leaves three orders of magnitude; 1e2 is already too small there (the soft
             solution of an infeasible QP then trades violation for cost).
-        offset_free, disturbance_gain, reference: as for :class:`~mpc.controller.NMPC`
+        offset_free, disturbance_gain, reference: as for :class:`~mpc.nlp.nmpc.NMPC`
             (the disturbance estimate and the references are parameters of the compiled
             functions: a new target or reference never recompiles). The estimate updated
             at a measurement enters the QP prepared after it (one sample later).
@@ -159,7 +166,7 @@ class RTIController(ScheduledReferences):
 
     Attributes:
         problem, dt, build_time_s, records (list of :class:`RTIStepRecord`),
-        layout (:class:`~mpc.layout.NLPLayout` of the iterate), codegen (build info),
+        layout (:class:`~mpc.transcription.layout.NLPLayout` of the iterate), codegen (build info),
         w (current iterate, stage-wise), Y (dynamics multipliers, exact Hessian),
         t (time of the next step), qp (the :class:`~mpc.rti.qp.RTIQP`), recovery,
         soft_penalty.
@@ -184,7 +191,7 @@ class RTIController(ScheduledReferences):
         soft_penalty: float = 1e4,
         offset_free: bool = False,
         disturbance_gain: float = 0.5,
-        reference: Trajectory | None = None,
+        reference: ReferenceTrajectory | None = None,
         blas_threads: Any = threads.DEFAULT,
     ):
         start = time.perf_counter()
@@ -214,7 +221,7 @@ class RTIController(ScheduledReferences):
                                     else (0.0 if hessian == "gauss-newton" else 1e-6))
         self.init_max_iter, self.init_tol = int(init_max_iter), float(init_tol)
         self.dt = float(pb.horizon) / pb.steps
-        self.layout = pb.layout
+        self.layout = nlp_layout(pb)
         nx, nu, N = pb.nx, pb.nu, pb.steps
         self.nx, self.nu, self.N = nx, nu, N
 
@@ -417,7 +424,7 @@ class RTIController(ScheduledReferences):
         y = self._check_state(y)
         self._pending = False
         if isinstance(initial_guess, str):
-            self.w[:] = self.problem.initial_guess(initial_guess, y)
+            self.w[:] = guesses.initial_guess(self.problem, initial_guess, y)
         elif initial_guess is not None:
             self.w[:] = np.asarray(initial_guess, dtype=np.float64).reshape(-1)
         self.w[: self.nx] = y
@@ -542,7 +549,7 @@ class RTIController(ScheduledReferences):
         else:
             logger.info("t = %.2f s: the plan's torques from the measured state leave the model's domain; "
                         "re-initialising the states by interpolation", self.t)
-            guess = self.problem.initial_guess("interpolation", y)
+            guess = guesses.initial_guess(self.problem, "interpolation", y)
             self.w[self._w_x1N] = guess[self._w_x1N]
         self.qp.clear_warm_start()
 

@@ -7,8 +7,8 @@ rows (``rti_path``), the forward simulation of the iterate's torques from its fi
 state (``rti_rollout``, the recovery's re-initialisation after a state jump), and one
 interval with its Jacobian (``rti_predict``, the offset-free estimator's prediction).
 :func:`compiled_rti_functions` compiles them into one shared object with
-:func:`mpc.codegen.load_compiled` (a large source as two translation units compiled at
-once, :func:`mpc.codegen.generated_units`; verified before it is loaded, rebuilt if damaged, on
+:func:`mpc.codegen.build.load_compiled` (a large source as two translation units compiled at
+once, :func:`mpc.codegen.build.generated_units`; verified before it is loaded, rebuilt if damaged, on
 CasADi's VM if the cache cannot be written; the cache key is the hash of the C source,
 which embeds the model's inertial parameters and the problem's Δt and weights, not its
 targets or references: those are the functions' parameter input p)
@@ -27,13 +27,18 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..codegen import compiler_available, generated_units, load_compiled
-from ..exceptions import ProblemError, SolverError
-from ..policy import rti_dynamics
-from ..problem import OptimalControlProblem
-from ..transcription import discrete_dynamics
-from .condensing import CONDENSED_OUTPUTS, condensing_function, numpy_condensing
-from .linearisation import sensitivity_dynamics, stage_function
+from mpc.codegen.build import compiler_available, generated_units, load_compiled
+from mpc.exceptions import ProblemError, SolverError
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.rti.condensing import CONDENSED_OUTPUTS, condensing_function, numpy_condensing
+from mpc.rti.linearisation import stage_function
+from mpc.transcription.guesses import nlp_layout
+from mpc.transcription.hessian import rti_dynamics
+from mpc.transcription.sensitivities import sensitivity_dynamics
+from toolkit.integrators import discrete_dynamics
+
+__all__ = ["BufferedFunction", "compiled_rti_functions", "path_function", "path_rows", "rollout_function",
+           "rti_functions"]
 
 logger = logging.getLogger(__name__)
 
@@ -64,8 +69,8 @@ def path_function(problem: OptimalControlProblem) -> ca.Function:
     x = ca.SX.sym("x", pb.nx)
     h = pb.path_constraint.function(x)[sel]
     node = ca.Function("path_node", [x], [h, ca.densify(ca.jacobian(h, x))])
-    w = ca.MX.sym("w", pb.layout.n_w)
-    X, xN, _, _ = pb.layout.symbolic(w)
+    w = ca.MX.sym("w", nlp_layout(pb).n_w)
+    X, xN, _, _ = nlp_layout(pb).symbolic(w)
     hk, Dk = node.map(pb.steps, "serial")(ca.horzcat(X[:, 1:], xN))
     return ca.Function("rti_path", [w], [ca.densify(hk), ca.densify(Dk)], ["w"], ["h", "D"])
 
@@ -85,10 +90,10 @@ def rollout_function(problem: OptimalControlProblem, dynamics: ca.Function | Non
     sym = ca.SX if F.is_a("SXFunction") else ca.MX
     x, us, ds = sym.sym("x", pb.nx), sym.sym("u", pb.nu), sym.sym("d", pb.nu)
     step = ca.Function("rti_interval", [x, us, ds], [F(x, ca.DM(pb.u_max) * us + ds, pb.dt)])
-    w = ca.MX.sym("w", pb.layout.n_w)
+    w = ca.MX.sym("w", nlp_layout(pb).n_w)
     rl = pb.reference_layout
     p = ca.MX.sym("p", rl.size)
-    X, _, U, _ = pb.layout.symbolic(w)
+    X, _, U, _ = nlp_layout(pb).symbolic(w)
     d = ca.repmat(rl.symbolic(p)[3], 1, pb.steps)
     Xn = step.mapaccum("rti_rollout_acc", pb.steps)(X[:, 0], U, d)
     return ca.Function("rti_rollout", [w, p], [ca.densify(Xn)], ["w", "p"], ["X"])
@@ -138,10 +143,10 @@ def compiled_rti_functions(problem: OptimalControlProblem, hessian: str = "gauss
     generated source, which holds every number of the model and the problem the functions use
     except the targets, references and disturbance (the parameter input p).
 
-    How f enters the code is :func:`mpc.policy.rti_dynamics`'s decision: large custom
-    dynamics (more than :data:`~mpc.policy.LARGE_DYNAMICS_INSTRUCTIONS`, e.g. the 6-PGK's
+    How f enters the code is :func:`mpc.transcription.hessian.rti_dynamics`'s decision: large custom
+    dynamics (more than :data:`~mpc.transcription.hessian.LARGE_DYNAMICS_INSTRUCTIONS`, e.g. the 6-PGK's
     reduced dynamics) with the Gauss-Newton Hessian are compiled on their own with their
-    Jacobian (:func:`~mpc.codegen.compiled_function`, shared with the NLP solver's) and the
+    Jacobian (:func:`~mpc.codegen.build.compiled_function`, shared with the NLP solver's) and the
     RTI functions call them, because inlined into every RK4 stage's sensitivity they make
     megabytes of C: info["dynamics"] describes that object.
     """

@@ -40,9 +40,11 @@ from typing import Any
 
 import numpy as np
 
+from mpc.exceptions import SolverError
 from toolkit.exceptions import DimensionError, ParameterError
 
-from ..exceptions import SolverError
+__all__ = ["FLOAT_OPTIONS", "INT_OPTIONS", "MODES", "QP_FIELDS", "SOLUTION_FIELDS", "STATUS_TEXT", "SUCCESS",
+           "OcpQpResult", "OcpQpSolver"]
 
 #: HPIPM's modes (its argument presets): absolute formulation for speed, relative
 #: formulation with increasing iterative refinement and iteration limits.
@@ -71,7 +73,7 @@ def _extension() -> Any:
         casadi_dir = Path(importlib.util.find_spec("casadi").origin).parent  # type: ignore[union-attr, arg-type]
         for lib in ("libblasfeo.so.0", "libhpipm.so"):
             ctypes.CDLL(str(casadi_dir / lib))
-        from . import _hpipm  # type: ignore[attr-defined]
+        from mpc.rti import _hpipm  # type: ignore[attr-defined]
     except (ImportError, OSError, AttributeError, TypeError) as exc:
         raise SolverError("the compiled HPIPM extension (mpc.rti._hpipm) is not available; "
                           f"reinstall pinmpc with `pip install .` ({exc})") from None

@@ -1,4 +1,4 @@
-r"""The RTI's linearisation: least-squares residuals, RK4 sensitivities, stage functions.
+r"""The RTI's linearisation: least-squares residuals and the stage functions.
 
 Per shooting interval k the QP needs the defect c_k = F(x̄_k, ū_k) − x̄_{k+1}, the
 Jacobian [A_k B_k] = ∂F/∂(x, ũ), the stage cost's gradient and Hessian (Gauss-Newton
@@ -13,10 +13,14 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..exceptions import ProblemError
-from ..objectives import StageReference
-from ..problem import OptimalControlProblem
-from ..transcription import discrete_dynamics
+from mpc.exceptions import ProblemError
+from mpc.formulation.objectives import StageReference
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.transcription.guesses import nlp_layout
+from mpc.transcription.sensitivities import sensitivity_dynamics
+from toolkit.integrators import discrete_dynamics
+
+__all__ = ["STAGE_OUTPUTS", "least_squares_residuals", "node_reference", "stage_function"]
 
 #: Outputs of :func:`stage_function`, in order.
 STAGE_OUTPUTS = ("c", "jac", "grad", "hess", "gN", "HN")
@@ -24,10 +28,10 @@ STAGE_OUTPUTS = ("c", "jac", "grad", "hess", "gN", "HN")
 
 def least_squares_residuals(problem: OptimalControlProblem) -> tuple[ca.Function, ca.Function | None]:
     r"""Residuals with Δt·l(x, u; r_k) = ‖r(x, ũ, r_k)‖² and V_f(x_N; r_N) = ‖r_N(x_N, r_N)‖²,
-    on scaled inputs, r_k the node's references (:mod:`mpc.reference`).
+    on scaled inputs, r_k the node's references (:mod:`mpc.formulation.references`).
 
     r(x, ũ, r_k) = √Δt · r_l(x, u_max ũ; r_k) with r_l the objective's own residual
-    (:meth:`~mpc.objectives.Objective.residual`), r_N the problem's terminal residual.
+    (:meth:`~mpc.formulation.objectives.Objective.residual`), r_N the problem's terminal residual.
     Returns (r(x, ũ, r_k), r_N(x, r_N) or None for an equality terminal).
     """
     pb = problem
@@ -46,69 +50,9 @@ def least_squares_residuals(problem: OptimalControlProblem) -> tuple[ca.Function
 
 
 def node_reference(problem: OptimalControlProblem, rk: ca.SX) -> StageReference:
-    """The :class:`~mpc.objectives.StageReference` views of one node's parameter r_k."""
+    """The :class:`~mpc.formulation.objectives.StageReference` views of one node's parameter r_k."""
     nx, nu = problem.nx, problem.nu
     return StageReference(rk[:nx], rk[nx: nx + nu], rk[nx + nu:])
-
-
-def sensitivity_dynamics(problem: OptimalControlProblem, dynamics: ca.Function | None = None) -> ca.Function:
-    """x⁺, [∂x⁺/∂x, ∂x⁺/∂ũ] = G(x, ũ, d) for one shooting interval, u = u_max ũ + d with d
-    the input disturbance (a parameter).
-
-    The problem's integrator (``substeps`` steps, via :func:`~toolkit.integrators.discrete_dynamics`)
-    applied to the state augmented with its sensitivity S = ∂x/∂(x₀, u), Ṡ = ∂f/∂x S + ∂f/∂u:
-    for an explicit Runge-Kutta method with a fixed step this is exactly the Jacobian of F.
-    The acceleration's derivatives are the model's (:meth:`~mpc.model.DynamicModel.derivatives`).
-    ``dynamics``: an implementation of the problem's f to call instead (e.g. the compiled C of
-    :func:`~mpc.codegen.compiled_function`): G is then an MX Function whose Jacobian comes
-    from f's own (``jac_<name>``), so f's graph is not copied into every RK4 stage.
-    """
-    pb = problem
-    n, nx, nu = pb.nq, pb.nx, pb.nu
-    nz = nx + nu
-    dt = pb.dt
-    umax = ca.DM(pb.u_max)
-    if dynamics is not None:
-        return _called_sensitivity(problem, dynamics)
-    jac = pb.model.derivatives()
-    z, u = ca.SX.sym("z", nx + nx * nz), ca.SX.sym("u", nu)
-    x, S = z[:nx], ca.reshape(z[nx:], nx, nz)
-    a, Jqv, Minv = jac(x[:n], x[n:], u)
-    dS = ca.vertcat(S[n:, :], ca.mtimes(Jqv, S) + ca.horzcat(ca.SX.zeros(n, nx), Minv))
-    f_aug = ca.Function("f_aug", [z, u], [ca.vertcat(x[n:], a, ca.vec(dS))])
-    F_aug = discrete_dynamics(f_aug, pb.integrator, pb.substeps)
-    xs, us, ds = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("d", nu)
-    z0 = ca.vertcat(xs, ca.vec(ca.horzcat(ca.DM.eye(nx), ca.DM.zeros(nx, nu))))
-    z1 = F_aug(z0, umax * us + ds, dt)
-    J = ca.reshape(z1[nx:], nx, nz)
-    J = ca.horzcat(J[:, :nx], ca.mtimes(J[:, nx:], ca.diag(umax)))
-    # Kept as a call: the stage function and the RTI's prediction share one copy of its C.
-    return ca.Function("G", [xs, us, ds], [z1[:nx], J], ["x", "u", "d"], ["x_next", "jac"], {"never_inline": True})
-
-
-def _called_sensitivity(problem: OptimalControlProblem, dynamics: ca.Function) -> ca.Function:
-    """:func:`sensitivity_dynamics` around a given implementation of f (MX): the same
-    augmented integration, Ṡ = ∂f/∂x S + [0, ∂f/∂u], with ∂f/∂(x, u) from one call of f's
-    own Jacobian (``jac_<name>``, e.g. compiled from Pinocchio's analytic derivatives) per
-    stage and the products as matrix loops: f's graph is not copied into the C."""
-    pb = problem
-    nx, nu = pb.nx, pb.nu
-    nz = nx + nu
-    umax = ca.DM(pb.u_max)
-    jac = dynamics.jacobian()
-    z, u = ca.MX.sym("z", nx + nx * nz), ca.MX.sym("u", nu)
-    x, S = z[:nx], ca.reshape(z[nx:], nx, nz)
-    xdot = dynamics(x, u)
-    Jx, Ju = jac(x, u, xdot)
-    dS = ca.mtimes(Jx, S) + ca.horzcat(ca.MX(nx, nx), Ju)
-    f_aug = ca.Function("f_aug", [z, u], [ca.vertcat(xdot, ca.vec(dS))])
-    F_aug = discrete_dynamics(f_aug, pb.integrator, pb.substeps)
-    xs, us, ds = ca.MX.sym("x", nx), ca.MX.sym("u", nu), ca.MX.sym("d", nu)
-    z0 = ca.vertcat(xs, ca.vec(ca.horzcat(ca.DM.eye(nx), ca.DM.zeros(nx, nu))))
-    z1 = F_aug(z0, umax * us + ds, pb.dt)
-    J = ca.reshape(z1[nx:], nx, nz)
-    J = ca.horzcat(J[:, :nx], ca.mtimes(J[:, nx:], ca.diag(umax)))
-    return ca.Function("G", [xs, us, ds], [z1[:nx], J], ["x", "u", "d"], ["x_next", "jac"])
 
 
 def _gauss_newton_terms(residual: ca.Function, n_vars: int, name: str) -> ca.Function:
@@ -182,7 +126,7 @@ def stage_function(problem: OptimalControlProblem, hessian: str = "gauss-newton"
                    dynamics: ca.Function | None = None, sensitivity: ca.Function | None = None) -> ca.Function:
     """The linearisation over the horizon in one call: w̄ (and the dynamics multipliers Y
     (nx, N) for the exact Hessian) and the parameters p (references and disturbance,
-    :class:`~mpc.reference.ReferenceLayout`) -> defects c (nx, N), Jacobians [A_k B_k]
+    :class:`~mpc.formulation.references.ReferenceLayout`) -> defects c (nx, N), Jacobians [A_k B_k]
     (nx, nz N), stage gradients (nz, N), stage Hessians (nz, nz N), terminal gradient (nx)
     and Hessian (nx, nx). The stage function is mapped over the horizon (a loop in C).
     ``dynamics``: as for :func:`sensitivity_dynamics`; ``sensitivity``: the one to call
@@ -191,14 +135,14 @@ def stage_function(problem: OptimalControlProblem, hessian: str = "gauss-newton"
     pb = problem
     nx, N = pb.nx, pb.steps
     stage, terminal = _stage_functions(pb, hessian, dynamics, sensitivity)
-    w = ca.MX.sym("w", pb.layout.n_w)
+    w = ca.MX.sym("w", nlp_layout(pb).n_w)
     rl = pb.reference_layout
     p = ca.MX.sym("p", rl.size)
     R = ca.reshape(p[: rl.n_node * (N + 1)], rl.n_node, N + 1)
     d = ca.repmat(rl.symbolic(p)[3], 1, N)
     w_stage, w_terminal = rl.weights_symbolic(p)
     W = ca.repmat(w_stage, 1, N)
-    X, xN, U, _ = pb.layout.symbolic(w)
+    X, xN, U, _ = nlp_layout(pb).symbolic(w)
     inputs, names = [w], ["w"]
     if hessian == "gauss-newton":
         xn, J, grad, hess = stage.map(N, "serial")(X, U, R[:, :N], d, W)

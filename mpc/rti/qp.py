@@ -45,8 +45,11 @@ import numpy as np
 import proxsuite
 import scipy.sparse as sp
 
-from ..exceptions import ProblemError
-from ..problem import OptimalControlProblem
+from mpc.exceptions import ProblemError
+from mpc.formulation.problem import OptimalControlProblem
+
+__all__ = ["QP_MAX_INNER_ITERATIONS", "RTIQP", "SOFT_QP_MAX_INNER_ITERATIONS", "SOFT_QP_MAX_ITERATIONS",
+           "stage_shift"]
 
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 _FROM_PREVIOUS = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT

@@ -38,11 +38,21 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..exceptions import ProblemError
-from ..problem import OptimalControlProblem
-from .hpipm import FLOAT_OPTIONS, INT_OPTIONS, MODES, STATUS_TEXT, SUCCESS, OcpQpSolver
-from .qp import RTIQP
-from .stages import LinearisedStages
+from mpc.exceptions import ProblemError
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.rti.hpipm import (
+    FLOAT_OPTIONS,
+    INT_OPTIONS,
+    MODES,
+    STATUS_TEXT,
+    SUCCESS,
+    OcpQpSolver,
+)
+from mpc.rti.qp import RTIQP
+from mpc.rti.stages import LinearisedStages
+from mpc.transcription.guesses import decision_bounds, nlp_layout
+
+__all__ = ["DEFAULT_MODE", "HOT_START_MAX_ITER", "IPM_MAX_ITER", "RiccatiQP"]
 
 #: HPIPM's iterations per QP at most: an interior-point method converges in 10-30
 #: iterations or not at all (an infeasible QP), so the RTI's proxqp-sized limit (1000)
@@ -77,7 +87,7 @@ class RiccatiQP(RTIQP):
         self.u0_step = slice(nx, nx + nu)
         self.stages = st = LinearisedStages(problem, funs, w, Y, p, hessian=hessian, regularization=regularization,
                                             evaluate_stages=True)
-        lbw, ubw = problem.decision_bounds()
+        lbw, ubw = decision_bounds(problem)
         bounded = np.isfinite(lbw) | np.isfinite(ubw)
         idxbx = [list(range(nx))] + [np.flatnonzero(bounded[k * nz: k * nz + nx]).tolist() for k in range(1, N + 1)]
         idxbu = [np.flatnonzero(bounded[k * nz + nx: (k + 1) * nz]).tolist() for k in range(N)]
@@ -126,8 +136,8 @@ class RiccatiQP(RTIQP):
         self._x, self._u, self._pi = np.zeros((N + 1, nx)), np.zeros((N, nu)), np.zeros((N, nx))
         self._x_w = np.concatenate([k * nz + np.arange(nx) for k in range(N + 1)])
         self._u_w = np.concatenate([k * nz + nx + np.arange(nu) for k in range(N)])
-        self._res = _Solution(problem.layout.n_w, N * nx, self._ipm, nh)
-        self._soft_res = _Solution(problem.layout.n_w, N * nx, self._soft, nh)
+        self._res = _Solution(nlp_layout(problem).n_w, N * nx, self._ipm, nh)
+        self._soft_res = _Solution(nlp_layout(problem).n_w, N * nx, self._soft, nh)
         n_bx, n_bu = self._bx_w.size, self._bu_w.size
         self.soft_rows = np.concatenate([np.arange(n_bx), n_bx + n_bu + np.arange(st.n_pc)]).astype(np.int64)
         # Warm start: HPIPM's stage-wise multipliers and slacks "lam", "t" shifted one stage.

@@ -17,9 +17,12 @@ import numpy as np
 import proxsuite
 import scipy.sparse as sp
 
-from ..problem import OptimalControlProblem
-from .qp import RTIQP, stage_shift
-from .stages import LinearisedStages
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.rti.qp import RTIQP, stage_shift
+from mpc.rti.stages import LinearisedStages
+from mpc.transcription.guesses import decision_bounds, nlp_layout
+
+__all__ = ["SparseQP"]
 
 
 class SparseQP(RTIQP):
@@ -33,11 +36,11 @@ class SparseQP(RTIQP):
         super().__init__(problem, w, Y, p, hessian=hessian, warm_start=warm_start, eps_abs=eps_abs,
                          max_iter=max_iter)
         nx, nu, N, nz = self.nx, self.nu, self.N, self.nz
-        n_w = problem.layout.n_w
+        n_w = nlp_layout(problem).n_w
         self.u0_step = slice(nx, nx + nu)
         self.stages = st = LinearisedStages(problem, funs, w, Y, p, hessian=hessian, regularization=regularization,
                                             evaluate_stages=True)
-        self._lbw, self._ubw = problem.decision_bounds()
+        self._lbw, self._ubw = decision_bounds(problem)
         self._x_ref_N = problem.reference_layout.nodes(p)[N, :nx]  # a view: the parameters change
         # H: stage blocks and the terminal block (full symmetric, fixed pattern).
         rows, cols, src = [], [], []

@@ -13,8 +13,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..problem import OptimalControlProblem
-from .functions import BufferedFunction, path_rows
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.rti.functions import BufferedFunction, path_rows
+
+__all__ = ["LinearisedStages"]
 
 
 class LinearisedStages:

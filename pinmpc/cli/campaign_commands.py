@@ -8,6 +8,8 @@ import logging
 
 from .common import EXIT_OK, Parser, add_command, positive_int, wrote
 
+__all__ = ["cmd_report", "cmd_run", "register"]
+
 
 def cmd_run(args: argparse.Namespace) -> int:
     from mpc.campaign import load_spec, run_campaign

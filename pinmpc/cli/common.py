@@ -18,6 +18,11 @@ import numpy as np
 
 from toolkit.exceptions import ParameterError
 
+__all__ = ["PLOT_SUFFIXES", "BuildProgress", "DeprecatedAlias", "Parser", "add_command", "add_frame_target",
+           "add_mismatch", "add_motion", "add_outputs", "add_problem", "check_outputs", "common_options", "failure",
+           "floats", "frame_target_overrides", "install_build_progress", "mismatch_spec", "motion_overrides",
+           "refuse", "remove_build_progress", "variance_to_std", "wrote"]
+
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 #: File types of the output options.
@@ -53,7 +58,7 @@ def add_command(sub: argparse._SubParsersAction, name: str, **kwargs: Any) -> ar
 
 def add_problem(p: argparse.ArgumentParser) -> None:
     """The PROBLEM of the catalogue and --robot (default: the problem's own)."""
-    from mpc.catalogue import CATALOGUE
+    from mpc.presets.catalogue import CATALOGUE
 
     p.add_argument("problem", choices=list(CATALOGUE),
                    help="; ".join(f"{e.name}: {e.description}" for e in CATALOGUE.values()))
@@ -237,8 +242,8 @@ def failure(message: str) -> int:
 
 
 class BuildProgress(logging.Handler):
-    """The library's compilations on stderr, from the records of ``mpc.codegen.build``
-    (each carries a :class:`mpc.codegen.BuildEvent`): a build still running after
+    """The library's compilations on stderr, from the records of ``mpc.codegen.progress``
+    (each carries a :class:`mpc.codegen.build.BuildEvent`): a build still running after
     :attr:`DELAY_S` is shown with what it compiles (functions, MB of C, -O level) and its
     elapsed time, as one line updated in place on a terminal, else as a line when shown and
     one when it ends. Quick builds (and cache hits, which log nothing) stay silent. A very

@@ -20,6 +20,8 @@ from .common import (
     wrote,
 )
 
+__all__ = ["cmd_dynamics", "cmd_robots", "cmd_simulate", "register"]
+
 
 def cmd_robots(args: argparse.Namespace) -> int:
     names = available_robots()
@@ -77,7 +79,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         wrote(write_json(args.json, {"robot": robot.name, "t": traj.t, "q": q, "v": v, "energy_J": E,
                                      "energy_drift_J": float(E.max() - E.min())}))
     if args.plot:
-        from mpc.plotting import plot_trajectory
+        from mpc.control.plotting import plot_trajectory
 
         u = np.zeros((len(traj.t) - 1, robot.nv))
         wrote(plot_trajectory(traj.t, traj.x, u, args.plot,

@@ -1,6 +1,6 @@
 """Ctrl-C that always works: exit 130 with one line, even inside a solver's C code.
 
-CasADi's solvers catch SIGINT and turn it into a status (``mpc.solvers`` raises it again as
+CasADi's solvers catch SIGINT and turn it into a status (``mpc.nlp.solver`` raises it again as
 KeyboardInterrupt), and long C calls (a solver's initialisation, waiting for gcc) may not
 return to Python for minutes. The command therefore installs a C signal handler
 (``pinmpc._sigint``, built with the bridge): SIGINT raises KeyboardInterrupt in Python at
@@ -16,6 +16,8 @@ import logging
 import signal
 
 from toolkit import interrupts
+
+__all__ = ["GRACE_S", "MESSAGE", "finished", "install"]
 
 logger = logging.getLogger(__name__)
 

@@ -7,18 +7,18 @@ from typing import Any
 
 import numpy as np
 
-from mpc.catalogue import CATALOGUE, problem_entry
+from mpc.nlp.solver import SOLVERS
+from mpc.presets.catalogue import CATALOGUE, problem_entry
 from mpc.rti import QP_FORMS
 from mpc.rti.controller import CONDENSED_MAX_CONTROLS
-from mpc.solvers import SOLVERS
 from toolkit.validation import as_periods
 
 from .common import (
     EXIT_OK,
     DeprecatedAlias,
     add_command,
-    add_mismatch,
     add_frame_target,
+    add_mismatch,
     add_motion,
     add_outputs,
     add_problem,
@@ -34,9 +34,11 @@ from .common import (
     wrote,
 )
 
+__all__ = ["cmd_mpc", "register"]
+
 
 def _controller(args: argparse.Namespace, problem: Any, reference: Any = None) -> tuple[Any, str]:
-    from mpc.controller import NMPC
+    from mpc.nlp.nmpc import NMPC
 
     if args.solver == "rti":
         from mpc.rti import RTIController
@@ -54,8 +56,8 @@ def _mismatch_text(setup: Any, spec: str | float) -> str:
 
 
 def cmd_mpc(args: argparse.Namespace) -> int:
-    from mpc.closed_loop import run_closed_loop
-    from mpc.plotting import plot_trajectory
+    from mpc.control.closed_loop import run_closed_loop
+    from mpc.control.plotting import plot_trajectory
 
     check_outputs(args)
     entry = problem_entry(args.problem)

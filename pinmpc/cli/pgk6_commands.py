@@ -24,6 +24,8 @@ from .common import (
     wrote,
 )
 
+__all__ = ["cmd_generate", "cmd_ik", "cmd_track", "register"]
+
 
 def _pose(args: argparse.Namespace) -> np.ndarray:
     pose = np.asarray(args.pose, dtype=np.float64)
@@ -62,7 +64,7 @@ def cmd_ik(args: argparse.Namespace) -> int:
 
 
 def cmd_track(args: argparse.Namespace) -> int:
-    from mpc.catalogue import platform_mass_factor
+    from mpc.presets.catalogue import platform_mass_factor
     from toolkit.pgk6 import load_pgk6
     from toolkit.pgk6.control import (
         PLATFORM_CONTROLLERS,

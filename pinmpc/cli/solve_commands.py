@@ -6,19 +6,19 @@ import argparse
 import math
 import sys
 
-from mpc.catalogue import problem_entry
-from mpc.objectives import OBJECTIVES
-from mpc.plan import Plan
-from mpc.policy import HESSIANS
-from mpc.problem import GUESSES
-from mpc.solvers import MAX_VARIABLES, SOLVERS
+from mpc.formulation.objectives import OBJECTIVES
+from mpc.nlp.plan import Plan
+from mpc.nlp.solver import MAX_VARIABLES, SOLVERS
+from mpc.presets.catalogue import problem_entry
+from mpc.transcription.guesses import GUESSES
+from mpc.transcription.hessian import HESSIANS
 
 from .common import (
     EXIT_OK,
     add_command,
-    add_outputs,
     add_frame_target,
     add_motion,
+    add_outputs,
     add_problem,
     check_outputs,
     failure,
@@ -29,6 +29,8 @@ from .common import (
     refuse,
     wrote,
 )
+
+__all__ = ["REPLAY_WARN", "cmd_solve", "register", "replay_notes"]
 
 #: Replay terminal error ‖x(T) − x_f‖ on the fine plant above which ``solve`` warns: a plan
 #: that satisfies its own discrete dynamics but not the robot's is not a solution.
@@ -81,8 +83,8 @@ def replay_notes(plan: Plan) -> list[str]:
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
-    from mpc.plotting import plot_plan
-    from mpc.solvers import solve
+    from mpc.control.plotting import plot_plan
+    from mpc.nlp.solver import solve
 
     check_outputs(args)
     entry = problem_entry(args.problem)

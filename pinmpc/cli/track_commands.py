@@ -27,6 +27,8 @@ from .common import (
     wrote,
 )
 
+__all__ = ["cmd_cost_study", "cmd_track", "register"]
+
 
 def _torque_limit(text: str | None) -> float | str | None:
     if text is None or text == "model":
@@ -59,7 +61,7 @@ def _reference(args: argparse.Namespace, robot):
 def _controller_model(args: argparse.Namespace, plant):
     """The controllers' model: the plant, or a mismatch of the catalogue (a preset of the
     robot, or masses and inertias x (1 + F), per link at random with --mismatch-random)."""
-    from mpc.catalogue import problem_entry
+    from mpc.presets.catalogue import problem_entry
     from toolkit.simulation import mismatched_robot
 
     if args.mismatch is None or args.mismatch == 0:
@@ -75,12 +77,16 @@ def _controller_model(args: argparse.Namespace, plant):
 
 
 def cmd_track(args: argparse.Namespace) -> int:
-    from toolkit.simulation import Scenario, plot_results, run_scenario
+    from toolkit.simulation import (
+        TrackingExperiment,
+        plot_results,
+        run_tracking_experiment,
+    )
 
     check_outputs(args)
     plant = load_robot(args.robot)
     model = _controller_model(args, plant)
-    scenario = Scenario(
+    scenario = TrackingExperiment(
         plant=plant,
         duration=args.duration,
         dt=args.dt,
@@ -96,7 +102,7 @@ def cmd_track(args: argparse.Namespace) -> int:
     reference = _reference(args, plant)
     names = list(CONTROLLERS) if args.controller == "all" else [args.controller]
     controllers = [make_controller(n, model, reference, args.omega, torque_limit=args.torque_limit) for n in names]
-    results = run_scenario(scenario, controllers)
+    results = run_tracking_experiment(scenario, controllers)
     print(f"tracking on {plant.name} (model: {model.name}), {reference!r}")
     print(f"omega = {args.omega} rad/s, dt = {args.dt} s, duration = {args.duration} s")
     print(f"{'controller':<14}{'rms e (rad)':>13}{'max e (rad)':>13}{'final e (rad)':>15}{'peak |tau| (N m)':>18}{'saturated':>11}")

@@ -47,7 +47,7 @@ from ..exceptions import ParameterError
 from ..loop import run_loop
 from ..results import save_figure
 from ..simulation import SimulationResult
-from ..trajectories import PeriodicTrajectory, Reference
+from ..trajectories import JointReference, PeriodicTrajectory
 from ..validation import as_vector
 from . import PGK6, ReducedPlant, TreePlant
 
@@ -146,7 +146,7 @@ PLATFORM_CONTROLLERS: dict[str, type[Controller]] = {
 }
 
 
-def make_platform_controller(name: str, model: PGK6, reference: Reference,
+def make_platform_controller(name: str, model: PGK6, reference: JointReference,
                              gains: Gains | float | Sequence[float] | np.ndarray = 10.0, *,
                              torque_limit: TorqueLimit = None, dt: float = 1e-3) -> Controller:
     """The platform controller called ``name`` ('ctc', 'low-speed', 'newton-euler') on the
@@ -292,7 +292,7 @@ def simulate_tracking(plant: PGK6, controller: Controller, duration: float, *, d
 def run_tracking_study(plant: PGK6, controllers: Sequence[str] = ("ctc", "low-speed", "newton-euler"), *,
                        mismatch: Sequence[float] = (1.0, 1.2), omega: float = 10.0, duration: float = 5.0,
                        dt: float = 1e-3, initial_error: Sequence[float] | np.ndarray | None = None,
-                       reference: Reference | None = None, simulator: str = "reduced",
+                       reference: JointReference | None = None, simulator: str = "reduced",
                        torque_limit: Any = None) -> dict[tuple[str, float], TrackingRun]:
     """Every controller with every platform-mass factor of its model, on the same start.
 

@@ -10,7 +10,7 @@ the six actuator forces τ_a (N), held over each sampling period ``dt``:
   drift) with RK4: the reference simulator; it records the largest loop residual.
 
 Either serves the closed loop of :func:`toolkit.loop.run_loop` (the tracking controllers,
-:func:`toolkit.pgk6.control.simulate_tracking`; an MPC, ``mpc.closed_loop.run_closed_loop``)
+:func:`toolkit.pgk6.control.simulate_tracking`; an MPC, ``mpc.control.closed_loop.run_closed_loop``)
 and the open-loop :func:`toolkit.loop.replay`.
 
 Units: SI (m, rad, s, N).

@@ -1,7 +1,7 @@
 r"""Rest-to-rest NMPC of the 6-PGK parallel robot's platform (seed 000; docs/design.md,
 section 'The 6-PGK parallel robot').
 
-The transcription is the arm's (:class:`~mpc.transcription.MultipleShooting`, RK4 multiple
+The transcription is the arm's (:class:`~mpc.transcription.multiple_shooting.MultipleShooting`, RK4 multiple
 shooting) with the robot's *reduced* dynamics as the problem's own ẋ = f(x, u):
 x = (q_p, q̇_p) (12,), u = τ_a the six actuator forces (N), f the symbolic
 M_p⁻¹ (J_aᵀ τ_a − h_p) of :class:`~toolkit.pgk6.PGK6` (Pinocchio's CRBA and RNEA on the
@@ -16,7 +16,7 @@ every node:
 (the last keeps every rod away from the horizontal, where IK and J_a degenerate).
 :func:`replay_on_tree` applies a plan's forces to the 24-DoF tree under Pinocchio's own
 constraint dynamics (the reference simulator, :class:`~toolkit.pgk6.plant.TreePlant`), and
-:func:`closed_loop_on_tree` runs the receding-horizon NMPC (``mpc.controller.NMPC``) on it.
+:func:`closed_loop_on_tree` runs the receding-horizon NMPC (``mpc.nlp.nmpc.NMPC``) on it.
 
 Units: SI (m, rad, s, N).
 """
@@ -29,15 +29,16 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from mpc.control.closed_loop import run_closed_loop
+from mpc.exceptions import ProblemError
+from mpc.formulation.model import DynamicModel
+from mpc.formulation.objectives import LQR, Objective, objective_from_name
+from mpc.formulation.problem import OptimalControlProblem, PathConstraint
+from mpc.nlp.nmpc import NMPC
 from toolkit.loop import replay
 from toolkit.pgk6 import PGK6, WorkspaceError, load_pgk6
 from toolkit.pgk6.plant import TreePlant
 from toolkit.validation import as_vector
-
-from .exceptions import ProblemError
-from .model import DynamicModel
-from .objectives import Objective, objective_from_name
-from .problem import OptimalControlProblem, PathConstraint
 
 logger = logging.getLogger(__name__)
 
@@ -63,7 +64,7 @@ SETTINGS = {
 
 
 def actuator_constraint(model: PGK6, *, velocity_limit: float | None = None, rod_margin: float = 0.2) -> PathConstraint:
-    """Stroke, slider-speed and rod-angle limits as one :class:`~mpc.problem.PathConstraint`.
+    """Stroke, slider-speed and rod-angle limits as one :class:`~mpc.formulation.problem.PathConstraint`.
 
     h(x) = (q_a (6,), q̇_a = J_a q̇_p (6,), rod vertical extents √(L² − h_i²) (6,)).
 
@@ -92,7 +93,7 @@ def actuator_constraint(model: PGK6, *, velocity_limit: float | None = None, rod
 
 
 def platform_model(model: PGK6, *, force_limit: float | None = None) -> DynamicModel:
-    """The platform's reduced dynamics as a :class:`~mpc.model.DynamicModel`: x = (q_p, q̇_p)
+    """The platform's reduced dynamics as a :class:`~mpc.formulation.model.DynamicModel`: x = (q_p, q̇_p)
     (12,), u = τ_a (6,) (N), |τ_a| ≤ ``force_limit`` (default :data:`FORCE_LIMIT`); its
     ``source`` is the PGK6 (for the tree plant and the animation)."""
     if not isinstance(model, PGK6):
@@ -110,13 +111,13 @@ def pgk6_problem(objective: str | Objective = "tracking", *, model: PGK6 | None 
 
     Args:
         objective: 'tracking' (∫ ‖q_p − q_p,f‖² dt, fixed T), 'min-time' (free T), or any
-            :mod:`mpc.objectives` name / instance.
+            :mod:`mpc.formulation.objectives` name / instance.
         model: the robot (default: the bundled ``pgk6``).
         start, target: platform poses q_p (m, rad), (6,).
         force_limit: |τ_a| bound (N); default :data:`FORCE_LIMIT` (the URDF's effort limit is
             ``model.force_limit``).
         velocity_limit: slider speed bound (m/s); default: the URDF's.
-        overrides: any :class:`~mpc.problem.OptimalControlProblem` field (steps, horizon,
+        overrides: any :class:`~mpc.formulation.problem.OptimalControlProblem` field (steps, horizon,
             integrator, substeps, time_bounds, ...).
     """
     model = load_pgk6() if model is None else model
@@ -162,8 +163,6 @@ def mpc_problem(model: PGK6 | None = None, *, horizon: float = 0.5, steps: int =
     R = force_weight I (1/N²) on δu = u − u_ref (default u_ref = 'hold': the forces that
     hold the target pose), x_N = x_f, under the actuator limits of :func:`pgk6_problem`;
     sampling period horizon / steps (s)."""
-    from .objectives import LQR
-
     weights = {"position_weight": position_weight, "velocity_weight": velocity_weight, "force_weight": force_weight}
     for name, value in weights.items():
         if not (np.isfinite(value) and value > 0):
@@ -183,21 +182,18 @@ def closed_loop_on_tree(problem: OptimalControlProblem, duration: float, *, cont
 
     Args:
         controller: any ``make_step`` controller on ``problem`` (e.g. an RTI); default the
-            warm-started NMPC (:class:`~mpc.controller.NMPC`) on the reduced dynamics, with
-            ``solver``, ``hessian`` and ``compile`` as for :class:`~mpc.solvers.OCPSolver`.
+            warm-started NMPC (:class:`~mpc.nlp.nmpc.NMPC`) on the reduced dynamics, with
+            ``solver``, ``hessian`` and ``compile`` as for :class:`~mpc.nlp.solver.OCPSolver`.
         plant_model: the simulated robot; default the problem's own (give the nominal robot
             when the controller's model is a mismatched one).
         settings: extra entries for the result's ``settings``.
 
-    Returns the :class:`~mpc.closed_loop.ClosedLoopResult` (platform states and forces);
+    Returns the :class:`~mpc.control.closed_loop.ClosedLoopResult` (platform states and forces);
     its ``settings`` hold the plant's largest loop residual (m).
     """
-    from .closed_loop import run_closed_loop
-    from .controller import NMPC
-
     model = problem.model.source
     if not isinstance(model, PGK6):
-        raise ProblemError("closed_loop_on_tree needs a problem of mpc.pgk6 (a PGK6 platform model)")
+        raise ProblemError("closed_loop_on_tree needs a problem of mpc.presets.pgk6 (a PGK6 platform model)")
     if controller is None:
         controller = NMPC(problem, solver, compile=compile, hessian=hessian, replay_substeps=1)
     plant_model = model if plant_model is None else plant_model

@@ -1,11 +1,11 @@
-r"""Direct multiple shooting of an :class:`~mpc.problem.OptimalControlProblem`.
+r"""Direct multiple shooting of an :class:`~mpc.formulation.problem.OptimalControlProblem`.
 
 Decision vector ``w = [x_0, ũ_0, x_1, ũ_1, …, x_N, T]`` (stage-wise, as
 structure-exploiting solvers such as FATROP need): x_k the shooting nodes,
 ũ_k = u_k / u_max piecewise-constant scaled torques in [-1, 1], and T the horizon when
 it is free (time scaling t = τ T, dt = T / N). Parameters
 ``p = [x_init, r_0 … r_N, d, cost_scale]`` (the references per node and the input
-disturbance, :mod:`mpc.reference`) let one compiled NLP serve any start, target,
+disturbance, :mod:`mpc.formulation.references`) let one compiled NLP serve any start, target,
 reference trajectory and disturbance estimate.
 
 .. math::
@@ -15,8 +15,8 @@ reference trajectory and disturbance estimate.
 
 F is ``substeps`` Euler or RK4 steps of the model's ẋ = f(x, u) (a robot's
 (v, ABA(q, v, u)) generated from Pinocchio through the bridge, or e.g. the reduced dynamics
-of a closed chain), with nonlinear bounds on every node (``path_constraint``). The layout
-and the bounds of w are the problem's (:meth:`~mpc.problem.OptimalControlProblem.decision_bounds`).
+of a closed chain), with nonlinear bounds on every node (``path_constraint``). The layout,
+the bounds and the initial guesses of w are in :mod:`mpc.transcription.guesses`.
 """
 
 from __future__ import annotations
@@ -24,15 +24,14 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from mpc.formulation.objectives import StageReference
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.formulation.references import HorizonReference
+from mpc.transcription.guesses import decision_bounds, initial_guess, nlp_layout
+from mpc.transcription.layout import StagewiseTimeLayout
 from toolkit.integrators import discrete_dynamics
 
-from .layout import NLPLayout, StagewiseTimeLayout
-from .model import continuous_dynamics
-from .objectives import StageReference
-from .problem import GUESSES, OptimalControlProblem
-from .reference import Reference
-
-__all__ = ["GUESSES", "MultipleShooting", "NLPLayout", "continuous_dynamics", "discrete_dynamics"]
+__all__ = ["MultipleShooting"]
 
 
 class MultipleShooting:
@@ -49,16 +48,16 @@ class MultipleShooting:
     def __init__(self, problem: OptimalControlProblem, *, dynamics: ca.Function | None = None,
                  stagewise_time: bool = False):
         """``dynamics``: an implementation of the model's ẋ = f(x, u) to call instead of
-        its symbolic graph, e.g. :func:`~mpc.codegen.compiled_function`'s compiled C.
+        its symbolic graph, e.g. :func:`~mpc.codegen.build.compiled_function`'s compiled C.
         ``stagewise_time``: a free horizon as a state T_k with T_{k+1} = T_k
-        (:class:`~mpc.layout.StagewiseTimeLayout`), so that FATROP can take it; the NLP's
+        (:class:`~mpc.transcription.layout.StagewiseTimeLayout`), so that FATROP can take it; the NLP's
         vectors are then converted by :meth:`to_nlp` / :meth:`from_nlp`."""
         self.problem = pb = problem
         nx, nu, N = pb.nx, pb.nu, pb.steps
-        self.layout = pb.layout
+        self.layout = nlp_layout(pb)
         if stagewise_time and not pb.free_time:
             raise ValueError("stagewise_time is for a problem with a free horizon")
-        self.stagewise = StagewiseTimeLayout(pb.layout) if stagewise_time else None
+        self.stagewise = StagewiseTimeLayout(nlp_layout(pb)) if stagewise_time else None
         self.f = dynamics if dynamics is not None else pb.model.f
         self.F = discrete_dynamics(self.f, pb.integrator, pb.substeps)
 
@@ -110,7 +109,7 @@ class MultipleShooting:
         self.cost_fn = ca.Function("J", [w, p], [cost])
         self.defects_fn = ca.Function("g", [w, p], [g])
 
-        self.lbw, self.ubw = (self.to_nlp(b) for b in pb.decision_bounds())
+        self.lbw, self.ubw = (self.to_nlp(b) for b in decision_bounds(pb))
         # The rows of g that a plan keeps (all but the T_{k+1} = T_k rows).
         rows = np.arange(g.shape[0])
         if st is not None:
@@ -164,9 +163,9 @@ class MultipleShooting:
 
     # -- parameters and guesses ---------------------------------------------------
     def parameters(self, x_init: np.ndarray, x_target: np.ndarray | None = None, cost_scale: float = 1.0, *,
-                   reference: Reference | None = None, disturbance: np.ndarray | None = None,
+                   reference: HorizonReference | None = None, disturbance: np.ndarray | None = None,
                    problem_parameters: np.ndarray | None = None) -> np.ndarray:
-        """p = [x_init, the problem's parameters (:meth:`~mpc.problem.OptimalControlProblem.parameters`:
+        """p = [x_init, the problem's parameters (:meth:`~mpc.formulation.problem.OptimalControlProblem.parameters`:
         references for ``x_target`` or ``reference``, the disturbance d, unit weights; or
         ``problem_parameters`` as given), cost scale]."""
         pb = self.problem
@@ -178,5 +177,5 @@ class MultipleShooting:
 
     def initial_guess(self, strategy: str = "interpolation", x_init: np.ndarray | None = None,
                       x_target: np.ndarray | None = None) -> np.ndarray:
-        """The problem's :meth:`~mpc.problem.OptimalControlProblem.initial_guess`."""
-        return self.problem.initial_guess(strategy, x_init, x_target)
+        """:func:`~mpc.transcription.guesses.initial_guess` of the problem."""
+        return initial_guess(self.problem, strategy, x_init, x_target)

@@ -11,10 +11,11 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from mpc.exceptions import ProblemError
 from toolkit import dynamics
 from toolkit.robot import Robot, load_robot
 
-from .exceptions import ProblemError
+__all__ = ["lumped_parameters", "mismatched_arm"]
 
 
 def lumped_parameters(robot: Robot) -> dict[str, float]:

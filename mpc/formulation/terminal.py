@@ -12,11 +12,12 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
+from mpc.exceptions import ProblemError
+from mpc.formulation.objectives import LQR
+from mpc.formulation.problem import OptimalControlProblem
 from toolkit.integrators import discrete_dynamics
 
-from .exceptions import ProblemError
-from .objectives import LQR
-from .problem import OptimalControlProblem
+__all__ = ["riccati_terminal_weight"]
 
 
 def riccati_terminal_weight(problem: OptimalControlProblem) -> np.ndarray:

@@ -11,8 +11,8 @@ regulariser:
 
 with δx = x − x_ref (a posture and zero velocity), δu = u − u_ref. Its task reference
 y_ref = (p_ref, vec R_ref) (3 or 12 numbers per node) is a run-time parameter like every
-reference (:mod:`mpc.reference`): a moving Cartesian target (a circle) is a
-:class:`~mpc.reference.Trajectory` of task references. ‖R − R_ref‖²_F = 4 (1 − cos θ) for
+reference (:mod:`mpc.formulation.references`): a moving Cartesian target (a circle) is a
+:class:`~mpc.formulation.references.ReferenceTrajectory` of task references. ‖R − R_ref‖²_F = 4 (1 − cos θ) for
 the rotation angle θ between them: smooth, and zero only at the target orientation.
 With ``terminal='task'`` the problem ends exactly on the task (p(q_N) = p_ref,
 [R(q_N) = R_ref,] v_N = 0).
@@ -26,10 +26,13 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from mpc.exceptions import ProblemError
+from mpc.formulation.objectives import Objective, stage_reference
+from mpc.formulation.references import ReferenceTrajectory
 from toolkit.robot import Robot
+from toolkit.validation import as_positive
 
-from .exceptions import ProblemError
-from .objectives import Objective, stage_reference
+__all__ = ["FrameTask", "circle_trajectory"]
 
 
 def _weights(value: Any, n: int, name: str) -> np.ndarray:
@@ -149,10 +152,6 @@ def circle_trajectory(problem: Any, start: Any, radius: float, period: float, du
     c = start − ρ e₁, in the plane normal to ``normal``; the state and input references are
     the problem's (its posture, the torque holding it), the orientation (if the task has
     one) its target's."""
-    from toolkit.validation import as_positive
-
-    from .reference import Trajectory
-
     obj = problem.objective
     if not isinstance(obj, FrameTask):
         raise ProblemError(f"a circle needs a FrameTask objective, got '{obj.name}'")
@@ -171,4 +170,4 @@ def circle_trajectory(problem: Any, start: Any, radius: float, period: float, du
     P = c + radius * (np.cos(a)[:, None] * e1 + np.sin(a)[:, None] * e2)
     task = P if obj.rotation is None else np.hstack([P, np.tile(obj.rotation.reshape(-1, order="F"), (len(t), 1))])
     ref = problem.reference()
-    return Trajectory(dt, np.tile(ref.x[0], (len(t), 1)), np.tile(ref.u[0], (len(t), 1)), task)
+    return ReferenceTrajectory(dt, np.tile(ref.x[0], (len(t), 1)), np.tile(ref.u[0], (len(t), 1)), task)

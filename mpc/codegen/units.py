@@ -1,7 +1,7 @@
 """The C of a compiled library: translation units, their -O levels, the record of a build.
 
 :func:`generated_units` turns CasADi functions into one C source, or into at most
-:data:`toolkit.compiler.MAX_JOBS` translation units that :func:`mpc.codegen.compile_shared_object`
+:data:`toolkit.compiler.MAX_JOBS` translation units that :func:`mpc.codegen.build.compile_shared_object`
 compiles at once; a large SX function that several of them call (a robot's ABA
 derivatives in the RTI's sensitivities) is compiled in one unit only and called from the
 others by its exported name. :func:`optimisation_flag` picks gcc's -O level per unit from
@@ -18,9 +18,12 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from mpc.exceptions import SolverError
 from toolkit.compiler import MAX_JOBS
 
-from .exceptions import SolverError
+__all__ = ["O2_MAX_FUNCTION_BYTES", "SHARED_MIN_INSTRUCTIONS", "SPLIT_MIN_BYTES", "BuildEvent", "forward_to_export",
+           "generate_c", "generated_units", "jacobian_like", "large_callees", "largest_function_bytes",
+           "optimisation_flag"]
 
 # -O2 with the host's vector instructions makes small functions faster than -O1; a large
 # function costs gcc much longer at -O2 for a few per cent of speed: panda's ABA derivatives
@@ -38,7 +41,7 @@ SHARED_MIN_INSTRUCTIONS = 2000
 @dataclass(frozen=True)
 class BuildEvent:
     """What a compilation is doing, attached to its log records as ``record.pinmpc_build``
-    (logger ``mpc.codegen.build``): an application shows it as progress (the ``pinmpc``
+    (logger ``mpc.codegen.progress``): an application shows it as progress (the ``pinmpc``
     command does, on stderr), a library user sees the records' messages.
 
     Attributes:

@@ -10,6 +10,8 @@ import numpy as np
 
 from toolkit.results import write_json
 
+__all__ = ["Plan"]
+
 
 @dataclass
 class Plan:
@@ -28,7 +30,7 @@ class Plan:
             the transcription, so it is not the plan's check.
         replay_terminal_error: ‖replay_x[-1] − x_f‖₂ of the open-loop replay.
         K: feedback gains (N, nu, nx) along the plan, u_k(x) = clip(u_k + K_k (x − x_k),
-            ±u_max) (:mod:`mpc.feedback`; crocoddyl's K with the opposite sign), N m per
+            ±u_max) (:mod:`mpc.analysis.feedback`; crocoddyl's K with the opposite sign), N m per
             state unit; None when not computed (``replay_controls=False``).
         feedback_replay_x: states of the plant under that feedback (fine RK4, zero-order
             hold): the plan's check.
@@ -38,9 +40,9 @@ class Plan:
         discretisation_error: max over the intervals of ‖F(x_k, u_k) − F_fine(x_k, u_k)‖∞,
             the problem's integrator and substeps against fine RK4 from the same (x_k, u_k).
         substeps_needed: substeps of the plan's integrator that make it fine enough
-            (verified; = substeps when it is; None: beyond :data:`mpc.feedback.MAX_SUBSTEPS`).
+            (verified; = substeps when it is; None: beyond :data:`mpc.analysis.feedback.MAX_SUBSTEPS`).
         rk4_substeps_needed: the RK4 substeps that do, for a too coarse Euler plan.
-        discretisation: the whole :class:`mpc.feedback.DiscretisationCheck` as a dict:
+        discretisation: the whole :class:`mpc.analysis.feedback.DiscretisationCheck` as a dict:
             tolerances, the defects' effect on the feedback replay's end, the verified
             errors, ``too_coarse`` and ``advice``.
     """

@@ -1,82 +1,60 @@
 """Nonlinear MPC: re-solve the OCP from each measured state, apply the first control.
 
 :class:`NMPC` has do-mpc's controller shape, ``u = mpc.make_step(y)``, so a closed loop
-reads like the block diagram (see :func:`mpc.closed_loop.run_closed_loop`). Each step
+reads like the block diagram (see :func:`mpc.control.closed_loop.run_closed_loop`). Each step
 is warm-started from the previous plan shifted by one interval; if the solver fails,
 the controller applies the shifted previous plan's next control and says so in the
 step record. Targets, reference trajectories and the offset-free disturbance estimate
-are parameters of the compiled NLP (:mod:`mpc.reference`, :mod:`mpc.offset_free`):
+are parameters of the compiled NLP (:mod:`mpc.formulation.references`, :mod:`mpc.control.offset_free`):
 :meth:`NMPC.set_target` and :meth:`NMPC.set_reference` never recompile.
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from mpc.control.offset_free import DisturbanceEstimator
+from mpc.control.records import StepRecord
+from mpc.exceptions import ProblemError
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.formulation.references import (
+    ReferenceSchedule,
+    ReferenceTrajectory,
+    ScheduledReferences,
+)
+from mpc.nlp.plan import Plan
+from mpc.nlp.solver import OCPSolver
 from toolkit import threads
 from toolkit.validation import as_vector
 
-from .exceptions import ProblemError
-from .offset_free import DisturbanceEstimator
-from .plan import Plan
-from .problem import OptimalControlProblem
-from .reference import ReferenceSchedule, ScheduledReferences, Trajectory
-from .solvers import OCPSolver
+__all__ = ["NMPC"]
 
 logger = logging.getLogger(__name__)
 
 
-@dataclass
-class StepRecord:
-    """What happened at one sampling instant."""
-
-    t: float
-    success: bool
-    status: str
-    iterations: int
-    solve_time_s: float
-    fallback: bool = False
-    #: the solver that rescued a failed solve ('auto': FATROP, then IPOPT), else ''
-    rescued_by: str = ""
-
-
-def __getattr__(name: str) -> Any:
-    # The MPC presets moved to mpc.presets, the Riccati terminal weight to mpc.terminal.
-    if name in ("seed_mpc_problem", "joint_space_mpc_problem"):
-        from . import presets
-
-        return getattr(presets, name)
-    if name == "riccati_terminal_weight":
-        from .terminal import riccati_terminal_weight
-
-        return riccati_terminal_weight
-    raise AttributeError(f"module 'mpc.controller' has no attribute '{name}'")
-
-
 class NMPC(ScheduledReferences):
-    """Receding-horizon controller on an :class:`~mpc.problem.OptimalControlProblem` with a fixed horizon.
+    """Receding-horizon controller on an :class:`~mpc.formulation.problem.OptimalControlProblem` with a fixed horizon.
 
     Args:
         problem: the prediction problem (its x0 is ignored: each step starts at the
             measurement); sampling period = horizon / steps.
-        solver: as for :class:`~mpc.solvers.OCPSolver` ('auto': FATROP).
-        offset_free: estimate an input disturbance d (:class:`~mpc.offset_free.DisturbanceEstimator`)
+        solver: as for :class:`~mpc.nlp.solver.OCPSolver` ('auto': FATROP).
+        offset_free: estimate an input disturbance d (:class:`~mpc.control.offset_free.DisturbanceEstimator`)
             and predict with f(x, u + d): no steady error under a constant model error.
         disturbance_gain: the estimator's gain κ ∈ (0, 1].
-        reference: a :class:`~mpc.reference.Trajectory` to track (default: the problem's set point).
+        reference: a :class:`~mpc.formulation.references.ReferenceTrajectory` to track (default: the problem's set point).
         blas_threads: BLAS/OpenMP threads inside :meth:`make_step` (:mod:`toolkit.threads`;
             default 1 or ``PINMPC_BLAS_THREADS``; None leaves them alone).
     """
 
     def __init__(self, problem: OptimalControlProblem, solver: str = "auto", *, compile: bool = True,
-                 offset_free: bool = False, disturbance_gain: float = 0.5, reference: Trajectory | None = None,
+                 offset_free: bool = False, disturbance_gain: float = 0.5, reference: ReferenceTrajectory | None = None,
                  blas_threads: Any = threads.DEFAULT, **options: Any):
         if not isinstance(problem, OptimalControlProblem):
-            raise ProblemError(f"problem must be an mpc.problem.OptimalControlProblem, got {type(problem).__name__}")
+            raise ProblemError(f"problem must be an mpc.formulation.problem.OptimalControlProblem, got {type(problem).__name__}")
         if problem.free_time:
             raise ProblemError("NMPC needs a fixed prediction horizon (horizon=None given)")
         self.problem = problem

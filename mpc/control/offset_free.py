@@ -5,7 +5,7 @@ set-point MPC with a steady error: at rest its prediction says the target is hel
 plant says otherwise. The standard remedy is a disturbance model: the prediction model
 becomes ẋ = f(x, u + d) with d (N m) a constant input disturbance, estimated from what
 the prediction got wrong, and every horizon is solved with the current estimate (a
-parameter of the compiled functions, :mod:`mpc.reference`). At a steady state the
+parameter of the compiled functions, :mod:`mpc.formulation.references`). At a steady state the
 estimate makes prediction and plant agree, so the controller's own fixed point is the
 target: no steady error (for a constant disturbance that the input can reproduce).
 
@@ -23,17 +23,18 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from mpc.exceptions import ProblemError
 from toolkit.integrators import discrete_dynamics
 from toolkit.validation import as_positive, as_vector
 
-from .exceptions import ProblemError
+__all__ = ["DisturbanceEstimator"]
 
 
 class DisturbanceEstimator:
     """Input-disturbance estimate d̂ (nu,) from the measured states of a closed loop.
 
     Args:
-        problem: the controller's :class:`~mpc.problem.OptimalControlProblem` (its model,
+        problem: the controller's :class:`~mpc.formulation.problem.OptimalControlProblem` (its model,
             integrator, substeps and Δt give the one-step prediction).
         gain: κ ∈ (0, 1]: 1 corrects the whole prediction error at once (fast, passes
             measurement noise on), smaller values filter it.

@@ -12,14 +12,21 @@ from typing import Any
 
 import numpy as np
 
+from mpc.analysis.feedback import stiffness_substeps
+from mpc.exceptions import ProblemError
+from mpc.formulation.model import robot_model
+from mpc.formulation.objectives import LQR, Objective, Tracking, objective_from_name
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.formulation.tasks import FrameTask, circle_trajectory
+from mpc.formulation.terminal import riccati_terminal_weight
+from toolkit.dynamics import frame_placement
+from toolkit.inverse_kinematics import frame_inverse_kinematics
 from toolkit.robot import Robot, load_robot
 from toolkit.validation import as_int, as_per_component, as_periods, as_positive
 
-from .exceptions import ProblemError
-from .model import robot_model
-from .objectives import LQR, Objective, Tracking, objective_from_name
-from .problem import OptimalControlProblem
-from .terminal import riccati_terminal_weight
+__all__ = ["SEED_SETTINGS", "SEED_U_MAX", "SEED_V_MAX", "SEED_X0", "SEED_XF", "TRACKING_TORQUE_WEIGHT",
+           "circle_problem", "joint_space_mpc_problem", "joint_space_problem", "reach_problem", "seed_mpc_problem",
+           "seed_problem"]
 
 SEED_X0 = np.array([-5.0, -4.0, 0.0, 0.0])
 SEED_XF = np.array([np.pi / 2, 0.0, 0.0, 0.0])
@@ -82,7 +89,7 @@ def joint_space_problem(robot: Robot, objective: str | Objective = "tracking", *
     whose neutral position lies outside its limits or within 10 % of their range from one
     (panda's fourth and sixth) starts from the middle of its range instead. Torque,
     velocity and position bounds: the URDF's; horizon: 2.5 times the travel at full speed
-    (at least 2 s); RK4 substeps: :func:`mpc.feedback.stiffness_substeps`.
+    (at least 2 s); RK4 substeps: :func:`mpc.analysis.feedback.stiffness_substeps`.
     """
     n = _robot(robot).nv
     lo = np.clip(np.asarray(robot.model.lowerPositionLimit, dtype=np.float64), -np.pi, np.pi)
@@ -105,9 +112,7 @@ def joint_space_problem(robot: Robot, objective: str | Objective = "tracking", *
 
 
 def _with_stiffness_substeps(problem: OptimalControlProblem, overrides: dict[str, Any]) -> OptimalControlProblem:
-    """The problem with :func:`mpc.feedback.stiffness_substeps` unless substeps were given."""
-    from .feedback import stiffness_substeps
-
+    """The problem with :func:`mpc.analysis.feedback.stiffness_substeps` unless substeps were given."""
     if "substeps" in overrides:
         return problem
     return problem.with_(substeps=max(problem.substeps, stiffness_substeps(problem)))
@@ -132,7 +137,7 @@ def reach_problem(robot: Robot, position: Any, rotation: Any = None, *, frame: s
                   x0: np.ndarray | None = None, **overrides: Any) -> OptimalControlProblem:
     """Move a frame (default: the end effector) to a position (m) [and orientation] and stop.
 
-    The objective is a :class:`~mpc.tasks.FrameTask` (torques Bryson-scaled, relative to the
+    The objective is a :class:`~mpc.formulation.tasks.FrameTask` (torques Bryson-scaled, relative to the
     holding torque of the final posture) and the problem ends on the task exactly
     (terminal='task': frame on target, at rest). The final posture, which the task's
     small posture weight and the initial guess use, is an inverse-kinematics solution
@@ -140,10 +145,6 @@ def reach_problem(robot: Robot, position: Any, rotation: Any = None, *, frame: s
     a target that no configuration inside the limits reaches is refused. Default start:
     :func:`joint_space_problem`'s.
     """
-    from toolkit.inverse_kinematics import frame_inverse_kinematics
-
-    from .tasks import FrameTask
-
     n = _robot(robot).nv
     if x0 is None:
         limits = {k: overrides[k] for k in ("u_max", "v_max", "q_min", "q_max") if k in overrides}
@@ -221,16 +222,12 @@ def circle_problem(robot: Robot, *, radius: float = 0.1, period: float = 4.0, du
     """An MPC that makes a frame (default: the end effector) follow a horizontal circle of
     ``radius`` (m) in ``period`` (s), starting where the frame is at x0 (default:
     :func:`joint_space_problem`'s start, at rest): (the prediction problem, the reference
-    :class:`~mpc.reference.Trajectory` for ``duration`` s, default one period).
+    :class:`~mpc.formulation.references.ReferenceTrajectory` for ``duration`` s, default one period).
 
-    The prediction problem is a :class:`~mpc.tasks.FrameTask` with its task residual in the
+    The prediction problem is a :class:`~mpc.formulation.tasks.FrameTask` with its task residual in the
     terminal cost, posture x0 (small weight, it keeps a redundant arm's null space put),
     torques relative to the posture's holding torque.
     """
-    from toolkit.dynamics import frame_placement
-
-    from .tasks import circle_trajectory
-
     n = _robot(robot).nv
     if x0 is None:
         limits = {k: overrides[k] for k in ("u_max", "v_max", "q_min", "q_max") if k in overrides}
@@ -240,8 +237,6 @@ def circle_problem(robot: Robot, *, radius: float = 0.1, period: float = 4.0, du
     sampling = as_positive(sampling, "sampling (s)", error=ProblemError)
     start, _ = frame_placement(robot, x0[:n], frame)
     model, rest = _split_limits(robot, _urdf_limits(robot), dict(overrides))
-    from .tasks import FrameTask
-
     objective = FrameTask(robot, frame, start).with_torque_scale(model.u_max)
     settings = dict(horizon=steps * sampling, steps=steps, integrator="rk4", terminal="cost", terminal_weight=1.0,
                     u_ref="hold")

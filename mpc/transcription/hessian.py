@@ -3,7 +3,7 @@
 Dynamics ẋ = f(x, u) with more CasADi instructions than :data:`LARGE_DYNAMICS_INSTRUCTIONS`
 are "large": the exact Hessian of RK4 ∘ f is then too big to compile and slow on CasADi's
 virtual machine, so under ``hessian='auto'`` they get the Gauss-Newton Hessian with f
-compiled once, with its Jacobian (:func:`~mpc.codegen.compiled_function`), and called at
+compiled once, with its Jacobian (:func:`~mpc.codegen.build.compiled_function`), and called at
 every node. Small dynamics (a 2-DoF arm's ABA) keep the exact Hessian, whose NLP compiles.
 An External (already compiled) f has first derivatives at most: it is called as it is and
 refuses the exact Hessian. ``benchmarks/hessian.py`` measures the choice.
@@ -16,9 +16,12 @@ from typing import Any
 
 import casadi as ca
 
-from .codegen import compiled_function
-from .exceptions import ProblemError
-from .model import DynamicModel
+from mpc.codegen.build import compiled_function
+from mpc.exceptions import ProblemError
+from mpc.formulation.model import DynamicModel
+
+__all__ = ["HESSIANS", "LARGE_DYNAMICS_INSTRUCTIONS", "large_dynamics", "nlp_dynamics", "resolve_hessian",
+           "rti_dynamics", "state_jacobian"]
 
 logger = logging.getLogger(__name__)
 
@@ -103,7 +106,7 @@ def rti_dynamics(model: DynamicModel, hessian: str, compile: bool) -> tuple[ca.F
 
     A model with its own acceleration derivatives (a robot: Pinocchio's analytic ABA
     derivatives) is inlined: its sensitivities evaluate fastest so, and the C is split into
-    translation units compiled at once (:func:`~mpc.codegen.generated_units`). Large
+    translation units compiled at once (:func:`~mpc.codegen.build.generated_units`). Large
     dynamics without them are compiled once with their Jacobian and linked (inlining them
     into every RK4 sensitivity makes megabytes of C); an External is called as it is and
     keeps the RTI functions on the VM (its object cannot be linked).

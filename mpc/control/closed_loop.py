@@ -7,7 +7,7 @@ on any :class:`~toolkit.protocols.PlantProtocol`)::
     for k in range(n): u = controller.make_step(y); y = plant.make_step(u)
 
 :func:`run_closed_loop` adds what an MPC run reports: the closed-loop cost of the
-controller's problem (any objective, :meth:`~mpc.problem.OptimalControlProblem.stage_costs`),
+controller's problem (any objective, :meth:`~mpc.formulation.problem.OptimalControlProblem.stage_costs`),
 the final error to the target and the per-step solver reports.
 """
 
@@ -20,12 +20,13 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from mpc.exceptions import ProblemError
 from toolkit.loop import run_loop
 from toolkit.protocols import ControllerProtocol, PlantProtocol
 from toolkit.results import write_json
 from toolkit.validation import as_periods, as_positive
 
-from .exceptions import ProblemError
+__all__ = ["ClosedLoopResult", "run_closed_loop"]
 
 
 @dataclass

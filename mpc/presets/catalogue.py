@@ -16,12 +16,29 @@ from typing import Any
 
 import numpy as np
 
+from mpc.exceptions import ProblemError
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.formulation.tasks import circle_trajectory
+from mpc.presets.pgk6 import mpc_problem, pgk6_problem
+from mpc.presets.problems import (
+    circle_problem,
+    joint_space_mpc_problem,
+    joint_space_problem,
+    reach_problem,
+    seed_mpc_problem,
+    seed_problem,
+)
+from mpc.presets.seed import mismatched_arm
+from toolkit.pgk6 import load_pgk6
+from toolkit.pgk6.plant import ReducedPlant, TreePlant
 from toolkit.plant import Plant
 from toolkit.robot import Robot, load_robot
+from toolkit.simulation import mismatched_robot
 from toolkit.validation import as_periods
 
-from .exceptions import ProblemError
-from .problem import OptimalControlProblem
+__all__ = ["CATALOGUE", "CIRCLE", "JOINT_SPACE", "PGK6_MASS_FACTOR", "PLANT_SUBSTEPS", "PLATFORM",
+           "PLATFORM_MISMATCHES", "REACH", "ROBUST_ARM_SETTINGS", "SEED_ARM", "TREE_MAX_STEP", "ProblemEntry",
+           "Setup", "platform_mass_factor", "problem_entry"]
 
 #: A controller-model error: a named preset of the system, or a relative factor F.
 Mismatch = str | float
@@ -74,6 +91,12 @@ class Setup:
     cartesian: bool = False
     reference: Callable[..., Any] | None = None
 
+    def default_system(self, robot: str) -> tuple[Any, OptimalControlProblem]:
+        """The system named ``robot`` and its MPC problem at this setup's defaults (x0, x_f,
+        limits, :attr:`horizon`, :attr:`sampling`)."""
+        system = self.load(robot)
+        return system, self.mpc(system, self.horizon, self.sampling)
+
 
 @dataclass(frozen=True)
 class ProblemEntry:
@@ -97,8 +120,6 @@ class ProblemEntry:
 
 # -- joint-space robots -------------------------------------------------------------
 def _scaled_robot(robot: Robot, spec: Mismatch, presets: Mapping[str, Callable[[Robot], Robot]]) -> Robot:
-    from toolkit.simulation import mismatched_robot
-
     if isinstance(spec, str):
         if spec not in presets:
             names = ", ".join(presets) or "none"
@@ -109,8 +130,6 @@ def _scaled_robot(robot: Robot, spec: Mismatch, presets: Mapping[str, Callable[[
 
 
 def _seed_arm_mismatch(robot: Robot) -> Robot:
-    from .seed import mismatched_arm
-
     return mismatched_arm(robot=robot)
 
 
@@ -135,8 +154,6 @@ ROBUST_ARM_SETTINGS = {"lqr": dict(integrator="rk4"), "min-time": dict(integrato
 
 
 def _seed_ocp(robot: Robot, objective: str, seed_settings: bool = False, **overrides: Any) -> OptimalControlProblem:
-    from .presets import seed_problem
-
     if not seed_settings:
         overrides = {**ROBUST_ARM_SETTINGS.get(objective, {}), **overrides}
     return seed_problem(objective, robot=robot, **overrides)
@@ -144,29 +161,21 @@ def _seed_ocp(robot: Robot, objective: str, seed_settings: bool = False, **overr
 
 def _seed_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False,
               **overrides: Any) -> OptimalControlProblem:
-    from .presets import seed_mpc_problem
-
     return seed_mpc_problem(robot, seed_settings=seed_settings, horizon=horizon, sampling=sampling, **overrides)
 
 
 def _joint_ocp(robot: Robot, objective: str, **overrides: Any) -> OptimalControlProblem:
-    from .presets import joint_space_problem
-
     return joint_space_problem(robot, objective, **overrides)
 
 
 def _joint_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False,
                **overrides: Any) -> OptimalControlProblem:
-    from .presets import joint_space_mpc_problem
-
     steps = as_periods(horizon, sampling, "horizon", error=ProblemError)
     return joint_space_mpc_problem(robot, steps=steps, sampling=sampling, **overrides)
 
 
 def _reach_ocp(robot: Robot, objective: str, *, position: Any = None, rotation: Any = None, frame: str | None = None,
                **overrides: Any) -> OptimalControlProblem:
-    from .presets import reach_problem
-
     if position is None:
         raise ProblemError("the reach problem needs a target position (pinmpc: --position \"X Y Z\", in m)")
     return reach_problem(robot, position, rotation, frame=frame, **overrides)
@@ -209,8 +218,6 @@ def _circle_ocp(robot: Robot, objective: str, **overrides: Any) -> OptimalContro
 
 def _circle_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False, *,
                 frame: str | None = None, **overrides: Any) -> OptimalControlProblem:
-    from .presets import circle_problem
-
     for key in ("position", "rotation"):
         if overrides.pop(key, None) is not None:
             raise ProblemError(f"the circle starts where the frame is at x0: it takes no target {key}")
@@ -219,8 +226,6 @@ def _circle_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bo
 
 
 def _circle_reference(problem: OptimalControlProblem, duration: float, radius: float, period: float) -> Any:
-    from .tasks import circle_trajectory
-
     return circle_trajectory(problem, problem.objective.position, radius, period, duration)
 
 
@@ -238,21 +243,15 @@ PLATFORM_MISMATCHES = {"seed": "platform mass +20 %"}
 
 
 def _pgk6_load(name: str) -> Any:
-    from toolkit.pgk6 import load_pgk6
-
     return load_pgk6(name)
 
 
 def _pgk6_ocp(model: Any, objective: str, **overrides: Any) -> OptimalControlProblem:
-    from .pgk6 import pgk6_problem
-
     return pgk6_problem(objective, model=model, **overrides)
 
 
 def _pgk6_mpc(model: Any, horizon: float, sampling: float, seed_settings: bool = False,
               **overrides: Any) -> OptimalControlProblem:
-    from .pgk6 import mpc_problem
-
     steps = as_periods(horizon, sampling, "horizon", error=ProblemError)
     return mpc_problem(model, horizon=steps * sampling, steps=steps, **_platform_overrides(overrides))
 
@@ -295,8 +294,6 @@ TREE_MAX_STEP = 2e-3
 
 
 def _pgk6_plant(model: Any, dt: float, simulator: str, noise_std: float | None, seed: int | None) -> Any:
-    from toolkit.pgk6.plant import ReducedPlant, TreePlant
-
     if simulator == "tree":
         return TreePlant(model, dt, max(1, int(np.ceil(dt / TREE_MAX_STEP - 1e-9))))
     return ReducedPlant(model, dt, substeps=4)

@@ -1,6 +1,6 @@
 """Background builds: a very large source optimised by a detached, lower-priority process.
 
-:func:`mpc.codegen.compile_shared_object` builds such a source at -O0 for the run at hand
+:func:`mpc.codegen.build.compile_shared_object` builds such a source at -O0 for the run at hand
 and hands its optimised build to :func:`start`, which runs :func:`main` in a new session
 (a Ctrl-C of the run does not stop it) at nice 10, the spec on its standard input. A lock
 file ``<library>.building`` holds the builder's pid: one builder per library, a dead one's
@@ -18,7 +18,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .codegen_units import BuildEvent
+from mpc.codegen.cache import pid_alive, unlink, write_atomic
+from mpc.codegen.gcc import compile_to
+from mpc.codegen.units import BuildEvent
+
+__all__ = ["BACKGROUND_ENV", "enabled", "main", "start"]
 
 logger = logging.getLogger(__name__)
 
@@ -39,16 +43,14 @@ def _lock_path(target: Path) -> Path:
 def _building_pid(target: Path) -> int | None:
     """The pid of a live process building ``target`` (its lock file), else None (a dead
     one's lock is removed)."""
-    from .codegen import _pid_alive, _unlink
-
     lock = _lock_path(target)
     try:
         pid = int(lock.read_text().strip() or 0)
     except (OSError, ValueError):
         return None
-    if _pid_alive(pid):
+    if pid_alive(pid):
         return pid
-    _unlink(lock)
+    unlink(lock)
     return None
 
 
@@ -57,17 +59,15 @@ def start(spec: dict[str, Any], target: Path) -> int:
     functions, levels, extra flags); its pid (0 if it could not start). It runs
     :func:`main` in its own session (a Ctrl-C of this run does not stop it), niced, with the
     spec on its stdin."""
-    from .codegen import _write_atomic
-
     pid = _building_pid(target)
     if pid is not None:
         return pid
-    package_root = str(Path(__file__).resolve().parents[1])
+    package_root = str(Path(__file__).resolve().parents[2])
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([package_root, os.environ.get("PYTHONPATH", "")]),
                OPENBLAS_NUM_THREADS="1")
     # The child reads the spec, forks the builder (not our child: nothing to reap or to
     # warn about when this process ends), prints its pid and exits.
-    proc = subprocess.run([sys.executable, "-c", "from mpc.codegen_background import main; main()"],
+    proc = subprocess.run([sys.executable, "-c", "from mpc.codegen.background import main; main()"],
                           input=json.dumps(spec).encode(), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                           env=env, start_new_session=True, close_fds=True, check=False, timeout=120)
     try:
@@ -76,7 +76,7 @@ def start(spec: dict[str, Any], target: Path) -> int:
         logger.warning("the background build of %s did not start (exit code %s)", target.name, proc.returncode)
         return 0
     try:  # the lock names its builder from now on: a second call finds it
-        _write_atomic(_lock_path(target), lambda tmp: tmp.write_text(str(pid)))
+        write_atomic(_lock_path(target), lambda tmp: tmp.write_text(str(pid)))
     except OSError as exc:
         logger.debug("cannot write the lock of %s: %s", target.name, exc)
     return pid
@@ -86,8 +86,6 @@ def main() -> None:
     """The background build: the spec on stdin; a forked builder (its pid on stdout) builds
     it at low priority, guarded by ``<target>.building`` (the builder's pid: one builder per
     library; a dead builder's lock is ignored)."""
-    from .codegen import _compile_to, _unlink, _write_atomic
-
     spec = json.loads(sys.stdin.buffer.read())
     builder = os.fork()
     if builder:  # the starter reads the builder's pid from this pipe
@@ -101,12 +99,12 @@ def main() -> None:
     if holder is not None and holder != os.getpid():
         return  # another process builds it
     lock = _lock_path(target)
-    _write_atomic(lock, lambda tmp: tmp.write_text(str(os.getpid())))
+    write_atomic(lock, lambda tmp: tmp.write_text(str(os.getpid())))
     units, levels = spec["units"], tuple(spec["levels"])
     try:
-        _compile_to(target, units, levels, tuple(spec["extra"]), spec["link"],
+        compile_to(target, units, levels, tuple(spec["extra"]), spec["link"],
                     BuildEvent("start", spec["name"], tuple(spec["functions"]), sum(len(u) for u in units),
                                len(units), levels))
     finally:
         if _building_pid(target) == os.getpid():
-            _unlink(lock)
+            unlink(lock)

@@ -10,7 +10,7 @@ factorises the KKT system with a Riccati recursion over the stages instead of IP
 general sparse MUMPS, which makes it the faster of the two there
 (benchmarks/rest_to_rest.py measures it). A free horizon couples every stage through
 T; ``solver='fatrop'`` takes it as a state T_k with T_{k+1} = T_k
-(:class:`~mpc.layout.StagewiseTimeLayout`), which is stage-wise again. On the arm's
+(:class:`~mpc.transcription.layout.StagewiseTimeLayout`), which is stage-wise again. On the arm's
 minimum-time problem (RK4, N = 100) that was about twice as fast as IPOPT and found a
 shorter motion (T = 2.173 s against 2.212 s, both local minima: each solver started
 from the other's solution stays there or improves it), on the minimum-time-energy one
@@ -20,7 +20,7 @@ starts on these nonconvex problems.
 
 Hessian ('auto'): exact, unless the dynamics are large: then the Gauss-Newton Hessian,
 with the dynamics compiled once as one C function with its Jacobian, and IPOPT
-(:mod:`mpc.policy` decides, for the RTI too).
+(:mod:`mpc.transcription.hessian` decides, for the RTI too).
 """
 
 from __future__ import annotations
@@ -33,23 +33,23 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from toolkit import interrupts
-from toolkit.validation import as_int, as_positive, as_vector
-
-from .codegen import compiled_nlpsol, compiler_available
-from .exceptions import ProblemError, SolverError
-from .feedback import check_plan
-from .plan import Plan
-from .policy import (
+from mpc.analysis.feedback import check_plan
+from mpc.codegen.build import compiled_nlpsol, compiler_available
+from mpc.exceptions import ProblemError, SolverError
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.formulation.references import HorizonReference
+from mpc.nlp.plan import Plan
+from mpc.transcription.guesses import GUESSES, nlp_layout
+from mpc.transcription.hessian import (
     HESSIANS,
     LARGE_DYNAMICS_INSTRUCTIONS,
     large_dynamics,
     nlp_dynamics,
     resolve_hessian,
 )
-from .problem import GUESSES, OptimalControlProblem
-from .reference import Reference
-from .transcription import MultipleShooting
+from mpc.transcription.multiple_shooting import MultipleShooting
+from toolkit import interrupts
+from toolkit.validation import as_int, as_positive, as_vector
 
 __all__ = ["HESSIANS", "LARGE_DYNAMICS_INSTRUCTIONS", "OCPSolver", "SOLVERS", "large_dynamics", "resolve_hessian",
            "solve", "solver_options"]
@@ -120,7 +120,7 @@ def solver_options(solver: str, *, tol: float, max_iter: int, warm_start: bool, 
 
 
 class OCPSolver:
-    """An :class:`~mpc.problem.OptimalControlProblem` transcribed by multiple shooting with a ready NLP solver.
+    """An :class:`~mpc.formulation.problem.OptimalControlProblem` transcribed by multiple shooting with a ready NLP solver.
 
     Args:
         problem: what to solve.
@@ -134,7 +134,7 @@ class OCPSolver:
             with the Gauss-Newton Hessian) and iteration limit.
         replay_substeps: RK4 steps per interval when replaying controls on the plant.
         hessian: 'exact' (the Lagrangian's, through the dynamics), 'gauss-newton' (the
-            cost's only, :meth:`~mpc.transcription.MultipleShooting.gauss_newton_hessian`:
+            cost's only, :meth:`~mpc.transcription.multiple_shooting.MultipleShooting.gauss_newton_hessian`:
             the dynamics are then compiled once as one function with its Jacobian and the
             NLP calls it, so the C code does not grow with N), or 'auto' (Gauss-Newton for
             dynamics above :data:`LARGE_DYNAMICS_INSTRUCTIONS`). Gauss-Newton runs on
@@ -157,7 +157,7 @@ class OCPSolver:
         max_variables: int = MAX_VARIABLES,
     ):
         if not isinstance(problem, OptimalControlProblem):
-            raise ProblemError(f"problem must be an mpc.problem.OptimalControlProblem, got {type(problem).__name__}")
+            raise ProblemError(f"problem must be an mpc.formulation.problem.OptimalControlProblem, got {type(problem).__name__}")
         if solver not in SOLVERS:
             raise ProblemError(f"unknown solver '{solver}': choose one of {', '.join(SOLVERS)}")
         # A NaN tol reaches IPOPT unchecked and a float max_iter is truncated by the plugin.
@@ -165,7 +165,7 @@ class OCPSolver:
         max_iter = as_int(max_iter, "max_iter", minimum=1, error=ProblemError)
         replay_substeps = as_int(replay_substeps, "replay_substeps", minimum=1, error=ProblemError)
         max_variables = as_int(max_variables, "max_variables", minimum=1, error=ProblemError)
-        n_w = problem.layout.n_w
+        n_w = nlp_layout(problem).n_w
         if n_w > max_variables:
             raise ProblemError(f"the NLP would have {n_w} decision variables (N = {problem.steps}, about "
                                f"{n_w * BYTES_PER_VARIABLE / 1e9:.1f} GB for the solver), above max_variables = "
@@ -227,18 +227,18 @@ class OCPSolver:
         warm_start: Plan | np.ndarray | None = None,
         cost_scale: float | None = None,
         replay_controls: bool = True,
-        reference: Reference | None = None,
+        reference: HorizonReference | None = None,
         disturbance: np.ndarray | None = None,
         parameters: np.ndarray | None = None,
     ) -> Plan:
         """Solve from ``x_init`` (default: the problem's x0) to ``x_target`` (default xf).
 
         ``warm_start`` is a previous Plan (primal and dual) or a decision vector.
-        ``reference``: the references over the horizon (:class:`~mpc.reference.Reference`,
+        ``reference``: the references over the horizon (:class:`~mpc.formulation.references.HorizonReference`,
         default: the problem's for ``x_target``); ``disturbance``: the input disturbance d
         (nu,) of the prediction model f(x, u + d), N m; ``parameters``: the problem's whole
         parameter vector instead (references, disturbance and weights, e.g. a controller's
-        :class:`~mpc.reference.ReferenceSchedule`'s). None of them recompiles anything.
+        :class:`~mpc.formulation.references.ReferenceSchedule`'s). None of them recompiles anything.
         """
         pb, ms = self.problem, self.transcription
         t_start = time.perf_counter()
@@ -248,8 +248,8 @@ class OCPSolver:
             reference = pb.reference_layout.unpack(parameters)
         elif reference is None:
             reference = pb.reference(x_target)
-        elif not isinstance(reference, Reference):
-            raise ProblemError(f"reference must be an mpc.reference.Reference, got {type(reference).__name__}")
+        elif not isinstance(reference, HorizonReference):
+            raise ProblemError(f"reference must be an mpc.formulation.references.HorizonReference, got {type(reference).__name__}")
         x_target = reference.x[-1]
         if initial_guess not in GUESSES:
             raise ProblemError(f"unknown initial guess '{initial_guess}': choose one of {', '.join(GUESSES)}")
@@ -257,7 +257,7 @@ class OCPSolver:
             # A negative scale turns the minimisation into a maximisation, zero drops the cost:
             # both 'succeed' at a point that is not the optimum.
             cost_scale = as_positive(cost_scale, "cost_scale", error=ProblemError)
-        n_w, n_g = pb.layout.n_w, ms.n_plan_g  # plans' layout (the NLP's may hold T on every node)
+        n_w, n_g = nlp_layout(pb).n_w, ms.n_plan_g  # plans' layout (the NLP's may hold T on every node)
         args: dict[str, Any] = {"lbx": ms.lbw, "ubx": ms.ubw, "lbg": ms.lbg, "ubg": ms.ubg}
         if isinstance(warm_start, Plan):
             args["x0"] = ms.to_nlp(as_vector(warm_start.w, n_w, "warm_start.w", error=ProblemError))
@@ -298,7 +298,7 @@ class OCPSolver:
             float(np.max(np.maximum(w_nlp - ms.ubw, 0.0))),
         )
         xr = self._replay_model.replay(x_init, U, T / pb.steps, self.replay_substeps) if replay_controls else X.copy()
-        # The plan's check: its feedback gains, their replay on the plant, its discretisation (mpc.feedback).
+        # The plan's check: its feedback gains, their replay on the plant, its discretisation (mpc.analysis.feedback).
         check = {} if not replay_controls else check_plan(
             pb, X, U, T, x_init=x_init, x_target=x_target, plant=self._replay_model, substeps=self.replay_substeps,
             dynamics=self.dynamics).plan_fields()
@@ -363,7 +363,7 @@ def solve(problem: OptimalControlProblem, solver: str = "auto", *, initial_guess
           compile: bool = True, refine: bool = False, **options: Any) -> Plan:
     """Transcribe, build and solve ``problem`` (see :class:`OCPSolver`).
 
-    ``refine``: when the plan's discretisation check (:func:`mpc.feedback.discretisation_check`)
+    ``refine``: when the plan's discretisation check (:func:`mpc.analysis.feedback.discretisation_check`)
     finds the intervals too coarse, solve again with the substeps it found sufficient,
     warm-started from the plan (at most :data:`MAX_REFINEMENTS` times); the plan's
     ``extra['refined_from']`` lists the coarser solves.

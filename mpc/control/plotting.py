@@ -8,6 +8,8 @@ import numpy as np
 
 from toolkit.results import save_figure
 
+__all__ = ["plot_plan", "plot_trajectory"]
+
 
 def _figure(nrows: int, ncols: int, size=(11, 7)):
     import matplotlib
@@ -61,7 +63,7 @@ def plot_trajectory(t: np.ndarray, x: np.ndarray, u: np.ndarray, path: str | Pat
 
 
 def plot_plan(plan, path: str | Path, *, xf: np.ndarray | None = None, **bounds) -> Path:
-    """The grid for a :class:`~mpc.plan.Plan`, with its replays on the plant: open loop
+    """The grid for a :class:`~mpc.nlp.plan.Plan`, with its replays on the plant: open loop
     (dashed) and with the plan's feedback (dotted)."""
     replay = f"open-loop replay error {plan.replay_terminal_error:.1e}"
     if plan.feedback_replay_terminal_error is not None:

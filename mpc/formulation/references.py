@@ -1,7 +1,7 @@
 r"""References and disturbances: the numbers a compiled problem takes at run time.
 
-Every transcription of an :class:`~mpc.problem.OptimalControlProblem` (the NLP of
-:class:`~mpc.transcription.MultipleShooting`, the RTI's functions) takes its targets as
+Every transcription of an :class:`~mpc.formulation.problem.OptimalControlProblem` (the NLP of
+:class:`~mpc.transcription.multiple_shooting.MultipleShooting`, the RTI's functions) takes its targets as
 parameters, not as constants in the generated code, so a new target, a moving reference
 or a disturbance estimate never recompiles. Per node k = 0..N the parameter holds
 
@@ -9,14 +9,14 @@ or a disturbance estimate never recompiles. Per node k = 0..N the parameter hold
            \mathbb{R}^{n_x} \times \mathbb{R}^{n_u} \times \mathbb{R}^{n_y},
 
 the state and input references and the objective's task reference (e.g. a frame
-position, n_y = :attr:`~mpc.objectives.Objective.task_size`), followed once by the input
+position, n_y = :attr:`~mpc.formulation.objectives.Objective.task_size`), followed once by the input
 disturbance d (n_u) of the prediction model ẋ = f(x, u + d) (offset-free MPC) and by the
 weights of a least-squares objective: w (one per residual row, l = Σ_i w_i r_i², default
 1) and w_N (one per terminal residual row). The stage cost of interval k reads r_k, the
 terminal cost and constraint r_N.
 
-:class:`ReferenceLayout` is that vector's layout, :class:`Reference` its numbers for one
-horizon, :class:`Trajectory` a reference over time that a controller samples a window of
+:class:`ReferenceLayout` is that vector's layout, :class:`HorizonReference` its numbers for one
+horizon, :class:`ReferenceTrajectory` a reference over time that a controller samples a window of
 at every step, :func:`reference_inputs` the inputs that hold a state reference
 (gravity compensation at rest, inverse dynamics along a motion).
 """
@@ -29,10 +29,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from mpc.exceptions import ProblemError
+from mpc.formulation.model import DynamicModel
 from toolkit.validation import as_positive, as_vector
 
-from .exceptions import ProblemError
-from .model import DynamicModel
+__all__ = ["INPUT_REFERENCES", "HorizonReference", "ReferenceLayout", "ReferenceSchedule", "ReferenceTrajectory",
+           "ScheduledReferences", "input_reference", "reference_inputs"]
 
 #: How an input reference may be given: no torque reference (u_ref = 0, the seed's
 #: objectives), the inputs that hold the state reference, or numbers.
@@ -87,15 +89,15 @@ class ReferenceLayout:
         """The disturbance d (nu,) of a numeric p, as a view."""
         return p[self._d_start: self._d_start + self.nu]
 
-    def unpack(self, p: np.ndarray) -> "Reference":
+    def unpack(self, p: np.ndarray) -> "HorizonReference":
         """The references of a numeric p (copies)."""
         R = self.nodes(p)
         nx, nu = self.nx, self.nu
-        return Reference(R[:, :nx].copy(), R[:, nx: nx + nu].copy(), R[:, nx + nu:].copy())
+        return HorizonReference(R[:, :nx].copy(), R[:, nx: nx + nu].copy(), R[:, nx + nu:].copy())
 
 
 @dataclass(frozen=True)
-class Reference:
+class HorizonReference:
     """The references over one horizon: x (N+1, nx), u (N+1, nu), task (N+1, ny)
     (node N's input reference is not used)."""
 
@@ -169,7 +171,7 @@ def input_reference(model: DynamicModel, spec: Any, X: np.ndarray, dt: float | N
 
 
 @dataclass
-class Trajectory:
+class ReferenceTrajectory:
     """A reference over time for a controller: rows sampled every ``dt`` seconds from t = 0.
 
     Attributes:
@@ -195,7 +197,7 @@ class Trajectory:
 
     @classmethod
     def from_states(cls, model: DynamicModel, dt: float, X: np.ndarray, u_ref: Any = "hold",
-                    task: np.ndarray | None = None) -> "Trajectory":
+                    task: np.ndarray | None = None) -> "ReferenceTrajectory":
         """A state trajectory X (K, nx) sampled every dt, with its inputs (``u_ref`` as for
         :func:`input_reference`: 'hold' gives the inverse dynamics along the motion)."""
         X = np.atleast_2d(np.asarray(X, dtype=np.float64))
@@ -206,11 +208,11 @@ class Trajectory:
     def duration(self) -> float:
         return (self.x.shape[0] - 1) * self.dt
 
-    def window(self, t: float, steps: int) -> Reference:
+    def window(self, t: float, steps: int) -> HorizonReference:
         """The references at t, t + dt, …, t + N dt (N = ``steps``)."""
         j = int(round(t / self.dt))
         idx = np.clip(np.arange(j, j + steps + 1), 0, self.x.shape[0] - 1)
-        return Reference(self.x[idx], self.u[idx], self.task[idx])
+        return HorizonReference(self.x[idx], self.u[idx], self.task[idx])
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(x_ref, u_ref, task_ref) at time t (the nearest row, held past the end)."""
@@ -221,7 +223,7 @@ class Trajectory:
 class ReferenceSchedule:
     """What a receding-horizon controller tracks: its parameter vector at each instant.
 
-    Holds a set point (:meth:`set_target`) or a :class:`Trajectory` (:meth:`set_trajectory`)
+    Holds a set point (:meth:`set_target`) or a :class:`ReferenceTrajectory` (:meth:`set_trajectory`)
     and writes, for the horizon starting at time t, the references and the input
     disturbance estimate d into one preallocated vector (:meth:`parameters`). The input
     references are shifted by −d: the cost is on the torque the model sees, u + d, so a
@@ -233,7 +235,7 @@ class ReferenceSchedule:
         self.layout: ReferenceLayout = problem.reference_layout
         self.p = np.zeros(self.layout.size)
         self._nodes = self.layout.nodes(self.p)
-        self._trajectory: Trajectory | None = None
+        self._trajectory: ReferenceTrajectory | None = None
         self._fixed = problem.parameters()
         np.copyto(self.p, self._fixed)
         self._fixed_u = self.layout.nodes(self._fixed)[:, self.layout.nx: self.layout.nx + self.layout.nu].copy()
@@ -262,11 +264,11 @@ class ReferenceSchedule:
             lay.weights(self._fixed)[index][:] = w
             lay.weights(self.p)[index][:] = w
 
-    def set_trajectory(self, trajectory: Trajectory) -> None:
-        """Track a :class:`Trajectory` sampled at the controller's period."""
+    def set_trajectory(self, trajectory: ReferenceTrajectory) -> None:
+        """Track a :class:`ReferenceTrajectory` sampled at the controller's period."""
         lay = self.layout
-        if not isinstance(trajectory, Trajectory):
-            raise ProblemError(f"the reference must be an mpc.reference.Trajectory, got {type(trajectory).__name__}")
+        if not isinstance(trajectory, ReferenceTrajectory):
+            raise ProblemError(f"the reference must be an mpc.formulation.references.ReferenceTrajectory, got {type(trajectory).__name__}")
         shapes = (trajectory.x.shape[1], trajectory.u.shape[1], trajectory.task.shape[1])
         if shapes != (lay.nx, lay.nu, lay.ny):
             raise ProblemError(f"the trajectory has (x, u, task) widths {shapes}, the problem needs "
@@ -312,7 +314,7 @@ class ScheduledReferences:
     """What a receding-horizon controller says about its references, once for the NMPC and
     the RTI: set them (no recompilation) and read them back. The controller has
     ``problem``, ``schedule`` (a :class:`ReferenceSchedule`) and ``estimator`` (a
-    :class:`~mpc.offset_free.DisturbanceEstimator` or None); :meth:`_parameters_changed`
+    :class:`~mpc.control.offset_free.DisturbanceEstimator` or None); :meth:`_parameters_changed`
     is its hook for work the new parameters need (the RTI re-prepares its QP)."""
 
     problem: Any
@@ -324,8 +326,8 @@ class ScheduledReferences:
         self.schedule.set_target(as_vector(xf, self.problem.nx, "xf", error=ProblemError))
         self._parameters_changed()
 
-    def set_reference(self, reference: Trajectory) -> None:
-        """Track a reference :class:`Trajectory` (time 0 = the controller's t = 0)."""
+    def set_reference(self, reference: ReferenceTrajectory) -> None:
+        """Track a reference :class:`ReferenceTrajectory` (time 0 = the controller's t = 0)."""
         self.schedule.set_trajectory(reference)
         self._parameters_changed()
 

@@ -3,7 +3,7 @@ r"""Objectives of optimal control, as integrands l(x, u) of J = ∫ l dt.
 Each objective is data and owns its facts: the integrand (:meth:`Objective.stage_cost`,
 symbolic or numeric), its least-squares residual r with l = ‖r‖² where it has one
 (:meth:`Objective.residual`; Gauss-Newton Hessians and the RTI use it), and whether the
-horizon must be free. :class:`~mpc.transcription.MultipleShooting` integrates l with the
+horizon must be free. :class:`~mpc.transcription.multiple_shooting.MultipleShooting` integrates l with the
 rectangle rule over the shooting intervals. ``x`` = (q, v) is the state, ``u`` the input
 (N m), ``ref`` the node's references (:class:`StageReference`: the state reference, the
 input reference, the task reference; a bare vector is the state reference with u_ref = 0),
@@ -18,7 +18,10 @@ from typing import Any, NamedTuple
 import casadi as ca
 import numpy as np
 
-from .exceptions import ProblemError
+from mpc.exceptions import ProblemError
+
+__all__ = ["LQR", "OBJECTIVES", "MinTime", "MinTimeEnergy", "Objective", "StageReference", "Tracking",
+           "objective_from_name", "psd_sqrt", "stage_reference"]
 
 
 def psd_sqrt(M: np.ndarray, name: str) -> np.ndarray:
@@ -69,7 +72,7 @@ class Objective:
 
     def weighted_stage_cost(self, x: Any, u: Any, ref: Any, nq: int, weights: Any = None) -> Any:
         """l with the least-squares rows weighted, Σ_i w_i r_i² (w: run-time parameters,
-        :mod:`mpc.reference`); the plain :meth:`stage_cost` without weights or residual."""
+        :mod:`mpc.formulation.references`); the plain :meth:`stage_cost` without weights or residual."""
         r = self.residual(x, u, ref, nq) if weights is not None and self.least_squares else None
         if r is None or weights.shape[0] == 0:
             return self.stage_cost(x, u, ref, nq)

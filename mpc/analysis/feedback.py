@@ -9,7 +9,7 @@ little about the plan. The plan's own feedback does not have that problem:
 
 with K_k (nu, nx) from the discrete-time Riccati recursion of the dynamics linearised
 along the plan, A_k = ∂F/∂x, B_k = ∂F/∂u of the problem's own one-interval map F (its
-integrator and substeps, :func:`~mpc.rti.linearisation.sensitivity_dynamics`) at
+integrator and substeps, :func:`~mpc.transcription.sensitivities.sensitivity_dynamics`) at
 (x_k, u_k). Sign: u = u_k + K δx (crocoddyl's ``K`` has the opposite sign, u = u_k − K δx).
 
 Weights of the recursion (stage cost Δt (δxᵀQδx + δuᵀRδu), terminal δx_Nᵀ P δx_N):
@@ -43,12 +43,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from mpc.exceptions import ProblemError
+from mpc.formulation.model import DynamicModel
+from mpc.formulation.objectives import StageReference, Tracking
+from mpc.formulation.problem import OptimalControlProblem
+from mpc.transcription.sensitivities import sensitivity_dynamics
 from toolkit.integrators import discrete_dynamics
-
-from .exceptions import ProblemError
-from .model import DynamicModel
-from .objectives import Tracking
-from .problem import OptimalControlProblem
 
 __all__ = ["DISCRETISATION_RTOL", "DISCRETISATION_TERMINAL_TOL", "EQUALITY_TERMINAL_WEIGHT", "FINE_SUBSTEPS",
            "DiscretisationCheck", "PlanCheck", "check_plan", "default_weights", "discretisation_check",
@@ -115,8 +115,6 @@ def _target_reference(problem: OptimalControlProblem) -> tuple[Any, np.ndarray, 
     pb = problem
     if not hasattr(pb, "reference"):  # a problem with x_f as its only reference
         return ca.DM(pb.xf), pb.xf, np.zeros(pb.nu)
-    from .objectives import StageReference
-
     ref = pb.reference()
     return StageReference(ca.DM(ref.x[-1]), ca.DM(ref.u[-1]), ca.DM(ref.task[-1])), ref.x[-1], ref.u[-1]
 
@@ -144,7 +142,7 @@ def linearised_dynamics(problem: OptimalControlProblem, x: np.ndarray, u: np.nda
     """A_k = ∂F/∂x (N, nx, nx) and B_k = ∂F/∂u (N, nx, nu) (u in N m) at the plan's (x_k, u_k).
 
     F is the problem's discrete dynamics over one interval Δt = T/N (its integrator and
-    substeps); the Jacobians come from :func:`~mpc.rti.linearisation.sensitivity_dynamics`
+    substeps); the Jacobians come from :func:`~mpc.transcription.sensitivities.sensitivity_dynamics`
     (exact for an explicit fixed-step scheme), evaluated over the horizon in one mapped call.
     """
     pb = problem
@@ -152,9 +150,6 @@ def linearised_dynamics(problem: OptimalControlProblem, x: np.ndarray, u: np.nda
     X = np.asarray(x, dtype=np.float64).reshape(-1, nx)[:N]
     U = np.asarray(u, dtype=np.float64).reshape(N, nu)
     umax = np.asarray(pb.u_max, dtype=np.float64)
-    # Imported here: mpc.rti's package imports the NMPC controller, which imports the solvers, which import us.
-    from .rti.linearisation import sensitivity_dynamics
-
     G = sensitivity_dynamics(_at_interval(pb, T), _sensitivity_implementation(pb, dynamics))
     args = [X.T, (U / umax).T]
     if G.n_in() == 3:  # G(x, ũ, d) with an input disturbance d: the plan is checked without one
@@ -398,7 +393,7 @@ def discretisation_check(problem: OptimalControlProblem, x: np.ndarray, u: np.nd
 # -- the plan's check ---------------------------------------------------------------
 @dataclass(frozen=True)
 class PlanCheck:
-    """What :class:`~mpc.solvers.OCPSolver` stores on a plan: gains, feedback replay, discretisation."""
+    """What :class:`~mpc.nlp.solver.OCPSolver` stores on a plan: gains, feedback replay, discretisation."""
 
     K: np.ndarray | None
     feedback_replay_x: np.ndarray | None
@@ -407,7 +402,7 @@ class PlanCheck:
     saturated_intervals: int | None = None
 
     def plan_fields(self) -> dict[str, Any]:
-        """The :class:`~mpc.plan.Plan` fields this check fills."""
+        """The :class:`~mpc.nlp.plan.Plan` fields this check fills."""
         d = self.discretisation
         record = None if d is None else {**asdict(d), "too_coarse": d.too_coarse, "advice": d.advice()}
         return dict(K=self.K, feedback_replay_x=self.feedback_replay_x,

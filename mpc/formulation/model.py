@@ -6,7 +6,7 @@ of a system: the state x = (q, v) ∈ ℝ^{2n} (rad or m, rad/s or m/s), the inp
 and the acceleration's derivatives (for the RTI's sensitivities). It is built from a
 :class:`~toolkit.robot.Robot` (f = (v, ABA(q, v, u)), Pinocchio's through the bridge) by
 :func:`robot_model`, or from any other system by giving f (e.g. the 6-PGK platform's
-reduced dynamics, :func:`mpc.pgk6.platform_model`).
+reduced dynamics, :func:`mpc.presets.pgk6.platform_model`).
 """
 
 from __future__ import annotations
@@ -17,12 +17,13 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from mpc.exceptions import ProblemError
 from toolkit import dynamics
 from toolkit.integrators import discrete_dynamics
 from toolkit.robot import Robot
 from toolkit.validation import as_int, as_per_component, as_rows, as_vector
 
-from .exceptions import ProblemError
+__all__ = ["LIMITS", "DynamicModel", "continuous_dynamics", "robot_acceleration_derivatives", "robot_model"]
 
 LIMITS = ("u_max", "v_max", "q_min", "q_max")
 

@@ -1,36 +1,44 @@
 """Optimal-control problem descriptions (data only; see transcription.py for the NLP).
 
 An :class:`OptimalControlProblem` says what to solve and owns its facts: the dynamic
-model (:class:`~mpc.model.DynamicModel`: ẋ = f(x, u), dimensions, limits), start and
+model (:class:`~mpc.formulation.model.DynamicModel`: ẋ = f(x, u), dimensions, limits), start and
 target states, objective, horizon (fixed or free), discretisation, terminal condition
 (parsed once into :attr:`OptimalControlProblem.terminal_matrix`), path constraint, and
-the layout and bounds of its multiple-shooting decision vector. Transcriptions, NLP
-solvers and the RTI only read it. Presets (the seeds' problems, any robot's joint-space
-problem) live in :mod:`mpc.presets`.
+nothing else: the decision vector's layout, bounds and initial guesses are the
+transcription's (:mod:`mpc.transcription.guesses`). Transcriptions, NLP solvers and the
+RTI only read it. Presets (the seeds' problems, any robot's joint-space
+problem) live in :mod:`mpc.presets.problems`.
 """
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, replace
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from mpc.exceptions import ProblemError
+from mpc.formulation.model import LIMITS, DynamicModel, robot_model
+from mpc.formulation.objectives import (
+    Objective,
+    StageReference,
+    psd_sqrt,
+    stage_reference,
+)
+from mpc.formulation.references import (
+    HorizonReference,
+    ReferenceLayout,
+    input_reference,
+)
 from toolkit.integrators import INTEGRATORS
 from toolkit.robot import Robot
 from toolkit.validation import as_int, as_positive, as_rows, as_vector
 
-from .exceptions import ProblemError
-from .layout import NLPLayout
-from .model import LIMITS, DynamicModel, robot_model
-from .objectives import Objective, StageReference, psd_sqrt, stage_reference
-from .reference import Reference, ReferenceLayout, input_reference
+__all__ = ["TERMINALS", "OptimalControlProblem", "PathConstraint"]
 
 #: x_N = x_ref; a terminal cost; the objective's task met exactly at rest (a Cartesian target).
 TERMINALS = ("equality", "cost", "task")
-GUESSES = ("interpolation", "constant", "gravity")
 
 @dataclass(frozen=True)
 class PathConstraint:
@@ -71,10 +79,10 @@ class OptimalControlProblem:
     """Steer x = (q, v) of a dynamic model from ``x0`` to ``xf``.
 
     Attributes:
-        model: the :class:`~mpc.model.DynamicModel` (ẋ = f(x, u) and its limits); a
-            :class:`~toolkit.robot.Robot` is accepted and becomes :func:`~mpc.model.robot_model`.
+        model: the :class:`~mpc.formulation.model.DynamicModel` (ẋ = f(x, u) and its limits); a
+            :class:`~toolkit.robot.Robot` is accepted and becomes :func:`~mpc.formulation.model.robot_model`.
         x0, xf: start and target states (nx,), rad (or m) and rad/s.
-        objective: an :mod:`mpc.objectives` instance.
+        objective: an :mod:`mpc.formulation.objectives` instance.
         horizon: final time T (s); None for a free horizon (required by min-time objectives).
         steps: number of shooting intervals N.
         integrator: 'euler' or 'rk4'; ``substeps`` integrator steps per interval.
@@ -114,14 +122,14 @@ class OptimalControlProblem:
         if isinstance(self.model, Robot):
             object.__setattr__(self, "model", robot_model(self.model))
         if not isinstance(self.model, DynamicModel):
-            raise ProblemError(f"model must be an mpc.model.DynamicModel or a toolkit.robot.Robot, "
+            raise ProblemError(f"model must be an mpc.formulation.model.DynamicModel or a toolkit.robot.Robot, "
                                f"got {type(self.model).__name__}")
         m = self.model
         nx, n = m.nx, m.nq
         object.__setattr__(self, "x0", as_vector(self.x0, nx, "x0"))
         object.__setattr__(self, "xf", as_vector(self.xf, nx, "xf"))
         if not isinstance(self.objective, Objective):
-            raise ProblemError(f"objective must be an mpc.objectives.Objective, got {type(self.objective).__name__}")
+            raise ProblemError(f"objective must be an mpc.formulation.objectives.Objective, got {type(self.objective).__name__}")
         object.__setattr__(self, "steps", as_int(self.steps, "steps", minimum=1, error=ProblemError))
         object.__setattr__(self, "substeps", as_int(self.substeps, "substeps", minimum=1, error=ProblemError))
         if self.integrator not in INTEGRATORS:
@@ -140,7 +148,7 @@ class OptimalControlProblem:
         if self.terminal not in TERMINALS:
             raise ProblemError(f"terminal must be one of {TERMINALS}, got '{self.terminal}'")
         if self.terminal == "task" and self.objective.task_size == 0:
-            raise ProblemError(f"terminal='task' needs an objective with a task (e.g. mpc.tasks.FrameTask), "
+            raise ProblemError(f"terminal='task' needs an objective with a task (e.g. mpc.formulation.tasks.FrameTask), "
                                f"'{self.objective.name}' has none")
         object.__setattr__(self, "_terminal_matrix", self._parse_terminal_weight())
         # Infeasible bounds: the start and target must satisfy them.
@@ -154,7 +162,7 @@ class OptimalControlProblem:
         pc = self.path_constraint
         if pc is not None:
             if not isinstance(pc, PathConstraint):
-                raise ProblemError(f"path_constraint must be an mpc.problem.PathConstraint, got {type(pc).__name__}")
+                raise ProblemError(f"path_constraint must be an mpc.formulation.problem.PathConstraint, got {type(pc).__name__}")
             if pc.function.size1_in(0) != nx:
                 raise ProblemError(f"{pc.name}: function takes {pc.function.size1_in(0)} states, the problem has {nx}")
             for label, x in (("x0", self.x0), ("xf", self.xf)):
@@ -308,11 +316,11 @@ class OptimalControlProblem:
     # -- references: the run-time parameters ----------------------------------------
     @property
     def reference_layout(self) -> ReferenceLayout:
-        """Layout of the parameter vector of every transcription (:mod:`mpc.reference`)."""
+        """Layout of the parameter vector of every transcription (:mod:`mpc.formulation.references`)."""
         return ReferenceLayout(self.nx, self.nu, self.objective.task_size, self.steps,
                                *self._weight_sizes)  # type: ignore[attr-defined]
 
-    def reference(self, xf: np.ndarray | None = None) -> Reference:
+    def reference(self, xf: np.ndarray | None = None) -> HorizonReference:
         """The references over the horizon: ``x_ref`` (or x_f, or the given ``xf``, on every
         node), the input reference ``u_ref`` (the inputs holding them for 'hold') and the
         objective's task reference."""
@@ -321,12 +329,12 @@ class OptimalControlProblem:
             X = np.tile(as_vector(xf, self.nx, "x_target", error=ProblemError), (N + 1, 1))
         else:
             X = np.tile(self.xf, (N + 1, 1)) if self.x_ref is None else self.x_ref
-        U = input_reference(self.model, self.u_ref, X, self.horizon_guess() / N)
+        U = input_reference(self.model, self.u_ref, X, self.nominal_horizon() / N)
         task = np.tile(self.objective.task_reference(), (N + 1, 1))
-        return Reference(X, U, task)
+        return HorizonReference(X, U, task)
 
-    def parameters(self, reference: Reference | None = None, disturbance: np.ndarray | None = None) -> np.ndarray:
-        """The parameter vector p = [r_0, …, r_N, d, w, w_N] (:class:`~mpc.reference.ReferenceLayout`)
+    def parameters(self, reference: HorizonReference | None = None, disturbance: np.ndarray | None = None) -> np.ndarray:
+        """The parameter vector p = [r_0, …, r_N, d, w, w_N] (:class:`~mpc.formulation.references.ReferenceLayout`)
         of the problem's own references (or the given ones), an input disturbance d (N m)
         and unit weights."""
         ref = self.reference() if reference is None else reference
@@ -343,29 +351,10 @@ class OptimalControlProblem:
         return self.objective.stage_cost_values(X, U, ref.x[0] if xf is None else xf, self.nq,
                                                 ref.u[0] if u_ref is None else u_ref, ref.task[0])
 
-    # -- decision vector ----------------------------------------------------------
-    @property
-    def layout(self) -> NLPLayout:
-        return NLPLayout(self.nx, self.nu, self.steps, self.free_time)
-
-    def decision_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """(lbw, ubw) of the decision vector: state bounds on nodes 1..N, |ũ| ≤ 1, T bounds.
-
-        Node 0 is the given start (x_0 = x_init): a bound there could only make the NLP
-        infeasible when a measured state lies a hair outside it (a plant that overshoots
-        the predicted velocity at the bound), never restrict anything."""
-        x_lo, x_hi = self.model.state_bounds()
-        N, nu = self.steps, self.nu
-        free = np.full(self.nx, np.inf)
-        lo = [-free, -np.ones(nu), np.tile(np.concatenate([x_lo, -np.ones(nu)]), N - 1), x_lo]
-        hi = [free, np.ones(nu), np.tile(np.concatenate([x_hi, np.ones(nu)]), N - 1), x_hi]
-        if self.free_time:
-            lo.append([self.time_bounds[0]])
-            hi.append([self.time_bounds[1]])
-        return np.concatenate(lo), np.concatenate(hi)
-
-    def horizon_guess(self, x_init: np.ndarray | None = None, x_target: np.ndarray | None = None) -> float:
-        """T for the initial guess: the fixed horizon, or a velocity-limited estimate."""
+    # -- horizon ---------------------------------------------------------------------
+    def nominal_horizon(self, x_init: np.ndarray | None = None, x_target: np.ndarray | None = None) -> float:
+        """The fixed horizon T, or for a free horizon a velocity-limited estimate (s): the
+        duration the references and initial guesses are laid out over."""
         if not self.free_time:
             return float(self.horizon)
         n = self.nq
@@ -376,78 +365,10 @@ class OptimalControlProblem:
         T = float(np.max(2.0 * dq / vref)) if np.any(dq > 0) else 1.0
         return float(np.clip(T, *self.time_bounds))
 
-    def initial_guess(self, strategy: str = "interpolation", x_init: np.ndarray | None = None,
-                      x_target: np.ndarray | None = None) -> np.ndarray:
-        """A decision vector from x_init (default x0) towards x_target (default x_f):
-        'interpolation' (linear in q, matching constant v, u = 0), 'constant' (x = x0,
-        u = 0) or 'gravity' (interpolation with the holding input)."""
-        if strategy not in GUESSES:
-            raise ProblemError(f"unknown initial guess '{strategy}': choose one of {', '.join(GUESSES)}")
-        n, N = self.nq, self.steps
-        x0 = self.x0 if x_init is None else as_vector(x_init, self.nx, "x_init", error=ProblemError)
-        xf = self.xf if x_target is None else as_vector(x_target, self.nx, "x_target", error=ProblemError)
-        T = self.horizon_guess(x0, xf)
-        if strategy == "constant":
-            X = np.tile(x0, (N + 1, 1))
-        else:
-            s = np.linspace(0.0, 1.0, N + 1)[:, None]
-            q = (1 - s) * x0[:n] + s * xf[:n]
-            v = np.tile((xf[:n] - x0[:n]) / T, (N + 1, 1))
-            if self.v_max is not None:
-                v = np.clip(v, -self.v_max, self.v_max)
-            X = np.hstack([q, v])
-        U = np.zeros((N, self.nu))
-        if strategy == "gravity":
-            U = np.clip(np.array([self.model.holding_control(X[k, :n]) for k in range(N)]) / self.u_max, -1.0, 1.0)
-        return self.layout.pack(X, U, T if self.free_time else None)
-
     def with_(self, **changes: Any) -> "OptimalControlProblem":
         """A copy with some fields changed (validated again); the model's limits
         (u_max, v_max, q_min, q_max) may be changed here too."""
-        if "dynamics" in changes:  # the old spelling of a model's own f
-            _warn_once("with_dynamics", "problem.with_(dynamics=f) is deprecated: use "
-                       "problem.with_(model=dataclasses.replace(problem.model, f=f))")
-            changes["model"] = replace(changes.get("model", self.model), f=changes.pop("dynamics"),
-                                       acceleration_derivatives=None)
         limits = {k: changes.pop(k) for k in list(changes) if k in LIMITS}
         if limits:
             changes["model"] = changes.get("model", self.model).with_limits(**limits)
         return replace(self, **changes)
-
-
-_warned: set[str] = set()
-
-
-def _warn_once(key: str, message: str) -> None:
-    if key not in _warned:
-        _warned.add(key)
-        warnings.warn(message, DeprecationWarning, stacklevel=3)
-
-
-def RestToRestProblem(robot: Robot | None = None, *, dynamics: ca.Function | None = None, u_max: Any = None,
-                      v_max: Any = None, q_min: Any = None, q_max: Any = None,
-                      **fields: Any) -> OptimalControlProblem:
-    """Deprecated spelling of :class:`OptimalControlProblem` (robot + limits + optional own
-    dynamics): builds the model and returns the problem."""
-    _warn_once("RestToRestProblem", "RestToRestProblem(robot=..., ...) is deprecated: use "
-               "OptimalControlProblem(model=mpc.model.robot_model(robot, u_max=...), ...)")
-    if "model" in fields:
-        return OptimalControlProblem(**fields)
-    if robot is None:
-        raise ProblemError("RestToRestProblem needs a robot")
-    if dynamics is None:
-        model = robot_model(robot, u_max=u_max, v_max=v_max, q_min=q_min, q_max=q_max)
-    else:
-        model = DynamicModel(name=robot.name, f=dynamics, v_max=v_max, q_min=q_min, q_max=q_max,
-                             u_max=np.asarray(robot.model.effortLimit) if u_max is None else u_max, source=robot)
-    return OptimalControlProblem(model=model, **fields)
-
-
-def __getattr__(name: str) -> Any:
-    # Presets moved to mpc.presets; the old import paths keep working.
-    if name in ("seed_problem", "joint_space_problem", "SEED_X0", "SEED_XF", "SEED_U_MAX", "SEED_V_MAX",
-                "SEED_SETTINGS"):
-        from . import presets
-
-        return getattr(presets, name)
-    raise AttributeError(f"module 'mpc.problem' has no attribute '{name}'")

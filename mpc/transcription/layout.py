@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+__all__ = ["NLPLayout", "StagewiseTimeLayout"]
+
 
 @dataclass
 class NLPLayout:
