@@ -318,3 +318,33 @@ def test_every_function_the_architecture_notes_name_exists():
         else:
             missing.append(dotted)
     assert len(names) > 20 and not missing
+
+
+def _architecture_tables() -> list[list[list[str]]]:
+    """The markdown tables of docs/architecture.md, as rows of stripped cells (no header rule)."""
+    tables, rows = [], []
+    for line in [*(ROOT / "docs" / "architecture.md").read_text().splitlines(), ""]:
+        text = line.strip()
+        if text.startswith("|"):
+            if not set(text) <= set("|-: "):
+                rows.append([cell.strip() for cell in text.strip("|").split("|")])
+        elif rows:
+            tables.append(rows)
+            rows = []
+    return tables
+
+
+def test_the_architecture_notes_list_every_module_and_nothing_else():
+    tables = [t for t in _architecture_tables() if t[0][0] == "module"]
+    listed = {row[0].strip("`"): row for t in tables for row in t[1:]}
+    tree = {_rel(p) for p in _sources()}
+    assert set(listed) == tree, (f"missing: {sorted(tree - set(listed))}, "
+                                 f"not in the tree: {sorted(set(listed) - tree)}")
+    assert all(len(t[0]) == 2 for t in tables), "a module, and what it is for: nothing counted by hand"
+    assert all(row[1] and not row[1].isdigit() for row in listed.values())
+
+
+def test_the_architecture_notes_draw_the_layers_the_test_enforces():
+    table = next(t for t in _architecture_tables() if t[0] == ["layer", "packages"])
+    drawn = {int(row[0]): tuple(sorted(p.strip("` ") for p in row[1].split(","))) for row in table[1:]}
+    assert drawn == {i: tuple(sorted(row)) for i, row in enumerate(MPC_LAYERS)}

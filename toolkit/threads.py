@@ -2,18 +2,17 @@ r"""Thread limits of the BLAS and OpenMP libraries in the hot loops.
 
 A closed loop or an MPC step does small dense algebra (a 120×120 KKT solve, 12×12
 matrix products) thousands of times. OpenBLAS's default is one thread per core; on such
-sizes its threads only add synchronisation and, on a loaded machine, wait for a core: a
-UR5 RTI step took 14.4 ms with the default threading against 0.77 ms single-threaded on a
-2-core machine. So the library fixes the thread count of the loops itself instead of
+sizes its threads only add synchronisation and, on a loaded machine, wait for a core, which
+makes a step many times slower than single-threaded (``benchmarks/realtime_mpc.py``
+measures it). So the library fixes the thread count of the loops itself instead of
 depending on ``OPENBLAS_NUM_THREADS`` being set:
 
     with blas_threads():          # 1 thread inside (or $PINMPC_BLAS_THREADS), restored after
         for k in range(K): ...
 
 :class:`blas_threads` asks threadpoolctl which BLAS/OpenMP libraries are loaded once (a
-scan of the process's shared objects, about a millisecond) and caches the answer; entering
-and leaving then only calls each library's ``set_num_threads`` (microseconds), so the
-limit can wrap every controller step. The scan is redone when modules have been imported
+scan of the process's shared objects) and caches the answer; entering and leaving then
+only calls each library's ``set_num_threads``, so the limit can wrap every controller step. The scan is redone when modules have been imported
 since (a new extension may bring its own BLAS), or on :func:`refresh`.
 
 Users keep control:

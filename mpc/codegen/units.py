@@ -26,10 +26,8 @@ __all__ = ["O2_MAX_FUNCTION_BYTES", "SHARED_MIN_INSTRUCTIONS", "SPLIT_MIN_BYTES"
            "optimisation_flag"]
 
 # -O2 with the host's vector instructions makes small functions faster than -O1; a large
-# function costs gcc much longer at -O2 for a few per cent of speed: panda's ABA derivatives
-# (0.23 MB of C) 2.9 s against 4.3 s of gcc, the same speed; its RTI sensitivity G (0.28 MB)
-# 3.7 s against 7.1 s, 4 % per evaluation; the arm's exact-Hessian NLP (largest function
-# 0.22 MB) 3.4 s against 5.1 s, 4 % per solve (benchmarks/first_solve.py). So -O1 there.
+# function costs gcc much longer at -O2 for little speed, so -O1 there
+# (benchmarks/first_solve.py measures both).
 O2_MAX_FUNCTION_BYTES = 150_000
 #: Sources above this size are split into translation units compiled at once (:func:`generated_units`).
 SPLIT_MIN_BYTES = 100_000

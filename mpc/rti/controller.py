@@ -57,9 +57,8 @@ _QP_CLASSES: dict[str, type[RTIQP]] = {"condensed": CondensedQP, "sparse": Spars
 QP_FORMS = (*_QP_CLASSES, "auto")
 #: Under ``qp='auto'``, horizons with at most this many torque unknowns (N nu) get the
 #: condensed QP, longer ones the Riccati QP. The condensed QP's dense factorisation grows as
-#: (N nu)³, the Riccati recursion as N (nx + nu)³; measured by ``benchmarks/realtime_mpc.py``
-#: (step medians, condensed / Riccati): the arm (N nu = 20) 0.8x, the 6-PGK (60) 1.0x, UR5
-#: (120) 1.5x, panda (140) 1.3-1.4x.
+#: (N nu)³, the Riccati recursion as N (nx + nu)³; the threshold is where
+#: ``benchmarks/realtime_mpc.py`` finds the two step times equal.
 CONDENSED_MAX_CONTROLS = 60
 
 

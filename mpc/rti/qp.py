@@ -65,8 +65,8 @@ _INF = 1e20
 QP_MAX_INNER_ITERATIONS = 200
 #: The soft QP's (:meth:`RTIQP.solve_soft`) outer and inner iteration limits: it runs
 #: on the failure path, once per failed sample, so its work is bounded to a few thousand
-#: Newton steps (panda's condensed soft QP after a large state jump ran 80 000 of them,
-#: 2 minutes, under the hard QP's limits, and still did not converge).
+#: Newton steps (under the hard QP's limits a soft QP after a large state jump could run
+#: for minutes and still not converge).
 SOFT_QP_MAX_ITERATIONS = 100
 SOFT_QP_MAX_INNER_ITERATIONS = 30
 
@@ -166,7 +166,7 @@ class RTIQP(ABC):
 
     @abstractmethod
     def _data_finite(self) -> bool:
-        """Whether the QP proxqp is about to solve has finite data (a few sums: ~1 µs each)."""
+        """Whether the QP proxqp is about to solve has finite data (a few sums)."""
 
     @abstractmethod
     def _data(self) -> tuple[Any, np.ndarray, Any, np.ndarray, Any, np.ndarray, np.ndarray]:

@@ -13,8 +13,8 @@ by stage from the :class:`~mpc.rti.stages.LinearisedStages` outputs, nothing con
 
 The Riccati recursion factorises the KKT system stage by stage: its cost grows as
 N (nx + nu)³ instead of the condensed form's (N nu)³, at the price of an interior-point
-method's iterations (each a Riccati sweep: 10-20 from a cold start, 1-3 warm- or
-hot-started in a closed loop) where the condensed form's active set often gives the
+method's iterations (each a Riccati sweep; many fewer when warm- or hot-started in a
+closed loop) where the condensed form's active set often gives the
 solution in one KKT solve. The recovery's soft QP is a second HPIPM
 solver of the same stages with the state boxes of nodes 1..N and the path rows softened
 by HPIPM's slacks (exact L1 penalty: Zl = Zu = 0, zl = zu = ρ), allocated with the first.

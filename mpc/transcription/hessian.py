@@ -85,7 +85,7 @@ def nlp_dynamics(model: DynamicModel, hessian: str, compile: bool) -> tuple[ca.F
     Gauss-Newton: f compiled once with its Jacobian (for large dynamics the model's own,
     :func:`state_jacobian`, when it has them; unless f is an External already), the NLP on
     the VM around it. Exact: the NLP's C holds the dynamics, unless they are large
-    (their exact-Hessian C would be tens of MB): then the NLP runs on the VM.
+    (their exact-Hessian C would be too large to compile): then the NLP runs on the VM.
     """
     f = model.f
     if hessian == "gauss-newton":
