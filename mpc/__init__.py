@@ -1,6 +1,6 @@
 r"""pinmpc's optimal control and model predictive control, on toolkit's dynamics.
 
-The flow, top-down; each layer imports only the ones below it (``tests/test_architecture.py``
+The flow, top-down; each layer imports only the ones below it (``tests/repository/test_architecture.py``
 keeps it so)::
 
     presets, catalogue        seed_problem, joint_space_problem, reach_problem, circle_problem, ...

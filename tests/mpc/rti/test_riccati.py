@@ -8,10 +8,12 @@ HPIPM's soft constraints.
 
 from __future__ import annotations
 
+import importlib.util
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
-import test_rti as base
-import test_rti_recovery as recovery
 
 from mpc.control.closed_loop import run_closed_loop
 from mpc.exceptions import ProblemError
@@ -25,6 +27,18 @@ from mpc.transcription.guesses import initial_guess
 from toolkit.plant import Plant
 from toolkit.robot import load_robot
 
+
+
+def _sibling(name: str):
+    """A test module of this folder, loaded by its path (the suite imports test files by path)."""
+    spec = importlib.util.spec_from_file_location(f"rti_tests_{name}", Path(__file__).with_name(f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+base, recovery = _sibling("test_controller"), _sibling("test_recovery")
 X_TEST, D0 = base.X_TEST, base.D0
 # The seed arm's fixtures (N = 10, Δt = 0.1 s), shared with the other forms' tests.
 arm, problem, nlp_solution = base.arm, base.problem, base.nlp_solution

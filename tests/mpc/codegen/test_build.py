@@ -198,7 +198,7 @@ def test_the_command_shows_a_build_on_stderr(tmp_path):
     import subprocess
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[3]
     code = ("import sys; from pinmpc.cli.common import BuildProgress, install_build_progress; "
             "BuildProgress.DELAY_S = 0.0; install_build_progress(); "
             "import casadi as ca; from mpc.codegen.build import compiled_function; "

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 # A fake controller records the BLAS thread counts threadpoolctl reports at each step.
 SCRIPT = textwrap.dedent("""

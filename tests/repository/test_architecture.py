@@ -18,7 +18,7 @@ from typing import Any
 import casadi  # noqa: F401  (loads libcasadi before any extension module that links to it)
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 LIBRARIES = ("toolkit", "mpc")
 PACKAGES = (*LIBRARIES, "pinmpc")
 #: Robot and problem names that only the catalogue (and the robot loader's tables) may branch on.
@@ -274,7 +274,7 @@ def test_type_hints_of_every_public_function_resolve():
 def test_the_repository_cites_only_itself(pattern):
     files = [*(_sources()), *sorted((ROOT / "benchmarks").glob("*.py")), *sorted((ROOT / "docs").glob("*.md")),
              ROOT / "README.md", *sorted((ROOT / "src").rglob("*.[ch]pp")), *sorted((ROOT / "urdf").glob("*.toml")),
-             *sorted((ROOT / "notebooks").glob("*.ipynb")), *sorted((ROOT / "tests").glob("*.py"))]
+             *sorted((ROOT / "notebooks").glob("*.ipynb")), *sorted((ROOT / "tests").rglob("*.py"))]
     rx = re.compile(pattern)
     hits = [f"{_rel(p)}:{i}" for p in files if p != Path(__file__)
             for i, line in enumerate(p.read_text().splitlines(), 1) if rx.search(line)]
@@ -292,7 +292,7 @@ def test_every_citation_of_the_design_notes_names_one_of_its_sections():
                 if line.startswith("#")}
     rx = re.compile(r"design\.md,? section ['\"]([^'\"]+)['\"]")
     files = [*(_sources()), *sorted((ROOT / "urdf").glob("*.toml")), *sorted((ROOT / "docs").glob("*.md")),
-             ROOT / "README.md", *sorted((ROOT / "tests").glob("*.py")), *sorted((ROOT / "notebooks").glob("*.ipynb"))]
+             ROOT / "README.md", *sorted((ROOT / "tests").rglob("*.py")), *sorted((ROOT / "notebooks").glob("*.ipynb"))]
     cited = {(m.group(1), _rel(p)) for p in files if p != Path(__file__) for m in rx.finditer(p.read_text())}
     assert cited and not {c for c in cited if c[0] not in headings}
 
@@ -348,3 +348,16 @@ def test_the_architecture_notes_draw_the_layers_the_test_enforces():
     table = next(t for t in _architecture_tables() if t[0] == ["layer", "packages"])
     drawn = {int(row[0]): tuple(sorted(p.strip("` ") for p in row[1].split(","))) for row in table[1:]}
     assert drawn == {i: tuple(sorted(row)) for i, row in enumerate(MPC_LAYERS)}
+
+
+def test_the_tests_mirror_the_packages():
+    """tests/<package path>/test_<name>.py for the libraries and the application; tests of
+    the repository itself (architecture, README, notebooks, benchmarks) in tests/repository."""
+    tests = sorted((ROOT / "tests").rglob("test_*.py"))
+    misplaced = [_rel(t) for t in tests if t.parent.relative_to(ROOT / "tests").parts[:1] not in
+                 [(p,) for p in (*PACKAGES, "repository")] or
+                 t.parent.name != "repository" and not (ROOT / t.parent.relative_to(ROOT / "tests")).is_dir()]
+    assert not misplaced, "each test folder must be a package folder of the tree"
+    packages = {p.parent.relative_to(ROOT) for pkg in PACKAGES for p in (ROOT / pkg).rglob("__init__.py")}
+    untested = sorted(str(p) for p in packages if not any((ROOT / "tests" / p).glob("test_*.py")))
+    assert not untested, f"packages without a test folder: {untested}"

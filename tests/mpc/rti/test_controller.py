@@ -285,7 +285,7 @@ def test_both_qp_forms_take_the_same_step_through_the_protocol(problem, terminal
     terminal equality (from X_TEST it cannot be met within the torque bounds)."""
     from mpc.rti import QP_FORMS, CondensedQP, SparseQP, compiled_rti_functions
 
-    assert QP_FORMS[:2] == (CondensedQP.form, SparseQP.form)  # and "riccati" (tests/test_rti_riccati.py)
+    assert QP_FORMS[:2] == (CondensedQP.form, SparseQP.form)  # and "riccati" (tests/mpc/rti/test_riccati.py)
     pb = problem.with_(terminal=terminal)
     funs, _ = compiled_rti_functions(pb, compile=False)
     x = X_TEST + offset * (pb.xf - X_TEST) * 0.9

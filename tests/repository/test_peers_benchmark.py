@@ -19,7 +19,7 @@ import pytest
 from toolkit import dynamics
 from toolkit.robot import load_robot
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "benchmarks" / "peers.py"
 SX_GRAPH = ROOT / "benchmarks" / "peers" / "sx_graph.py"
 ACADOS_PYTHON = ROOT / "benchmarks" / "peers" / ".venv-acados" / "bin" / "python"

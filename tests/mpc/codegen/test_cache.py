@@ -32,7 +32,7 @@ from mpc.exceptions import SolverError
 
 pytestmark = pytest.mark.skipif(not codegen.compiler_available(), reason="needs a C compiler")
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[3]
 X = [1.0, 2.0]
 EXPECTED = [np.sin(1.0) * 1.0, np.sin(2.0) * 1.0]
 
