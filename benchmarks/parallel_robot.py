@@ -172,9 +172,9 @@ def bench_nmpc(repeats: int, baseline_repeats: int) -> dict[str, Any]:
 
 def bench_closed_loop(duration: float) -> dict[str, Any]:
     """Receding-horizon NMPC (warm-started IPOPT, default Hessian) in closed loop with the tree simulator."""
-    from mpc.presets.pgk6 import closed_loop_on_tree, mpc_problem
+    from mpc.presets.pgk6 import closed_loop_on_tree, pgk6_mpc_problem
 
-    problem = mpc_problem()
+    problem = pgk6_mpc_problem()
     start = time.perf_counter()
     result = closed_loop_on_tree(problem, duration)
     times = result.step_solve_time_s

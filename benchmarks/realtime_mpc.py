@@ -2,14 +2,14 @@
 
 What is measured, per case:
 
-``arm``  seed 001's 2-DoF arm, the default MPC of ``mpc.nlp.nmpc.seed_mpc_problem``
+``arm``  seed 001's 2-DoF arm, the default MPC of ``mpc.presets.problems.seed_mpc_problem``
          (prediction 1 s, sampling 0.1 s, N = 10, RK4, LQR stage cost with Bryson-scaled R,
          Riccati terminal cost), 10 s closed loop from x0 = (-5, -4, 0, 0) to
          xf = (π/2, 0, 0, 0), nominal plant (fine RK4 of Pinocchio's ABA, no noise).
-``ur5``  UR5 joint-space rest-to-rest, ``mpc.nlp.nmpc.joint_space_mpc_problem`` (N = 20,
+``ur5``  UR5 joint-space rest-to-rest, ``mpc.presets.problems.joint_space_mpc_problem`` (N = 20,
          sampling 0.05 s, horizon 1 s, URDF torque/velocity/position limits), 3 s closed loop.
 ``panda`` the same on Franka's panda (7 DoF, fingers locked: nx = 14, nu = 7, N = 20), 3 s.
-``pgk6`` the 6-PGK parallel robot's platform, ``mpc.presets.pgk6.mpc_problem`` (N = 10, sampling
+``pgk6`` the 6-PGK parallel robot's platform, ``mpc.presets.pgk6.pgk6_mpc_problem`` (N = 10, sampling
          0.05 s, RK4 on the symbolic reduced dynamics, LQR cost, |τ_a| ≤ 60 N) with a
          terminal cost (β = 100) and the slider speed bound lowered to 0.3 m/s so that the
          path constraint (strokes, slider speeds, rod angles on every node) is active
@@ -57,8 +57,8 @@ applied states (pgk6, ``path_violation_max``, in h's units: m, m/s); final error
 when present). Repeats alternate the controllers; the garbage collector is paused during
 each closed loop (as a real-time loop would), and the plant's simulation is not timed.
 OpenBLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1`` unless set): on a loaded machine
-its threads compete with the loop and make small dense solves (UR5's 120×120 KKT system)
-an order of magnitude slower.
+its threads compete with the loop and slow small dense solves (UR5's 120×120 KKT system)
+down.
 
 Run::
 
@@ -151,7 +151,7 @@ def _controllers(problem, case: str) -> dict[str, Callable[[], Any]]:
     }
     if case == "arm":
         makers["nmpc-ipopt"] = lambda: NMPC(problem, "ipopt")
-    if case == "panda":  # proxqp fails on these forms' QPs of panda (iteration limit), seconds per step
+    if case == "panda":  # proxqp fails on these forms' QPs of panda (iteration limit)
         for name in ("rti-condensed-proxqp", "rti-condensed-nopred", "rti-sparse"):
             del makers[name]
     return makers
@@ -272,9 +272,9 @@ def bench_case(case: str, repeats: int, quick: bool) -> dict[str, Any]:
         problem = seed_mpc_problem(robot)
         duration = 10.0
     elif case == "pgk6":
-        from mpc.presets.pgk6 import mpc_problem
+        from mpc.presets.pgk6 import pgk6_mpc_problem
 
-        problem = mpc_problem(velocity_limit=PGK6_SPEED, terminal="cost", terminal_weight=100.0)
+        problem = pgk6_mpc_problem(velocity_limit=PGK6_SPEED, terminal="cost", terminal_weight=100.0)
         robot = problem.model.source
         duration = 2.0
     else:
@@ -292,7 +292,7 @@ def bench_case(case: str, repeats: int, quick: bool) -> dict[str, Any]:
     loop_s: dict[str, float] = {name: 0.0 for name in makers}
     for rep in range(repeats):
         for name, ctrl in built.items():
-            # The full-NLP MPC on UR5 takes ~1 s per step on CasADi's VM: once is enough.
+            # The full-NLP MPC of the larger robots runs on CasADi's VM: once is enough.
             if name.startswith("nmpc") and case in ("ur5", "panda", "pgk6") and rep > 0:
                 continue
             res, seconds = _run(ctrl, robot, problem, duration)

@@ -12,7 +12,7 @@ for the parallel robot, as ``pinmpc`` poses them. What is measured, per robot:
             cache, ``$PINMPC_CACHE_DIR`` or ``~/.cache/pinmpc/codegen``, filled by an untimed
             build first: generation of the C, the cache's hash check and the load). Seconds;
             the warm one is the median of ``--repeats`` builds, the cold one of
-            ``--cold-repeats`` (default 1: cold builds of panda and pgk6 take minutes of gcc).
+            ``--cold-repeats`` (default 1: cold builds of panda and pgk6 are long gcc runs).
             ``warm/cold`` is their ratio, in this process.
 ``target``  a second target: the RTI controller (and the OCP solver) built again for
             ``problem.with_(xf=x_mid)``, x_mid the rest state halfway between the start and the
@@ -25,7 +25,7 @@ for the parallel robot, as ``pinmpc`` poses them. What is measured, per robot:
             with the plan's feedback gains on the model (``feedback_replay_terminal_error``).
             Arms also: the ``reach`` problem (the end effector to the position it has at the
             joint-space target configuration, ``setup.ocp(system, "frame", position=...)``).
-``mpc``     the set-point MPC (``setup.mpc(system, setup.horizon, setup.sampling)``) in closed loop
+``mpc``     the set-point MPC (``setup.mpc(system, horizon=setup.horizon, sampling=setup.sampling)``) in closed loop
             for ``--duration`` s on the catalogue's default plant (``setup.plant``; pgk6: the 24-DoF
             tree simulator), by the full-NLP ``mpc.nlp.nmpc.NMPC`` (warm-started) and by the RTI
             controller: per-step ``make_step`` time, median and p99 over every step of every
@@ -343,7 +343,8 @@ def bench_robot(robot: str, args: argparse.Namespace, log: Callable[[str], None]
     if system is not None:
         st.results["load"] = {"system": type(system).__name__}
         problems = st.run("problems", lambda: (setup.ocp(system, "tracking"),
-                                               setup.mpc(system, setup.horizon, setup.sampling)))
+                                               setup.mpc(system, horizon=setup.horizon,
+                                                         sampling=setup.sampling)))
     if problems is not None:
         st.results.pop("problems")
     info: dict[str, Any] = {"robot": robot, "problem": entry.name}
@@ -400,7 +401,7 @@ def bench_reach(robot: str, system: Any, ocp: Any, args: argparse.Namespace, st:
 
     def mpc_stage() -> dict[str, Any]:
         position = reach_position(system, ocp.xf)
-        problem = rsetup.mpc(system, rsetup.horizon, rsetup.sampling, position=position)
+        problem = rsetup.mpc(system, horizon=rsetup.horizon, sampling=rsetup.sampling, position=position)
         rti, seconds = _timed_build(lambda: RTIController(problem))
         out = bench_mpc({"rti": rti}, rsetup, system, problem.x0, args.duration, {"rti": args.repeats}, st.log,
                         args.loop_budget)

@@ -4,6 +4,8 @@ The flow, top-down; each layer imports only the ones below it (``tests/test_arch
 keeps it so)::
 
     presets, catalogue        seed_problem, joint_space_problem, reach_problem, circle_problem, ...
+                              MPC presets (..., horizon=T, sampling=Δt): seed_mpc_problem, ...
+                              make_mpc_controller(kind, problem) -> NMPC | RTIController
           │
           ▼
     formulation               DynamicModel (ẋ = f(x, u), limits) ── OptimalControlProblem
@@ -62,8 +64,11 @@ from mpc.presets import (
     circle_problem,
     joint_space_mpc_problem,
     joint_space_problem,
+    make_mpc_controller,
+    pgk6_mpc_problem,
     pgk6_problem,
     problem_entry,
+    reach_mpc_problem,
     reach_problem,
     seed_mpc_problem,
     seed_problem,
@@ -75,6 +80,7 @@ __all__ = ["CATALOGUE", "LQR", "NMPC", "ClosedLoopResult", "DisturbanceEstimator
            "HorizonReference", "MinTime", "MinTimeEnergy", "MultipleShooting", "OCPSolver", "Objective",
            "OptimalControlProblem", "PathConstraint", "Plan", "ProblemError", "RTIController", "ReferenceTrajectory",
            "SolverError", "Tracking", "circle_problem", "circle_trajectory", "joint_space_mpc_problem",
-           "joint_space_problem", "load_spec", "pgk6_problem", "plot_plan", "plot_trajectory", "problem_entry",
-           "reach_problem", "riccati_terminal_weight", "robot_model", "run_campaign", "run_closed_loop",
-           "seed_mpc_problem", "seed_problem", "solve", "write_report"]
+           "joint_space_problem", "load_spec", "make_mpc_controller", "pgk6_mpc_problem", "pgk6_problem", "plot_plan",
+           "plot_trajectory", "problem_entry", "reach_mpc_problem", "reach_problem", "riccati_terminal_weight",
+           "robot_model", "run_campaign", "run_closed_loop", "seed_mpc_problem", "seed_problem", "solve",
+           "write_report"]

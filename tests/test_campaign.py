@@ -289,3 +289,48 @@ def test_a_reused_controller_gives_the_same_closed_loop_as_a_fresh_one(tmp_path)
     assert not fresh["controller_cached"] and not other["controller_cached"] and reused["controller_cached"]
     assert fresh["status"] == reused["status"] == "ok" and fresh["final_error"] == reused["final_error"]
     np.testing.assert_array_equal(x_fresh["u"], x_reused["u"])
+
+
+#: MPC scenarios: the NMPC and the RTI on the arm, a short horizon, two sampling periods.
+MPC_SPEC = """
+name = "mpc-test"
+duration = 0.2
+[[controllers]]
+name = "nmpc"
+kind = "nmpc"
+solver = "ipopt"
+horizon = 0.3
+sampling = 0.1
+[[controllers]]
+name = "rti"
+kind = "rti"
+qp = "sparse"
+horizon = 0.3
+sampling = 0.1
+"""
+
+
+def test_the_worker_builds_its_mpc_controllers_through_the_factory(tmp_path, monkeypatch):
+    """A campaign's nmpc and rti controllers come from mpc.presets.make_mpc_controller, on
+    the setup's MPC preset at the spec's horizon and sampling; the loop runs what it returns."""
+    from mpc.campaign import worker
+    from mpc.presets import controllers
+
+    calls = []
+
+    def spy(kind, problem, **kw):
+        calls.append((kind, problem, kw))
+        return controllers.make_mpc_controller(kind, problem, compile=False, **kw)
+
+    monkeypatch.setattr(worker, "make_mpc_controller", spy)
+    worker.clear_cache()
+    try:
+        rows = [worker.run_scenario(sc)[0] for sc in expand(load_spec(_spec(tmp_path, MPC_SPEC)))]
+    finally:
+        worker.clear_cache()
+    assert [r["status"] for r in rows] == ["ok", "ok"], [r["error"] for r in rows]
+    assert [r["steps"] for r in rows] == [2, 2]
+    assert [(kind, kw["solver"], kw["qp"]) for kind, _, kw in calls] == [("nmpc", "ipopt", "auto"),
+                                                                       ("rti", "auto", "sparse")]
+    for _, problem, _ in calls:
+        assert problem.steps == 3 and problem.dt == pytest.approx(0.1)

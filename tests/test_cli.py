@@ -171,3 +171,31 @@ def test_simulate_writes_json_and_plot(tmp_path):
     data = json.loads(out.read_text())
     assert len(data["t"]) == len(data["q"]) == 16 and data["energy_drift_J"] < 1e-3
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("argv, kind, settings", [
+    ([], "nmpc", {"solver": "auto"}),
+    (["--solver", "ipopt"], "nmpc", {"solver": "ipopt"}),
+    (["--solver", "rti", "--qp", "sparse", "--offset-free"], "rti", {"qp": "sparse", "offset_free": True}),
+])
+def test_mpc_command_builds_its_controller_through_the_factory(monkeypatch, tmp_path, argv, kind, settings):
+    """``pinmpc mpc`` builds its controller with mpc.presets.make_mpc_controller and runs
+    the one it returns, on the catalogue's problem at --horizon / --sampling."""
+    from mpc.presets import controllers
+    from pinmpc.cli import mpc_commands
+
+    calls = []
+
+    def spy(kind_, problem, **kw):
+        calls.append((kind_, problem, kw))
+        return controllers.make_mpc_controller(kind_, problem, compile=False, **kw)
+
+    monkeypatch.setattr(mpc_commands, "make_mpc_controller", spy)
+    out = tmp_path / "loop.json"
+    assert _code(["mpc", "rest-to-rest", "--horizon", "0.3", "--sampling", "0.1", "--duration", "0.2",
+                  "--no-progress", "--json", str(out), *argv]) == 0
+    [(got, problem, kw)] = calls
+    assert got == kind and {k: kw[k] for k in settings} == settings
+    assert problem.steps == 3 and problem.dt == pytest.approx(0.1)
+    data = json.loads(out.read_text())
+    assert len(data["u"]) == 2 and data["settings"]["solver"].startswith("rti" if kind == "rti" else "")

@@ -107,3 +107,36 @@ def test_closed_loop_cost_works_with_every_objective(planar_module):
     assert np.isfinite(res.cost) and res.cost == pytest.approx(expected) and res.cost > 0
     assert set(res.to_dict()) >= {"t", "x", "y", "u", "cost", "final_error", "step_solve_time_s",
                                   "median_step_time_s", "build_time_s", "settings"}
+
+
+# -- the controller factory ----------------------------------------------------------------------
+@pytest.mark.parametrize("kind, settings, cls, label", [
+    ("nmpc", dict(solver="ipopt"), "NMPC", r"^ipopt \(.+ Hessian\)$"),
+    ("nmpc", dict(), "NMPC", r"^\w+ \(.+ Hessian\)$"),
+    ("rti", dict(qp="sparse"), "RTIController", r"^rti \(sparse\)$"),
+    ("rti", dict(), "RTIController", r"^rti \(condensed\)$"),  # auto: N nu = 6 is condensed
+])
+def test_the_factory_builds_each_kind(planar_module, kind, settings, cls, label):
+    import re
+
+    from mpc import make_mpc_controller as exported
+    from mpc.presets import make_mpc_controller
+
+    assert exported is make_mpc_controller
+    pb = seed_mpc_problem(planar_module, horizon=0.3, sampling=0.1, integrator="euler")
+    controller, text = make_mpc_controller(kind, pb, offset_free=True, compile=False, **settings)
+    assert type(controller).__name__ == cls and re.match(label, text), text
+    assert controller.dt == pytest.approx(0.1) and controller.problem is pb
+    assert controller.make_step(pb.x0).shape == (2,)
+
+
+def test_the_factory_refuses_an_unknown_kind_and_the_other_kinds_settings(planar_module):
+    from mpc.presets import make_mpc_controller
+
+    pb = seed_mpc_problem(planar_module, horizon=0.3, sampling=0.1, integrator="euler")
+    with pytest.raises(ProblemError, match="unknown MPC controller kind 'ctc': choose one of nmpc, rti"):
+        make_mpc_controller("ctc", pb)
+    with pytest.raises(ProblemError, match="solver='fatrop' is for kind 'nmpc'"):
+        make_mpc_controller("rti", pb, solver="fatrop")
+    with pytest.raises(ProblemError, match="qp='sparse' is for kind 'rti'"):
+        make_mpc_controller("nmpc", pb, qp="sparse")

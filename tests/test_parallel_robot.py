@@ -491,9 +491,9 @@ def test_nmpc_problem_hooks_refuse_bad_input(pgk6):
 @pytest.mark.slow
 def test_nmpc_closed_loop_on_the_tree_simulator(pgk6):
     """Receding-horizon NMPC on the reduced dynamics, the plant the 24-DoF tree (constraint dynamics)."""
-    from mpc.presets.pgk6 import closed_loop_on_tree, mpc_problem
+    from mpc.presets.pgk6 import closed_loop_on_tree, pgk6_mpc_problem
 
-    problem = mpc_problem(pgk6, horizon=0.4, steps=4)
+    problem = pgk6_mpc_problem(pgk6, horizon=0.4, sampling=0.1)
     result = closed_loop_on_tree(problem, 0.2)
     assert result.step_success.all() and len(result.u) == 2
     assert result.step_iterations[1] < result.step_iterations[0]  # the second solve starts warm

@@ -34,12 +34,12 @@ def arm(planar):
 @pytest.fixture(scope="module")
 def hold_problem(arm):
     """The arm's joint-space set-point MPC: the torque cost on u − g(q_f)."""
-    return joint_space_mpc_problem(arm, steps=10, sampling=0.05)
+    return joint_space_mpc_problem(arm, horizon=0.5, sampling=0.05)
 
 
 def test_reference_inputs_are_the_inverse_dynamics(ur5, rng):
     """u_ref along a motion = RNEA(q, v, a) with a the central difference of v; at rest g(q)."""
-    pb = joint_space_mpc_problem(ur5, steps=5, sampling=0.05)
+    pb = joint_space_mpc_problem(ur5, horizon=0.25, sampling=0.05)
     n, dt = ur5.nv, 1e-3
     t = np.arange(7) * dt
     q = 0.3 * np.sin(np.outer(t, np.arange(1, n + 1)) + 0.2)
@@ -93,7 +93,7 @@ def test_holding_torque_reference_reaches_a_gravity_loaded_target(arm, hold_prob
 def test_offset_free_mpc_removes_the_steady_error_of_a_wrong_model(arm, hold_problem, kind):
     """The controller's model is 20 % heavier than the arm: a steady error without the
     disturbance estimate, none with it."""
-    heavy = hold_problem.with_(model=joint_space_mpc_problem(mismatched_robot(arm, 0.2), steps=10,
+    heavy = hold_problem.with_(model=joint_space_mpc_problem(mismatched_robot(arm, 0.2), horizon=0.5,
                                                              sampling=0.05).model)
     errors = {}
     for offset_free in (False, True):

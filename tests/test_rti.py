@@ -330,7 +330,7 @@ PGK6_SPEED = 0.3
 
 @pytest.fixture(scope="module")
 def pgk6_mpc():
-    return pgk6.mpc_problem(velocity_limit=PGK6_SPEED, terminal="cost", terminal_weight=100.0)  # N = 10, 0.05 s
+    return pgk6.pgk6_mpc_problem(velocity_limit=PGK6_SPEED, terminal="cost", terminal_weight=100.0)  # N = 10, 0.05 s
 
 
 @pytest.fixture(scope="module")

@@ -43,6 +43,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field
 
 from mpc.presets.catalogue import CATALOGUE
+from mpc.presets.controllers import MPC_KINDS
 from toolkit.exceptions import ParameterError, PinmpcError
 from toolkit.side_data import Finite, NonNegative, Positive, Schema, validate
 from toolkit.validation import as_periods
@@ -53,7 +54,7 @@ __all__ = ["CTC_KINDS", "CampaignError", "CampaignSpec", "check_spec", "load_spe
 CTC_KINDS = ("ctc", "low-speed", "newton-euler", "pd-gravity")
 
 #: Every controller kind.
-KINDS = ("nmpc", "rti", *CTC_KINDS)
+KINDS = (*MPC_KINDS, *CTC_KINDS)
 
 #: Metrics of a scenario the report can plot.
 METRICS = ("final_error", "rms_error", "max_torque", "constraint_violation", "step_time_median_s",

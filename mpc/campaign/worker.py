@@ -1,7 +1,7 @@
 """What a worker does: build (or reuse) a controller and its plant, run one scenario, measure it.
 
 Controllers are expensive to build (an NMPC's problem and compiled solver, an RTI's
-generated functions: loaded from the compile cache, but still 0.1-10 s) and cheap to
+generated functions: loaded from the compile cache, but not for free) and cheap to
 reset, so each worker process keeps them in :data:`_CACHE`, keyed by
 :attr:`~mpc.campaign.scenarios.Scenario.controller_key`, and reuses them for every
 scenario it is given (``run_loop`` resets a controller before each closed loop). Plants
@@ -25,9 +25,8 @@ import numpy as np
 
 from mpc.campaign.scenarios import Scenario
 from mpc.control.closed_loop import run_closed_loop
-from mpc.nlp.nmpc import NMPC
 from mpc.presets.catalogue import problem_entry
-from mpc.rti import RTIController
+from mpc.presets.controllers import MPC_KINDS, make_mpc_controller
 from toolkit.controllers import make_controller
 from toolkit.pgk6.control import PlatformDynamics
 from toolkit.robot import Robot
@@ -69,14 +68,9 @@ def _build_controller(sc: Scenario, setup: Any, system: Any, problem: Any, x0: n
     c = sc.controller
     mismatch = sc.mismatch
     model = system if (not isinstance(mismatch, str) and mismatch == 0) else setup.mismatch(system, mismatch)
-    if c["kind"] in ("nmpc", "rti"):
-        horizon = c["horizon"] or setup.horizon
-        sampling = c["sampling"] or setup.sampling
-        pb = setup.mpc(model, horizon, sampling)
-        if c["kind"] == "rti":
-
-            return RTIController(pb, qp=c["qp"])
-        return NMPC(pb, c["solver"])
+    if c["kind"] in MPC_KINDS:
+        pb = setup.mpc(model, horizon=c["horizon"] or setup.horizon, sampling=c["sampling"] or setup.sampling)
+        return make_mpc_controller(c["kind"], pb, solver=c.get("solver", "auto"), qp=c.get("qp", "auto"))[0]
     nq = problem.nx // 2
     move = c["move_time"] or 0.7 * sc.duration
     reference = QuinticTrajectory(x0[:nq], problem.xf[:nq], move)

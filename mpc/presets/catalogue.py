@@ -19,11 +19,12 @@ import numpy as np
 from mpc.exceptions import ProblemError
 from mpc.formulation.problem import OptimalControlProblem
 from mpc.formulation.tasks import circle_trajectory
-from mpc.presets.pgk6 import mpc_problem, pgk6_problem
+from mpc.presets.pgk6 import pgk6_mpc_problem, pgk6_problem
 from mpc.presets.problems import (
     circle_problem,
     joint_space_mpc_problem,
     joint_space_problem,
+    reach_mpc_problem,
     reach_problem,
     seed_mpc_problem,
     seed_problem,
@@ -34,7 +35,6 @@ from toolkit.pgk6.plant import ReducedPlant, TreePlant
 from toolkit.plant import Plant
 from toolkit.robot import Robot, load_robot
 from toolkit.simulation import mismatched_robot
-from toolkit.validation import as_periods
 
 __all__ = ["CATALOGUE", "CIRCLE", "JOINT_SPACE", "PGK6_MASS_FACTOR", "PLANT_SUBSTEPS", "PLATFORM",
            "PLATFORM_MISMATCHES", "REACH", "ROBUST_ARM_SETTINGS", "SEED_ARM", "TREE_MAX_STEP", "ProblemEntry",
@@ -54,8 +54,9 @@ class Setup:
     Attributes:
         load: name (or URDF path) -> the system (a Robot, a parallel robot, ...).
         ocp: (system, objective name, **overrides) -> the optimal-control problem.
-        mpc: (system, horizon (s), sampling (s), seed_settings, **overrides) -> the MPC's
-            prediction problem (overrides: x0, xf, u_max, ...).
+        mpc: an MPC preset, (system, *, horizon=T (s), sampling=Δt (s), **overrides) -> the
+            MPC's prediction problem, N = T / Δt intervals of Δt (overrides: x0, xf, u_max, a
+            frame target, and seed_settings where :attr:`seed_settings` says so).
         positions: system -> its number of positions (the length of a configuration).
         mismatch: (system, spec) -> the controller's (wrong) model of the system; spec is a
             preset name of :attr:`mismatch_presets` or a relative factor F.
@@ -95,7 +96,7 @@ class Setup:
         """The system named ``robot`` and its MPC problem at this setup's defaults (x0, x_f,
         limits, :attr:`horizon`, :attr:`sampling`)."""
         system = self.load(robot)
-        return system, self.mpc(system, self.horizon, self.sampling)
+        return system, self.mpc(system, horizon=self.horizon, sampling=self.sampling)
 
 
 @dataclass(frozen=True)
@@ -147,8 +148,8 @@ def _joint_frames(robot: Robot, X: np.ndarray) -> tuple[Robot, np.ndarray]:
     return robot, np.asarray(X)[:, : robot.nq]
 
 
-#: The arm's discretisation where the seed's misses on replay (Euler: 1.42 and 0.35 away for
-#: lqr and min-time; min-time-energy RK4 x1: 2.5e-4 per interval against fine RK4).
+#: The arm's discretisation where the seed's misses the target on replay against fine RK4
+#: (Euler for lqr and min-time, one RK4 step per interval for min-time-energy).
 ROBUST_ARM_SETTINGS = {"lqr": dict(integrator="rk4"), "min-time": dict(integrator="rk4"),
                        "min-time-energy": dict(substeps=4)}
 
@@ -159,19 +160,8 @@ def _seed_ocp(robot: Robot, objective: str, seed_settings: bool = False, **overr
     return seed_problem(objective, robot=robot, **overrides)
 
 
-def _seed_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False,
-              **overrides: Any) -> OptimalControlProblem:
-    return seed_mpc_problem(robot, seed_settings=seed_settings, horizon=horizon, sampling=sampling, **overrides)
-
-
 def _joint_ocp(robot: Robot, objective: str, **overrides: Any) -> OptimalControlProblem:
     return joint_space_problem(robot, objective, **overrides)
-
-
-def _joint_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False,
-               **overrides: Any) -> OptimalControlProblem:
-    steps = as_periods(horizon, sampling, "horizon", error=ProblemError)
-    return joint_space_mpc_problem(robot, steps=steps, sampling=sampling, **overrides)
 
 
 def _reach_ocp(robot: Robot, objective: str, *, position: Any = None, rotation: Any = None, frame: str | None = None,
@@ -181,32 +171,24 @@ def _reach_ocp(robot: Robot, objective: str, *, position: Any = None, rotation: 
     return reach_problem(robot, position, rotation, frame=frame, **overrides)
 
 
-def _reach_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False, *, position: Any = None,
-               rotation: Any = None, frame: str | None = None, **overrides: Any) -> OptimalControlProblem:
-    steps = as_periods(horizon, sampling, "horizon", error=ProblemError)
-    # A receding horizon cannot end on the task: its terminal cost holds the task residual.
-    return _reach_ocp(robot, "frame", position=position, rotation=rotation, frame=frame, horizon=steps * sampling,
-                      steps=steps, terminal="cost", terminal_weight=1.0, **overrides)
-
-
 _ARM_PRESETS = {"seed": _seed_arm_mismatch}
 
 SEED_ARM = Setup(
-    load=load_robot, ocp=_seed_ocp, mpc=_seed_mpc,
+    load=load_robot, ocp=_seed_ocp, mpc=seed_mpc_problem,
     mismatch=lambda robot, spec: _scaled_robot(robot, spec, _ARM_PRESETS),
     plant=_joint_space_plant, frames=_joint_frames, positions=_robot_positions, horizon=1.0, sampling=0.1,
     duration=10.0, mismatch_presets={"seed": "seed 001's controller model, b1 = 180, b2 = 45 (plant: 200, 50)"},
     seed_settings=True)
 
 JOINT_SPACE = Setup(
-    load=load_robot, ocp=_joint_ocp, mpc=_joint_mpc,
+    load=load_robot, ocp=_joint_ocp, mpc=joint_space_mpc_problem,
     mismatch=lambda robot, spec: _scaled_robot(robot, spec, {}),
     plant=_joint_space_plant, frames=_joint_frames, positions=_robot_positions, horizon=1.0, sampling=0.05,
     duration=10.0)
 
 
 REACH = Setup(
-    load=load_robot, ocp=_reach_ocp, mpc=_reach_mpc,
+    load=load_robot, ocp=_reach_ocp, mpc=reach_mpc_problem,
     mismatch=lambda robot, spec: _scaled_robot(robot, spec, {}),
     plant=_joint_space_plant, frames=_joint_frames, positions=_robot_positions, horizon=0.5, sampling=0.05,
     duration=5.0, cartesian=True)
@@ -216,13 +198,12 @@ def _circle_ocp(robot: Robot, objective: str, **overrides: Any) -> OptimalContro
     raise ProblemError("the circle is a tracking MPC problem: run it with 'pinmpc mpc circle'")
 
 
-def _circle_mpc(robot: Robot, horizon: float, sampling: float, seed_settings: bool = False, *,
-                frame: str | None = None, **overrides: Any) -> OptimalControlProblem:
+# Real work: refuses a frame target (the CLI's --position / --orientation) and keeps the problem, not the circle.
+def _circle_mpc(robot: Robot, **overrides: Any) -> OptimalControlProblem:
     for key in ("position", "rotation"):
         if overrides.pop(key, None) is not None:
             raise ProblemError(f"the circle starts where the frame is at x0: it takes no target {key}")
-    steps = as_periods(horizon, sampling, "horizon", error=ProblemError)
-    return circle_problem(robot, steps=steps, sampling=sampling, frame=frame, **overrides)[0]
+    return circle_problem(robot, **overrides)[0]
 
 
 def _circle_reference(problem: OptimalControlProblem, duration: float, radius: float, period: float) -> Any:
@@ -250,10 +231,9 @@ def _pgk6_ocp(model: Any, objective: str, **overrides: Any) -> OptimalControlPro
     return pgk6_problem(objective, model=model, **overrides)
 
 
-def _pgk6_mpc(model: Any, horizon: float, sampling: float, seed_settings: bool = False,
-              **overrides: Any) -> OptimalControlProblem:
-    steps = as_periods(horizon, sampling, "horizon", error=ProblemError)
-    return mpc_problem(model, horizon=steps * sampling, steps=steps, **_platform_overrides(overrides))
+# Real work: the joint-space overrides x0 / xf / u_max as the platform's start / target / force_limit.
+def _pgk6_mpc(model: Any, **overrides: Any) -> OptimalControlProblem:
+    return pgk6_mpc_problem(model, **_platform_overrides(overrides))
 
 
 def _pgk6_ocp_overrides(model: Any, objective: str, **overrides: Any) -> OptimalControlProblem:

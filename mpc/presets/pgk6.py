@@ -34,7 +34,8 @@ from mpc.exceptions import ProblemError
 from mpc.formulation.model import DynamicModel
 from mpc.formulation.objectives import LQR, Objective, objective_from_name
 from mpc.formulation.problem import OptimalControlProblem, PathConstraint
-from mpc.nlp.nmpc import NMPC
+from mpc.presets.controllers import make_mpc_controller
+from mpc.presets.problems import mpc_steps
 from toolkit.loop import replay
 from toolkit.pgk6 import PGK6, WorkspaceError, load_pgk6
 from toolkit.pgk6.plant import TreePlant
@@ -42,8 +43,8 @@ from toolkit.validation import as_vector
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_OFFSET", "FORCE_LIMIT", "actuator_constraint", "closed_loop_on_tree", "mpc_problem", "pgk6_problem",
-           "platform_model", "replay_on_tree"]
+__all__ = ["DEFAULT_OFFSET", "FORCE_LIMIT", "actuator_constraint", "closed_loop_on_tree", "pgk6_mpc_problem",
+           "pgk6_problem", "platform_model", "replay_on_tree"]
 
 #: Default target relative to home: 0.15 m away ((0.1, 0.1, 0.05) m) and rolled by 10°.
 DEFAULT_OFFSET = np.array([0.1, 0.1, 0.05, 0.0, 0.0, np.deg2rad(10.0)])
@@ -54,7 +55,7 @@ DEFAULT_OFFSET = np.array([0.1, 0.1, 0.05, 0.0, 0.0, np.deg2rad(10.0)])
 FORCE_LIMIT = 60.0
 
 #: Per objective: fixed horizon (s; None = free) and shooting intervals (RK4 intervals of
-#: 1/30 s keep the controls' replay on the exact dynamics within about 1e-3).
+#: 1/30 s, fine enough for the controls' replay on the exact dynamics).
 SETTINGS = {
     "tracking": dict(horizon=0.5, steps=15),
     "lqr": dict(horizon=0.5, steps=15),
@@ -155,14 +156,16 @@ def replay_on_tree(model: PGK6, x0: Any, u: np.ndarray, dt: float | np.ndarray, 
     return {"x": replay(plant, x0, u, dts), "loop_residual_m": plant.loop_residual}
 
 
-def mpc_problem(model: PGK6 | None = None, *, horizon: float = 0.5, steps: int = 10,
-                position_weight: float = 1e3, velocity_weight: float = 1.0, force_weight: float = 1e-3,
-                **overrides: Any) -> OptimalControlProblem:
+def pgk6_mpc_problem(model: PGK6 | None = None, *, horizon: float = 0.5, sampling: float = 0.05,
+                     position_weight: float = 1e3, velocity_weight: float = 1.0, force_weight: float = 1e-3,
+                     **overrides: Any) -> OptimalControlProblem:
     """The prediction problem of a receding-horizon NMPC of the platform: the LQR stage cost
     δxᵀQδx + δuᵀRδu with Q = diag(position_weight (1/m², 1/rad²) ×6, velocity_weight ×6),
     R = force_weight I (1/N²) on δu = u − u_ref (default u_ref = 'hold': the forces that
     hold the target pose), x_N = x_f, under the actuator limits of :func:`pgk6_problem`;
-    sampling period horizon / steps (s)."""
+    prediction ``horizon`` s sampled every ``sampling`` s (N = horizon / sampling, a whole
+    number)."""
+    horizon, _, steps = mpc_steps(horizon, sampling, overrides)
     weights = {"position_weight": position_weight, "velocity_weight": velocity_weight, "force_weight": force_weight}
     for name, value in weights.items():
         if not (np.isfinite(value) and value > 0):
@@ -195,7 +198,8 @@ def closed_loop_on_tree(problem: OptimalControlProblem, duration: float, *, cont
     if not isinstance(model, PGK6):
         raise ProblemError("closed_loop_on_tree needs a problem of mpc.presets.pgk6 (a PGK6 platform model)")
     if controller is None:
-        controller = NMPC(problem, solver, compile=compile, hessian=hessian, replay_substeps=1)
+        controller, _ = make_mpc_controller("nmpc", problem, solver=solver, compile=compile, hessian=hessian,
+                                            replay_substeps=1)
     plant_model = model if plant_model is None else plant_model
     plant = TreePlant(plant_model, controller.dt, max(1, int(np.ceil(controller.dt / max_step - 1e-9))))
     info: dict[str, Any] = {"robot": model.name, "horizon": problem.horizon, "steps": problem.steps}

@@ -4,6 +4,12 @@ Seed 001 (docs/design.md, section 'The 2-DoF planar arm'): rest to rest from
 x0 = (-5, -4, 0, 0) to xf = (π/2, 0, 0, 0), |u| ≤ 1000 N m, |q̇| ≤ 3π/2 rad/s, with the
 seed's horizon and discretisation per objective, and its MPC (chapter 4). The joint-space
 presets give any robot of :func:`toolkit.robot.load_robot` a motion inside its URDF limits.
+
+Every MPC preset (:func:`seed_mpc_problem`, :func:`joint_space_mpc_problem`,
+:func:`reach_mpc_problem`, :func:`circle_problem`, and the 6-PGK's
+:func:`mpc.presets.pgk6.pgk6_mpc_problem`) takes the keyword arguments ``horizon`` T (s) and
+``sampling`` Δt (s), with N = T / Δt a whole number of shooting intervals: the problem's
+``steps`` is N and its ``dt`` is Δt.
 """
 
 from __future__ import annotations
@@ -22,11 +28,11 @@ from mpc.formulation.terminal import riccati_terminal_weight
 from toolkit.dynamics import frame_placement
 from toolkit.inverse_kinematics import frame_inverse_kinematics
 from toolkit.robot import Robot, load_robot
-from toolkit.validation import as_int, as_per_component, as_periods, as_positive
+from toolkit.validation import as_per_component, as_periods, as_positive
 
 __all__ = ["SEED_SETTINGS", "SEED_U_MAX", "SEED_V_MAX", "SEED_X0", "SEED_XF", "TRACKING_TORQUE_WEIGHT",
-           "circle_problem", "joint_space_mpc_problem", "joint_space_problem", "reach_problem", "seed_mpc_problem",
-           "seed_problem"]
+           "circle_problem", "joint_space_mpc_problem", "joint_space_problem", "mpc_steps", "reach_mpc_problem",
+           "reach_problem", "seed_mpc_problem", "seed_problem"]
 
 SEED_X0 = np.array([-5.0, -4.0, 0.0, 0.0])
 SEED_XF = np.array([np.pi / 2, 0.0, 0.0, 0.0])
@@ -165,19 +171,30 @@ def reach_problem(robot: Robot, position: Any, rotation: Any = None, *, frame: s
     return problem if problem.terminal != "task" else _with_stiffness_substeps(problem, rest)
 
 
-def seed_mpc_problem(robot: Robot, *, seed_settings: bool = False, horizon: float = 1.0, sampling: float = 0.1,
+def mpc_steps(horizon: Any, sampling: Any, overrides: dict[str, Any] | None = None) -> tuple[float, float, int]:
+    """(horizon T (s), sampling Δt (s), steps N = T / Δt) of an MPC preset, checked: T and Δt
+    positive, T a whole number of Δt (otherwise the controller would run every T / N s, not
+    every Δt), and no ``steps`` among the preset's ``overrides`` (N follows from T and Δt)."""
+    if overrides and "steps" in overrides:
+        raise ProblemError(f"an MPC preset takes horizon (s) and sampling (s), not steps={overrides['steps']!r}: "
+                           "steps = horizon / sampling")
+    horizon = as_positive(horizon, "horizon (s)", error=ProblemError)
+    sampling = as_positive(sampling, "sampling (s)", error=ProblemError)
+    steps = as_periods(horizon, sampling, "horizon", error=ProblemError)
+    return horizon, sampling, steps
+
+
+def seed_mpc_problem(robot: Robot, *, horizon: float = 1.0, sampling: float = 0.1, seed_settings: bool = False,
                      **overrides: Any) -> OptimalControlProblem:
-    """The MPC of seed 001 §4: LQR stage cost, prediction ``horizon`` s sampled every ``sampling`` s.
+    """The MPC of seed 001 §4: LQR stage cost, prediction ``horizon`` s sampled every ``sampling`` s
+    (N = horizon / sampling, a whole number).
 
     ``seed_settings=True``: Q = I, R = I (u in N m) and β ‖x_N − x_f‖² with β = 1e4, as the
     seed states it. Default: Bryson-scaled R = I / u_max² (torques relative to their
     bound) and the Riccati terminal cost of the linearisation at x_f.
     """
     _robot(robot)
-    horizon = as_positive(horizon, "horizon (s)", error=ProblemError)
-    sampling = as_positive(sampling, "sampling (s)", error=ProblemError)
-    # Otherwise the controller would run every horizon / steps s, not every `sampling` s.
-    steps = as_periods(horizon, sampling, "horizon", error=ProblemError)
+    horizon, sampling, steps = mpc_steps(horizon, sampling, overrides)
     model, rest = _split_limits(robot, dict(u_max=SEED_U_MAX, v_max=SEED_V_MAX), dict(overrides))
     common = dict(x0=SEED_X0, xf=SEED_XF, horizon=horizon, steps=steps, integrator="rk4", terminal="cost")
     common.update(rest)
@@ -189,19 +206,18 @@ def seed_mpc_problem(robot: Robot, *, seed_settings: bool = False, horizon: floa
     return pb.with_(terminal_weight=riccati_terminal_weight(pb))
 
 
-def joint_space_mpc_problem(robot: Robot, *, steps: int = 20, sampling: float = 0.05,
+def joint_space_mpc_problem(robot: Robot, *, horizon: float = 1.0, sampling: float = 0.05,
                             **overrides: Any) -> OptimalControlProblem:
-    """Joint-space rest-to-rest MPC for any fixed-base robot with its URDF limits.
+    """Joint-space rest-to-rest MPC for any fixed-base robot with its URDF limits, prediction
+    ``horizon`` s sampled every ``sampling`` s (N = horizon / sampling, a whole number).
 
     :func:`joint_space_problem` (motion and bounds) with the default MPC cost of
     :func:`seed_mpc_problem`: Q = I, Bryson-scaled R = diag(1/u_max²) on u − u_ref with
     u_ref the torque holding the target (gravity), so that a set point is reached
-    exactly, and the Riccati terminal cost of the linearisation at x_f; horizon = steps ·
-    sampling.
+    exactly, and the Riccati terminal cost of the linearisation at x_f.
     """
     _robot(robot)
-    steps = as_int(steps, "steps", minimum=1, error=ProblemError)
-    sampling = as_positive(sampling, "sampling (s)", error=ProblemError)
+    horizon, sampling, steps = mpc_steps(horizon, sampling, overrides)
     n = robot.nv
     u_max = as_per_component(overrides.get("u_max", robot.model.effortLimit), n, "u_max", error=ProblemError)
     if not np.all(np.isfinite(u_max)) or np.any(u_max <= 0):
@@ -209,36 +225,53 @@ def joint_space_mpc_problem(robot: Robot, *, steps: int = 20, sampling: float = 
     obj = LQR(Q=np.eye(2 * n), R=np.diag(1.0 / np.broadcast_to(u_max, (n,)) ** 2))
     # The torque cost is on u − g(q_f): holding the target against gravity costs nothing.
     # One substep: the closed loop corrects the prediction, and the RTI's step grows with it.
-    settings = dict(horizon=steps * sampling, steps=steps, integrator="rk4", substeps=1, terminal="cost",
+    settings = dict(horizon=horizon, steps=steps, integrator="rk4", substeps=1, terminal="cost",
                     terminal_weight=1.0, u_ref="hold")
     settings.update(overrides)
     pb = joint_space_problem(robot, obj, **settings)
     return pb.with_(terminal_weight=riccati_terminal_weight(pb))
 
 
+def reach_mpc_problem(robot: Robot, position: Any, rotation: Any = None, *, frame: str | None = None,
+                      horizon: float = 0.5, sampling: float = 0.05, **overrides: Any) -> OptimalControlProblem:
+    """The receding-horizon MPC of :func:`reach_problem`: move a frame (default: the end
+    effector) to ``position`` (m) [and ``rotation``], prediction ``horizon`` s sampled every
+    ``sampling`` s (N = horizon / sampling, a whole number).
+
+    A receding horizon cannot end on the task: the task residual is in the terminal cost
+    (terminal='cost', weight 1) instead of the constraint terminal='task'.
+    """
+    if position is None:
+        raise ProblemError("the reach problem needs a target position (pinmpc: --position \"X Y Z\", in m)")
+    horizon, sampling, steps = mpc_steps(horizon, sampling, overrides)
+    settings = dict(horizon=horizon, steps=steps, terminal="cost", terminal_weight=1.0)
+    settings.update(overrides)
+    return reach_problem(robot, position, rotation, frame=frame, **settings)
+
+
 def circle_problem(robot: Robot, *, radius: float = 0.1, period: float = 4.0, duration: float | None = None,
-                   steps: int = 10, sampling: float = 0.05, frame: str | None = None, x0: np.ndarray | None = None,
-                   **overrides: Any) -> tuple[OptimalControlProblem, Any]:
+                   horizon: float = 0.5, sampling: float = 0.05, frame: str | None = None,
+                   x0: np.ndarray | None = None, **overrides: Any) -> tuple[OptimalControlProblem, Any]:
     """An MPC that makes a frame (default: the end effector) follow a horizontal circle of
     ``radius`` (m) in ``period`` (s), starting where the frame is at x0 (default:
     :func:`joint_space_problem`'s start, at rest): (the prediction problem, the reference
     :class:`~mpc.formulation.references.ReferenceTrajectory` for ``duration`` s, default one period).
 
-    The prediction problem is a :class:`~mpc.formulation.tasks.FrameTask` with its task residual in the
-    terminal cost, posture x0 (small weight, it keeps a redundant arm's null space put),
-    torques relative to the posture's holding torque.
+    The prediction problem (``horizon`` s sampled every ``sampling`` s, N = horizon /
+    sampling, a whole number) is a :class:`~mpc.formulation.tasks.FrameTask` with its task
+    residual in the terminal cost, posture x0 (small weight, it keeps a redundant arm's null
+    space put), torques relative to the posture's holding torque.
     """
     n = _robot(robot).nv
+    horizon, sampling, steps = mpc_steps(horizon, sampling, overrides)
     if x0 is None:
         limits = {k: overrides[k] for k in ("u_max", "v_max", "q_min", "q_max") if k in overrides}
         x0 = joint_space_problem(robot, "tracking", **limits).x0
     x0 = np.asarray(x0, dtype=np.float64)
-    steps = as_int(steps, "steps", minimum=1, error=ProblemError)
-    sampling = as_positive(sampling, "sampling (s)", error=ProblemError)
     start, _ = frame_placement(robot, x0[:n], frame)
     model, rest = _split_limits(robot, _urdf_limits(robot), dict(overrides))
     objective = FrameTask(robot, frame, start).with_torque_scale(model.u_max)
-    settings = dict(horizon=steps * sampling, steps=steps, integrator="rk4", terminal="cost", terminal_weight=1.0,
+    settings = dict(horizon=horizon, steps=steps, integrator="rk4", terminal="cost", terminal_weight=1.0,
                     u_ref="hold")
     settings.update(rest)
     problem = OptimalControlProblem(model=model, x0=x0, xf=np.concatenate([x0[:n], np.zeros(n)]),

@@ -55,7 +55,7 @@ The package, along the scheme's seams:
 
 Example::
 
-    from mpc.nlp.nmpc import seed_mpc_problem
+    from mpc.presets import seed_mpc_problem
     from mpc.rti import RTIController
     ctrl = RTIController(seed_mpc_problem(load_robot("planar_2dof")))
     u = ctrl.make_step(y)          # same shape as NMPC.make_step

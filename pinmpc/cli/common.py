@@ -90,7 +90,7 @@ def frame_target_overrides(args: argparse.Namespace, cartesian: bool, problem: s
     if not cartesian:
         refuse(args, ["position", "orientation", "frame"], f"{problem} has no frame target")
         return {}
-    out: dict[str, Any] = {"frame": args.frame}
+    out: dict[str, Any] = {"frame": args.frame, "position": None}  # the reach problem names a missing target
     if args.position is not None:
         if len(args.position) != 3:
             raise ParameterError(f"--position: expected 3 numbers (x y z, m), got {len(args.position)}")

@@ -9,6 +9,7 @@ import numpy as np
 
 from mpc.nlp.solver import SOLVERS
 from mpc.presets.catalogue import CATALOGUE, problem_entry
+from mpc.presets.controllers import make_mpc_controller
 from mpc.rti import QP_FORMS
 from mpc.rti.controller import CONDENSED_MAX_CONTROLS
 from toolkit.validation import as_periods
@@ -38,15 +39,11 @@ __all__ = ["cmd_mpc", "register"]
 
 
 def _controller(args: argparse.Namespace, problem: Any, reference: Any = None) -> tuple[Any, str]:
-    from mpc.nlp.nmpc import NMPC
-
+    """(controller, label) of --solver: 'rti' or an NLP solver re-solved every step (NMPC)."""
     if args.solver == "rti":
-        from mpc.rti import RTIController
-
-        rti = RTIController(problem, qp=args.qp or "auto", offset_free=args.offset_free, reference=reference)
-        return rti, f"rti ({rti.qp_form})"
-    controller = NMPC(problem, args.solver, offset_free=args.offset_free, reference=reference)
-    return controller, f"{controller.ocp.solver_name} ({controller.ocp.hessian} Hessian)"
+        return make_mpc_controller("rti", problem, qp=args.qp or "auto", offset_free=args.offset_free,
+                                   reference=reference)
+    return make_mpc_controller("nmpc", problem, solver=args.solver, offset_free=args.offset_free, reference=reference)
 
 
 def _mismatch_text(setup: Any, spec: str | float) -> str:
@@ -79,7 +76,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
 
     system = setup.load(robot_name)
     model = system if args.mismatch is None else setup.mismatch(system, args.mismatch)
-    problem = setup.mpc(model, horizon, sampling, seed_settings=args.seed_settings,
+    seed_settings = {"seed_settings": True} if args.seed_settings else {}  # refused above where it does not exist
+    problem = setup.mpc(model, horizon=horizon, sampling=sampling, **seed_settings,
                         **motion_overrides(args, setup.positions(system)),
                         **frame_target_overrides(args, setup.cartesian, args.problem))
     if setup.reference is None:
