@@ -358,7 +358,8 @@ def test_model_replay_and_holding_control_check_shapes(lqr):
     # Before: "horizon must be a positive number of seconds, got 0" (names the wrong parameter).
     (lambda r: joint_space_mpc_problem(r, sampling=0), r"sampling \(s\) must be a positive number, got 0"),
     (lambda r: joint_space_mpc_problem(r, sampling=np.nan), r"sampling \(s\) must be finite"),
-    (lambda r: joint_space_mpc_problem(r, horizon=1.0, sampling=0.3), r"horizon \(1 s\) must be a whole number of sampling"),
+    (lambda r: joint_space_mpc_problem(r, horizon=1.0, sampling=0.3),
+     r"horizon \(1 s\) must be a whole number of sampling periods \(0.3 s\)"),
     (lambda r: joint_space_mpc_problem(r, steps=20), r"takes horizon \(s\) and sampling \(s\), not steps=20"),
     (lambda r: joint_space_mpc_problem(r, u_max=[1.0, 2.0, 3.0]), r"u_max must be a scalar or have shape \(2,\)"),
     (lambda r: joint_space_mpc_problem("planar_2dof"), "robot must be a toolkit.robot.Robot"),

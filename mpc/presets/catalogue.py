@@ -154,16 +154,14 @@ ROBUST_ARM_SETTINGS = {"lqr": dict(integrator="rk4"), "min-time": dict(integrato
                        "min-time-energy": dict(substeps=4)}
 
 
+# Real work: the robust discretisation unless the seed's own settings are asked for.
 def _seed_ocp(robot: Robot, objective: str, seed_settings: bool = False, **overrides: Any) -> OptimalControlProblem:
     if not seed_settings:
         overrides = {**ROBUST_ARM_SETTINGS.get(objective, {}), **overrides}
     return seed_problem(objective, robot=robot, **overrides)
 
 
-def _joint_ocp(robot: Robot, objective: str, **overrides: Any) -> OptimalControlProblem:
-    return joint_space_problem(robot, objective, **overrides)
-
-
+# Real work: refuses a missing target; the objective is the frame task whatever its name.
 def _reach_ocp(robot: Robot, objective: str, *, position: Any = None, rotation: Any = None, frame: str | None = None,
                **overrides: Any) -> OptimalControlProblem:
     if position is None:
@@ -181,7 +179,7 @@ SEED_ARM = Setup(
     seed_settings=True)
 
 JOINT_SPACE = Setup(
-    load=load_robot, ocp=_joint_ocp, mpc=joint_space_mpc_problem,
+    load=load_robot, ocp=joint_space_problem, mpc=joint_space_mpc_problem,
     mismatch=lambda robot, spec: _scaled_robot(robot, spec, {}),
     plant=_joint_space_plant, frames=_joint_frames, positions=_robot_positions, horizon=1.0, sampling=0.05,
     duration=10.0)
@@ -194,6 +192,7 @@ REACH = Setup(
     duration=5.0, cartesian=True)
 
 
+# Real work: refuses; the circle exists as an MPC problem only.
 def _circle_ocp(robot: Robot, objective: str, **overrides: Any) -> OptimalControlProblem:
     raise ProblemError("the circle is a tracking MPC problem: run it with 'pinmpc mpc circle'")
 
@@ -223,21 +222,14 @@ PGK6_MASS_FACTOR = 1.2
 PLATFORM_MISMATCHES = {"seed": "platform mass +20 %"}
 
 
-def _pgk6_load(name: str) -> Any:
-    return load_pgk6(name)
-
-
-def _pgk6_ocp(model: Any, objective: str, **overrides: Any) -> OptimalControlProblem:
-    return pgk6_problem(objective, model=model, **overrides)
-
-
 # Real work: the joint-space overrides x0 / xf / u_max as the platform's start / target / force_limit.
 def _pgk6_mpc(model: Any, **overrides: Any) -> OptimalControlProblem:
     return pgk6_mpc_problem(model, **_platform_overrides(overrides))
 
 
-def _pgk6_ocp_overrides(model: Any, objective: str, **overrides: Any) -> OptimalControlProblem:
-    return _pgk6_ocp(model, objective, **_platform_overrides(overrides))
+# Real work: as _pgk6_mpc, the joint-space overrides in the platform's terms.
+def _pgk6_ocp(model: Any, objective: str, **overrides: Any) -> OptimalControlProblem:
+    return pgk6_problem(objective, model=model, **_platform_overrides(overrides))
 
 
 def _platform_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
@@ -284,7 +276,7 @@ def _pgk6_frames(model: Any, X: np.ndarray) -> tuple[Robot, np.ndarray]:
 
 
 PLATFORM = Setup(
-    load=_pgk6_load, ocp=_pgk6_ocp_overrides, mpc=_pgk6_mpc, mismatch=_pgk6_mismatch, plant=_pgk6_plant,
+    load=load_pgk6, ocp=_pgk6_ocp, mpc=_pgk6_mpc, mismatch=_pgk6_mismatch, plant=_pgk6_plant,
     frames=_pgk6_frames, positions=lambda model: 6, horizon=0.5, sampling=0.05, duration=2.0, simulators=("tree", "reduced"),
     mismatch_presets=PLATFORM_MISMATCHES, noise=False,
     plot_labels=(("t [s]", "q_p [m, rad]"), ("t [s]", "q̇_p [m/s, rad/s]"), ("t [s]", "τ_a [N]"), ("x [m]", "y [m]")))
