@@ -428,7 +428,7 @@ def pinmpc_ocp_round(solver: OCPSolver, repeats: int) -> dict[str, Any]:
     for _ in range(repeats):
         gc.disable()
         try:
-            plan = solver.solve(replay_controls=False)
+            plan = solver.solve()
         finally:
             gc.enable()
         times.append(plan.solve_time_s)
@@ -487,7 +487,7 @@ def ocp_case(case: str, problem: OptimalControlProblem, rounds: int, repeats: in
                       "status": f"acados status {r['status'][-1]}", "acados_cost": r["acados_cost"],
                       "build_s": solver.build_s, **solution_figures(problem, X, U, T)}
         if reference is not None:  # is acados' solution a local optimum of pinmpc's NLP too?
-            plan = reference.solve(warm_start=nlp_layout(problem).pack(X[:, : problem.nx], U, T), replay_controls=False)
+            plan = reference.solve(warm_start=nlp_layout(problem).pack(X[:, : problem.nx], U, T))
             rows[name]["pinmpc_from_this_solution"] = {"objective": plan.cost, "status": plan.status,
                                                        "iterations": plan.iterations}
     return _with_comparisons(case, problem, rows)

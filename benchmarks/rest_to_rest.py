@@ -234,7 +234,7 @@ class OptiBaseline:
 
 # -- our solvers ------------------------------------------------------------------------------------
 def _ours_once(solver: OCPSolver, first: bool) -> dict[str, Any]:
-    plan = solver.solve(replay_controls=first)
+    plan = solver.solve()
     out = {"success": plan.success, "status": plan.status, "iterations": plan.iterations,
            "solve_time_s": plan.solve_time_s, "cost": plan.cost, "T": plan.T,
            "terminal_error": plan.terminal_error, "constraint_violation": plan.constraint_violation,

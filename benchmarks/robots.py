@@ -225,7 +225,7 @@ def bench_target(rti: RTIController, mpc_problem: Any, ocp_problem: Any, rti_fir
 
 
 def bench_solve(solver: OCPSolver, repeats: int) -> dict[str, Any]:
-    plans = [solver.solve(replay_controls=(r == 0)) for r in range(repeats)]
+    plans = [solver.solve() for _ in range(repeats)]  # the first plan's analysis is read below
     first = plans[0]
     times = [p.solve_time_s for p in plans]
     return {"solver": first.solver, "success": all(p.success for p in plans), "status": first.status,

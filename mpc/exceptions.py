@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from toolkit.exceptions import ParameterError, PinmpcError
 
-__all__ = ["ProblemError", "SolverError"]
+__all__ = ["AnalysisUnavailableError", "ProblemError", "SolverError"]
 
 
 class ProblemError(ParameterError):
@@ -13,3 +13,8 @@ class ProblemError(ParameterError):
 
 class SolverError(PinmpcError):
     """A solver could not be created or failed in a way that leaves no usable result."""
+
+
+class AnalysisUnavailableError(PinmpcError):
+    """A plan's analysis (replays, feedback gains, discretisation check) was asked of a plan
+    that does not hold the problem it solves (a plan built by hand or read from a file)."""

@@ -1,4 +1,5 @@
-"""Plans carry their feedback: Riccati gains along the plan, the feedback replay, the discretisation check."""
+"""Plans carry their feedback, computed when asked: Riccati gains along the plan, the feedback replay, the
+discretisation check."""
 
 import dataclasses
 import json
@@ -7,9 +8,12 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_discrete_are
 
+from mpc.analysis import discretisation as disc
 from mpc.analysis import feedback as fb
+from mpc.exceptions import AnalysisUnavailableError
 from mpc.formulation.objectives import LQR
 from mpc.formulation.terminal import riccati_terminal_weight
+from mpc.nlp.plan import Plan, WarmStart
 from mpc.nlp.solver import OCPSolver
 from mpc.presets.problems import joint_space_problem, seed_problem
 from mpc.transcription.guesses import initial_guess, nlp_layout
@@ -170,7 +174,7 @@ def test_euler_with_one_substep_is_flagged_and_the_estimate_holds(planar, arm_pl
     assert interval_error("euler", 1) == pytest.approx(d["error"], rel=1e-6)
     assert interval_error("rk4", s_rk4) <= d["tolerance"]
     # Per interval only: Euler's estimate from error ∝ 1/s meets the tolerance, half of it does not.
-    per_interval = fb.discretisation_check(pb, plan.x, plan.u, plan.T)
+    per_interval = disc.discretisation_check(pb, plan.x, plan.u, plan.T)
     s1 = per_interval.substeps_needed
     assert per_interval.too_coarse and s1 is not None and per_interval.verified_error <= per_interval.tolerance
     assert interval_error("euler", s1) <= per_interval.tolerance < interval_error("euler", max(1, s1 // 2))
@@ -191,7 +195,8 @@ def test_linear_prediction_of_the_defects_effect_matches_the_feedback_replay(arm
 def test_a_feedback_miss_on_a_fine_transcription_is_not_blamed_on_it(arm_plans):
     plan = arm_plans["tracking"]
     assert replay_notes(plan) == []  # reaches x_f with feedback, open loop, and is fine
-    missed = dataclasses.replace(plan, feedback_replay_terminal_error=0.05, feedback_saturated_intervals=7)
+    missed = dataclasses.replace(plan)  # the analysis as it would be with a miss: given, not computed
+    missed.analysis = dataclasses.replace(plan.analysis, feedback_replay_terminal_error=0.05, saturated_intervals=7)
     notes = replay_notes(missed)
     assert len(notes) == 1 and "0.05 from x_f" in notes[0] and "clipped at u_max on 7 of 40" in notes[0]
     assert "too coarse" not in notes[0] and "--substeps" not in notes[0]
@@ -209,11 +214,86 @@ def test_plan_json_carries_gains_and_both_replays(arm_plans):
     assert "open-loop replay" in summary and "feedback" in summary and "discretisation error" in summary
 
 
-def test_mpc_solves_skip_the_check(planar):
+def _counting(monkeypatch, module, name):
+    """Patch module.name with a wrapper that counts its calls."""
+    calls, original = [], getattr(module, name)
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, counted)
+    return calls
+
+
+def test_a_solve_analyses_nothing_and_the_plan_analyses_once_when_asked(planar, monkeypatch):
     pb = seed_problem("tracking", robot=planar, steps=10, integrator="rk4")
-    plan = OCPSolver(pb, compile=False).solve(replay_controls=False)
-    assert plan.K is None and plan.feedback_replay_terminal_error is None and plan.discretisation is None
-    assert replay_notes(plan) == []
+    checks = _counting(monkeypatch, fb, "check_plan")
+    replays = _counting(monkeypatch, type(pb.model), "replay")
+    plan = OCPSolver(pb, compile=False).solve()
+    assert plan.success and checks == [] and replays == []
+    assert "analysis" not in plan.__dict__ and "replay_x" not in plan.__dict__
+    K = plan.K
+    assert plan.K is K and K.shape == (10, 2, 4)  # read twice, computed once
+    assert len(checks) == 1 and replays == []  # the feedback check does not need the open-loop replay
+    plan.feedback_replay_terminal_error, plan.discretisation, plan.substeps_needed, plan.to_dict(), plan.summary()
+    assert len(checks) == 1
+    assert plan.replay_x is plan.replay_x and len(replays) == 1
+
+
+def test_the_analysis_asked_is_the_one_the_solve_used_to_compute(planar):
+    # The old eager path, called as OCPSolver.solve called it: the same numbers, bit for bit.
+    pb = seed_problem("tracking", robot=planar, steps=40, integrator="rk4", substeps=2)
+    ocp = OCPSolver(pb, compile=False)
+    plan = ocp.solve()
+    plant = dataclasses.replace(pb.model, f=ocp.dynamics)
+    eager = fb.check_plan(pb, plan.x, plan.u, plan.T, x_init=pb.x0, x_target=pb.xf, plant=plant,
+                          substeps=ocp.replay_substeps, dynamics=ocp.dynamics).plan_fields()
+    xr = plant.replay(pb.x0, plan.u, plan.T / pb.steps, ocp.replay_substeps)
+    np.testing.assert_array_equal(plan.replay_x, xr)
+    assert plan.replay_terminal_error == pb.terminal_error(xr[-1], pb.xf)
+    for name in ("K", "feedback_replay_x"):
+        np.testing.assert_array_equal(getattr(plan, name), eager[name])
+    for name in ("feedback_replay_terminal_error", "feedback_saturated_intervals", "discretisation_error",
+                 "substeps_needed", "rk4_substeps_needed", "discretisation"):
+        assert getattr(plan, name) == eager[name], name
+
+
+def test_the_optimum_does_not_depend_on_asking_for_the_analysis(planar):
+    pb = seed_problem("tracking", robot=planar, steps=30, integrator="rk4")
+    ocp = OCPSolver(pb, compile=False)
+    asked = ocp.solve()
+    asked.to_dict()  # the whole analysis
+    plain = ocp.solve()
+    assert (plain.cost, plain.iterations, plain.status) == (asked.cost, asked.iterations, asked.status)
+    np.testing.assert_array_equal(plain.w, asked.w)
+    # ... and a warm start from a plan is the one from its vectors.
+    a = ocp.solve(warm_start=asked)
+    b = ocp.solve(warm_start=WarmStart(asked.w, asked.lam_w, asked.lam_g))
+    assert (a.cost, a.iterations) == (b.cost, b.iterations)
+
+
+def test_a_plan_without_its_problem_says_its_analysis_is_unavailable(arm_plans):
+    solved = arm_plans["tracking"]
+    by_hand = Plan(**{f.name: getattr(solved, f.name) for f in dataclasses.fields(Plan) if f.name != "_context"})
+    assert not by_hand.analysis_available
+    for name in ("K", "replay_x", "replay_terminal_error", "feedback_replay_x", "discretisation",
+                 "discretisation_too_coarse", "substeps_needed"):
+        with pytest.raises(AnalysisUnavailableError, match="does not hold the problem"):
+            getattr(by_hand, name)
+    d = json.loads(json.dumps(by_hand.to_dict()))
+    assert d["K"] is None and d["replay_x"] is None and d["discretisation"] is None
+    assert d["cost"] == solved.cost and d["iterations"] == solved.iterations
+    assert "no analysis" in by_hand.summary()
+    by_hand.analysis = solved.analysis  # an analysis given (e.g. read back) is the plan's
+    np.testing.assert_array_equal(by_hand.K, solved.K)
+
+
+def test_a_plan_that_is_not_finite_has_no_gains_and_a_nan_replay(arm_plans):
+    broken = dataclasses.replace(arm_plans["tracking"], u=np.full_like(arm_plans["tracking"].u, np.nan))
+    assert broken.K is None and broken.discretisation is None and broken.discretisation_too_coarse is None
+    assert np.isnan(broken.feedback_replay_terminal_error) and np.isnan(broken.replay_terminal_error)
+    assert replay_notes(broken) == []
 
 
 @pytest.mark.slow
@@ -234,6 +314,6 @@ def test_panda_open_loop_diverges_while_its_feedback_holds():
     assert plan.feedback_replay_terminal_error < 1e-3
     assert not plan.discretisation_too_coarse
     # With 1 substep the same check says how many are needed, and they meet the tolerance.
-    coarse = fb.discretisation_check(pb.with_(substeps=1), plan.x, plan.u, plan.T)
+    coarse = disc.discretisation_check(pb.with_(substeps=1), plan.x, plan.u, plan.T)
     assert coarse.too_coarse and coarse.substeps_needed is not None and coarse.substeps_needed > 1
     assert coarse.verified_error <= coarse.tolerance

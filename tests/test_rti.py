@@ -54,7 +54,7 @@ def rti(problem):
 @pytest.fixture(scope="module")
 def nlp_solution(problem):
     """The full NLP from X_TEST, solved tightly by IPOPT (on CasADi's VM: no compilation)."""
-    plan = OCPSolver(problem, "ipopt", tol=1e-10, compile=False).solve(X_TEST, replay_controls=False)
+    plan = OCPSolver(problem, "ipopt", tol=1e-10, compile=False).solve(X_TEST)
     assert plan.success
     return plan
 
@@ -336,8 +336,7 @@ def pgk6_mpc():
 @pytest.fixture(scope="module")
 def pgk6_nlp(pgk6_mpc):
     """The full NLP from home, IPOPT (exact Hessian, the path constraint's curvature included)."""
-    plan = OCPSolver(pgk6_mpc, "ipopt", tol=1e-10, compile=False, hessian="exact").solve(pgk6_mpc.x0,
-                                                                                      replay_controls=False)
+    plan = OCPSolver(pgk6_mpc, "ipopt", tol=1e-10, compile=False, hessian="exact").solve(pgk6_mpc.x0)
     assert plan.success
     return plan
 

@@ -154,7 +154,7 @@ def test_closed_loop_on_ur5_matches_the_condensed_form():
 @pytest.mark.slow
 def test_rti_with_a_path_constraint_converges_to_the_full_nlp_solution():
     pb = pgk6.mpc_problem(velocity_limit=0.3, terminal="cost", terminal_weight=100.0)
-    nlp = OCPSolver(pb, "ipopt", tol=1e-10, compile=False, hessian="exact").solve(pb.x0, replay_controls=False)
+    nlp = OCPSolver(pb, "ipopt", tol=1e-10, compile=False, hessian="exact").solve(pb.x0)
     assert nlp.success
     ctrl = RTIController(pb, qp="riccati", compile=False)  # the path rows are HPIPM's general rows
     assert ctrl.iterate(pb.x0, max_iter=50, tol=1e-10)["converged"]

@@ -102,7 +102,7 @@ def test_too_coarse_intervals_are_solved_again_finer(ur5):
 
 
 def test_stiffness_substeps_grow_with_the_interval_and_the_arms_stiffness(ur5, planar):
-    from mpc.analysis.feedback import stiffness_substeps
+    from mpc.analysis.discretisation import stiffness_substeps
     from mpc.presets.problems import joint_space_problem
 
     pb = joint_space_problem(ur5, substeps=1)

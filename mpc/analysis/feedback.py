@@ -24,25 +24,21 @@ Weights of the recursion (stage cost Δt (δxᵀQδx + δuᵀRδu), terminal δx
 - P: the problem's terminal matrix for a terminal cost; for x_N = x_f a large
   :data:`EQUALITY_TERMINAL_WEIGHT` · max(diag Q) · I.
 
-:func:`discretisation_check` compares each interval of the plan with fine RK4 from the same
-(x_k, u_k): this, not the open-loop replay, says whether the transcription is too coarse.
-It measures the defects per interval and by their first-order effect on the end of the
-feedback replay (through the closed loop A_k + B_k K_k; an estimate that holds while the
-feedback stays inside the input bounds), and estimates the substeps that meet both
-tolerances from the integrator's order. The checks run without the input disturbance
-of a prediction model (the plant is the model's own f).
+The plan's check (:func:`check_plan`, what a :class:`~mpc.nlp.plan.Plan` computes when
+asked, from its :class:`PlanContext`): the gains, the plan replayed on the plant under them,
+and the discretisation check of :mod:`mpc.analysis.discretisation` through the closed loop.
 """
 
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from mpc.analysis.discretisation import FINE_SUBSTEPS, DiscretisationCheck, discretisation_check
 from mpc.exceptions import ProblemError
 from mpc.formulation.model import DynamicModel
 from mpc.formulation.objectives import StageReference, Tracking
@@ -50,31 +46,15 @@ from mpc.formulation.problem import OptimalControlProblem
 from mpc.transcription.sensitivities import sensitivity_dynamics
 from toolkit.integrators import discrete_dynamics
 
-__all__ = ["DISCRETISATION_RTOL", "DISCRETISATION_TERMINAL_TOL", "EQUALITY_TERMINAL_WEIGHT", "FINE_SUBSTEPS",
-           "DiscretisationCheck", "PlanCheck", "check_plan", "default_weights", "discretisation_check",
-           "feedback_gains", "feedback_weights", "linearised_dynamics", "replay_with_feedback", "riccati_gains",
-           "saturated_intervals", "terminal_sensitivities"]
+__all__ = ["EQUALITY_TERMINAL_WEIGHT", "PlanCheck", "PlanContext", "check_plan", "default_weights", "feedback_gains",
+           "feedback_weights", "linear_feedback", "linearised_dynamics", "replay_with_feedback", "riccati_gains",
+           "saturated_intervals"]
 
 logger = logging.getLogger(__name__)
 
 #: P = EQUALITY_TERMINAL_WEIGHT · max(diag Q) · I stands for the terminal equality x_N = x_f
 #: (the seed's MPC uses the same β = 1e4 for its terminal cost with Q = I).
 EQUALITY_TERMINAL_WEIGHT = 1e4
-#: A plan's interval is "too coarse" when its end differs from fine RK4's by more than
-#: DISCRETISATION_RTOL · max(1, max_k ‖x_k‖∞) (∞-norm, the state's units): then the plan's
-#: states are not those the plant goes through, even where the feedback still brings it to
-#: x_f (panda, RK4 with 4 substeps: 9e-4 per interval, the feedback replay ends 7e-7 off).
-DISCRETISATION_RTOL = 1e-4
-#: A plan is also "too coarse" when its defects move the end of the feedback replay by more
-#: than this (‖δx_N‖₂, first order): a tenth of the replay tolerance 1e-3 of ``pinmpc solve``,
-#: so that the transcription alone never explains a miss.
-DISCRETISATION_TERMINAL_TOL = 1e-4
-#: RK4 steps per interval of the reference ("the plant") when none is given.
-FINE_SUBSTEPS = 50
-#: Convergence order p of each integrator: the interval error with s substeps ∝ s^-p.
-ORDERS = {"euler": 1, "rk4": 4}
-#: Largest substep count suggested (and verified); beyond it the suggestion is another integrator.
-MAX_SUBSTEPS = 1000
 
 
 # -- weights ------------------------------------------------------------------------
@@ -131,8 +111,8 @@ def _at_interval(problem: OptimalControlProblem, T: float) -> OptimalControlProb
 def _sensitivity_implementation(problem: OptimalControlProblem, dynamics: ca.Function | None) -> ca.Function | None:
     """The f implementation :func:`sensitivity_dynamics` should call: a compiled one (an
     External, e.g. the NLP's Gauss-Newton dynamics, with its compiled Jacobian) when at hand,
-    about ten times faster for panda than the inlined RK4 sensitivities; else None (the
-    model's own acceleration derivatives, inlined in SX)."""
+    since a compiled Jacobian is cheaper to call than the inlined RK4 sensitivities of large
+    dynamics; else None (the model's own acceleration derivatives, inlined in SX)."""
     f = problem.model.f if dynamics is None else dynamics
     return f if f.is_a("External") else None
 
@@ -185,9 +165,11 @@ def riccati_gains(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, P:
     return K, Ps
 
 
-def _linear_feedback(problem: OptimalControlProblem, x: np.ndarray, u: np.ndarray, T: float,
+def linear_feedback(problem: OptimalControlProblem, x: np.ndarray, u: np.ndarray, T: float,
                      dynamics: ca.Function | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A, B, K) along the plan."""
+    """(A (N, nx, nx), B (N, nx, nu), K (N, nu, nx)) along the plan: the linearised
+    discrete dynamics (:func:`linearised_dynamics`) and their Riccati gains with
+    :func:`feedback_weights` (:func:`riccati_gains`, Δt = T/N)."""
     pb = problem
     A, B = linearised_dynamics(pb, x, u, T, dynamics)
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
@@ -204,7 +186,7 @@ def feedback_gains(problem: OptimalControlProblem, x: np.ndarray, u: np.ndarray,
     NLP's) is differentiated through its own compiled Jacobian, anything else is replaced by
     the model's acceleration derivatives.
     """
-    return _linear_feedback(problem, x, u, T, dynamics)[2]
+    return linear_feedback(problem, x, u, T, dynamics)[2]
 
 
 # -- replays --------------------------------------------------------------------------
@@ -232,168 +214,19 @@ def replay_with_feedback(model: DynamicModel, plan_x: np.ndarray, plan_u: np.nda
     return np.vstack([start, out])
 
 
-# -- discretisation -------------------------------------------------------------------
-@dataclass(frozen=True)
-class DiscretisationCheck:
-    """How far the problem's one-interval map F is from fine RK4 along a plan.
-
-    The defects e_k = F_fine(x_k, u_k) − F(x_k, u_k) (same x_k, u_k, Δt) measure it twice:
-    per interval, and by what they do to the end of the feedback replay, to first order
-    δx_N = Σ_k Φ(N, k+1) e_k with Φ the closed loop's transition matrices (A_j + B_j K_j).
-
-    Attributes:
-        error: max_k ‖e_k‖∞ (state units).
-        tolerance: :data:`DISCRETISATION_RTOL` · max(1, max_k ‖x_k‖∞).
-        terminal_effect: ‖δx_N‖₂ (None: no closed loop given).
-        terminal_tolerance: :data:`DISCRETISATION_TERMINAL_TOL`.
-        integrator, substeps: the problem's.
-        substeps_needed: substeps of ``integrator`` that meet both tolerances, estimated
-            from the order (e ∝ s^-p) and verified by recomputing (= substeps when met;
-            None: more than :data:`MAX_SUBSTEPS`).
-        verified_error, verified_terminal_effect: both measures recomputed with ``substeps_needed``.
-        rk4_substeps_needed, rk4_verified_error: the same for RK4 when an Euler plan is too coarse.
-    """
-
-    error: float
-    tolerance: float
-    terminal_effect: float | None
-    terminal_tolerance: float
-    integrator: str
-    substeps: int
-    substeps_needed: int | None
-    verified_error: float | None = None
-    verified_terminal_effect: float | None = None
-    rk4_substeps_needed: int | None = None
-    rk4_verified_error: float | None = None
-
-    @property
-    def too_coarse(self) -> bool:
-        return _excess(self.error, self.terminal_effect, self.tolerance, self.terminal_tolerance) > 1.0
-
-    def advice(self) -> str:
-        """'' when fine, else which substeps (or integrator) meet the tolerances."""
-        if not self.too_coarse:
-            return ""
-        options = []
-        if self.substeps_needed is not None:
-            options.append(_with_substeps(self.integrator, self.substeps_needed))
-        if self.rk4_substeps_needed is not None:
-            options.append(_with_substeps("rk4", self.rk4_substeps_needed))
-        return " or ".join(options) if options else f"more than {MAX_SUBSTEPS} substeps, or more steps"
-
-
-def _with_substeps(integrator: str, substeps: int) -> str:
-    return f"{integrator} with {substeps} substep{'s' if substeps > 1 else ''}"
-
-
-def _excess(error: float, effect: float | None, tolerance: float, terminal_tolerance: float) -> float:
-    """max(error / tolerance, effect / terminal tolerance): above 1 the plan is too coarse."""
-    ratio = error / tolerance
-    return ratio if effect is None else max(ratio, effect / terminal_tolerance)
-
-
-def _interval_map(f: ca.Function, integrator: str, substeps: int) -> ca.Function:
-    """(x, u, dt) -> x(dt) after ``substeps`` steps of the integrator (a loop, not unrolled)."""
-    nx, nu = f.size1_in(0), f.size1_in(1)
-    step = discrete_dynamics(f, integrator, 1)
-    x, u, dt = ca.MX.sym("x", nx), ca.MX.sym("u", nu), ca.MX.sym("dt")
-    xs = step.mapaccum(substeps)(x, ca.repmat(u, 1, substeps), ca.repmat(dt / substeps, 1, substeps))
-    return ca.Function("interval", [x, u, dt], [xs[:, -1]])
-
-
-def terminal_sensitivities(A_cl: np.ndarray) -> np.ndarray:
-    """Φ(N, k+1) (N, nx, nx) of the closed loop x_{k+1} = A_cl[k] x_k: Φ(N, N) = I,
-    Φ(N, k+1) = Φ(N, k+2) A_cl[k+1] (how a defect after interval k reaches x_N)."""
-    N, nx, _ = A_cl.shape
-    M = np.empty((N, nx, nx))
-    M[N - 1] = np.eye(nx)
-    for k in range(N - 2, -1, -1):
-        M[k] = M[k + 1] @ A_cl[k + 1]
-    return M
-
-
-class _Defects:
-    """Measures (max ‖e_k‖∞, ‖Σ Φ(N, k+1) e_k‖₂) of one integrator and substep count along a plan."""
-
-    def __init__(self, f: ca.Function, X: np.ndarray, U: np.ndarray, dt: float, fine: int,
-                 sensitivities: np.ndarray | None):
-        self.f, self.X, self.U, self.dt, self.fine, self.M = f, X, U, dt, fine, sensitivities
-        self._references: dict[int, np.ndarray] = {}
-
-    def _run(self, integrator: str, substeps: int) -> np.ndarray:
-        fn = _interval_map(self.f, integrator, substeps).map(self.U.shape[0], "serial")
-        return np.array(fn(self.X.T, self.U.T, self.dt)).T
-
-    def __call__(self, integrator: str, substeps: int) -> tuple[float, float | None]:
-        # The reference must stay much finer than the candidate (RK4's error falls as s^-4).
-        n = max(self.fine, 4 * substeps) if integrator == "rk4" else self.fine
-        if n not in self._references:
-            self._references[n] = self._run("rk4", n)
-        e = self._references[n] - self._run(integrator, substeps)
-        effect = None if self.M is None else float(np.linalg.norm(np.einsum("kij,kj->i", self.M, e)))
-        return float(np.max(np.abs(e))), effect
-
-
-def _substeps_for(measure: _Defects, integrator: str, substeps: int, excess: float, tolerances: tuple[float, float]
-                  ) -> tuple[int | None, float | None, float | None]:
-    """(substeps, error, effect) from e ∝ s^-p, recomputed (and raised) until both tolerances are met."""
-    p = ORDERS[integrator]
-    s = substeps
-    for _ in range(4):
-        s = max(s + 1, math.ceil(s * excess ** (1.0 / p)))
-        if s > MAX_SUBSTEPS:
-            return None, None, None
-        error, effect = measure(integrator, s)
-        excess = _excess(error, effect, *tolerances)
-        if excess <= 1.0:
-            return s, error, effect
-    return None, None, None
-
-
-def discretisation_check(problem: OptimalControlProblem, x: np.ndarray, u: np.ndarray, T: float, *,
-                         fine_substeps: int = FINE_SUBSTEPS, dynamics: ca.Function | None = None,
-                         closed_loop: np.ndarray | None = None, rtol: float = DISCRETISATION_RTOL,
-                         terminal_tol: float = DISCRETISATION_TERMINAL_TOL) -> DiscretisationCheck:
-    """Each interval of the plan by the problem's integrator vs ``fine_substeps`` RK4 steps.
-
-    Same (x_k, u_k), same Δt = T/N. ``closed_loop``: A_k + B_k K_k (N, nx, nx) of the plan's
-    feedback, to measure the defects' effect on the feedback replay's end too. When either
-    measure exceeds its tolerance, the substeps needed are estimated from the order p (e ∝
-    s^-p: Euler 1, RK4 4) and verified by recomputing (for Euler, RK4's too). ``dynamics``:
-    an implementation of the model's f to call (e.g. the compiled one), default the model's.
-    """
-    pb = problem
-    N, nx, nu = pb.steps, pb.nx, pb.nu
-    X = np.asarray(x, dtype=np.float64).reshape(N + 1, nx)
-    U = np.asarray(u, dtype=np.float64).reshape(N, nu)
-    M = None if closed_loop is None else terminal_sensitivities(np.asarray(closed_loop, dtype=np.float64))
-    measure = _Defects(pb.model.f if dynamics is None else dynamics, X[:N], U, float(T) / N, fine_substeps, M)
-    tolerances = (rtol * max(1.0, float(np.max(np.abs(X)))), terminal_tol)
-    error, effect = measure(pb.integrator, pb.substeps)
-    excess = _excess(error, effect, *tolerances)
-    fields = dict(error=error, tolerance=tolerances[0], terminal_effect=effect, terminal_tolerance=terminal_tol,
-                  integrator=pb.integrator, substeps=pb.substeps)
-    if not np.isfinite(excess):
-        return DiscretisationCheck(**fields, substeps_needed=None)
-    if excess <= 1.0:
-        return DiscretisationCheck(**fields, substeps_needed=pb.substeps)
-    s, s_error, s_effect = _substeps_for(measure, pb.integrator, pb.substeps, excess, tolerances)
-    rk4_s = rk4_error = None
-    if pb.integrator != "rk4":
-        rk4_error, rk4_effect = measure("rk4", 1)
-        rk4_excess = _excess(rk4_error, rk4_effect, *tolerances)
-        if rk4_excess <= 1.0:
-            rk4_s = 1
-        else:
-            rk4_s, rk4_error, _ = _substeps_for(measure, "rk4", 1, rk4_excess, tolerances)
-    return DiscretisationCheck(**fields, substeps_needed=s, verified_error=s_error, verified_terminal_effect=s_effect,
-                               rk4_substeps_needed=rk4_s, rk4_verified_error=rk4_error)
-
-
 # -- the plan's check ---------------------------------------------------------------
 @dataclass(frozen=True)
 class PlanCheck:
-    """What :class:`~mpc.nlp.solver.OCPSolver` stores on a plan: gains, feedback replay, discretisation."""
+    """A plan's analysis (:func:`check_plan`): gains, feedback replay, discretisation.
+
+    Attributes:
+        K: gains (N, nu, nx), N m per state unit (None: the plan is not finite, or its
+            linearisation or Riccati recursion failed).
+        feedback_replay_x: the plant's states (N+1, nx) under the plan's feedback.
+        feedback_replay_terminal_error: ‖feedback_replay_x[-1] − x_target‖₂ (NaN without gains).
+        discretisation: :func:`~mpc.analysis.discretisation.discretisation_check` through the closed loop.
+        saturated_intervals: intervals of the feedback replay whose feedback was clipped at ±u_max.
+    """
 
     K: np.ndarray | None
     feedback_replay_x: np.ndarray | None
@@ -401,16 +234,21 @@ class PlanCheck:
     discretisation: DiscretisationCheck | None
     saturated_intervals: int | None = None
 
-    def plan_fields(self) -> dict[str, Any]:
-        """The :class:`~mpc.nlp.plan.Plan` fields this check fills."""
+    def discretisation_record(self) -> dict[str, Any] | None:
+        """The discretisation check as a JSON-ready dict (its fields, ``too_coarse``, ``advice``)."""
         d = self.discretisation
-        record = None if d is None else {**asdict(d), "too_coarse": d.too_coarse, "advice": d.advice()}
+        return None if d is None else {**asdict(d), "too_coarse": d.too_coarse, "advice": d.advice()}
+
+    def plan_fields(self) -> dict[str, Any]:
+        """The analysis fields of a :class:`~mpc.nlp.plan.Plan`'s dictionary that this check fills."""
+        d = self.discretisation
         return dict(K=self.K, feedback_replay_x=self.feedback_replay_x,
                     feedback_replay_terminal_error=self.feedback_replay_terminal_error,
                     feedback_saturated_intervals=self.saturated_intervals,
                     discretisation_error=None if d is None else d.error,
                     substeps_needed=None if d is None else d.substeps_needed,
-                    rk4_substeps_needed=None if d is None else d.rk4_substeps_needed, discretisation=record)
+                    rk4_substeps_needed=None if d is None else d.rk4_substeps_needed,
+                    discretisation=self.discretisation_record())
 
 
 def check_plan(problem: OptimalControlProblem, x: np.ndarray, u: np.ndarray, T: float, *, x_init: np.ndarray,
@@ -427,7 +265,7 @@ def check_plan(problem: OptimalControlProblem, x: np.ndarray, u: np.ndarray, T: 
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u)) and np.isfinite(T)):
         return PlanCheck(None, None, float("nan"), None)
     try:
-        A, B, K = _linear_feedback(pb, x, u, T, dynamics)
+        A, B, K = linear_feedback(pb, x, u, T, dynamics)
     except (ProblemError, np.linalg.LinAlgError, RuntimeError) as exc:  # RuntimeError: CasADi (e.g. no Jacobian)
         logger.warning("no feedback gains along the plan of '%s': %s", pb.model.name, exc)
         return PlanCheck(None, None, float("nan"), None)
@@ -437,33 +275,49 @@ def check_plan(problem: OptimalControlProblem, x: np.ndarray, u: np.ndarray, T: 
                      saturated_intervals(x, u, K, xr, plant.u_max))
 
 
+@dataclass(frozen=True, eq=False)
+class PlanContext:
+    """What a plan's analysis needs besides the plan itself; a solver hands it to its plans
+    (:class:`~mpc.nlp.plan.Plan` keeps it privately and computes the analysis from it when asked).
+
+    Attributes:
+        problem: the problem the plan solves (its integrator, substeps and weights).
+        x_init: the plan's start (nx,).  x_target: its terminal target (nx,).
+        plant: the model replayed ("the plant": its f with ``substeps`` RK4 steps per interval).
+        substeps: RK4 steps per interval of the replays and of the discretisation check's reference.
+        dynamics: an implementation of the model's f to linearise and integrate (e.g. the
+            NLP's compiled one), default the model's.
+    """
+
+    problem: OptimalControlProblem
+    x_init: np.ndarray
+    x_target: np.ndarray
+    plant: DynamicModel
+    substeps: int = FINE_SUBSTEPS
+    dynamics: ca.Function | None = None
+
+    def open_loop_replay(self, u: np.ndarray, T: float) -> np.ndarray:
+        """States (N+1, nx) reached by the controls u (N, nu) alone on the plant from x_init,
+        each held T/N s (all NaN for a plan that is not finite)."""
+        u = np.asarray(u, dtype=np.float64)
+        if not (np.all(np.isfinite(u)) and np.isfinite(T) and T > 0):
+            return np.full((u.shape[0] + 1, self.problem.nx), np.nan)
+        return self.plant.replay(self.x_init, u, float(T) / self.problem.steps, self.substeps)
+
+    def terminal_error(self, x_end: np.ndarray) -> float:
+        """The problem's terminal error of a final state against x_target (NaN if not finite)."""
+        x_end = np.asarray(x_end, dtype=np.float64)
+        return self.problem.terminal_error(x_end, self.x_target) if np.all(np.isfinite(x_end)) else float("nan")
+
+    def check(self, x: np.ndarray, u: np.ndarray, T: float) -> PlanCheck:
+        """:func:`check_plan` of the plan (x, u, T) in this context."""
+        return check_plan(self.problem, x, u, T, x_init=self.x_init, x_target=self.x_target, plant=self.plant,
+                          substeps=self.substeps, dynamics=self.dynamics)
+
+
 def saturated_intervals(plan_x: np.ndarray, plan_u: np.ndarray, K: np.ndarray, replay_x: np.ndarray,
                         u_max: np.ndarray) -> int:
     """On how many intervals the feedback u_k + K_k (x − x_k) of a replay was clipped at ±u_max."""
     N = K.shape[0]
     u_fb = np.asarray(plan_u)[:N] + np.einsum("kij,kj->ki", K, np.asarray(replay_x)[:N] - np.asarray(plan_x)[:N])
     return int(np.count_nonzero(np.any(np.abs(u_fb) > np.asarray(u_max) * (1 + 1e-9), axis=1)))
-
-
-def stiffness_substeps(problem: OptimalControlProblem, samples: int = 8, seed: int = 0) -> int:
-    r"""Substeps per interval that keep h ρ ≤ 1 for the problem's integrator step h = Δt/s,
-    ρ the largest |eigenvalue| of ∂f/∂x at the start and the target, under the holding
-    input and ``samples`` random admissible inputs around it: an a-priori choice (a
-    stiff arm, e.g. kinova's wrist of 8e-4 kg m² under 20 N m, needs many), refined after
-    the solve by :func:`discretisation_check`. 1 for a free horizon (Δt unknown)."""
-    pb = problem
-    if pb.free_time:
-        return 1
-    m, n = pb.model, pb.nq
-    x, u = ca.SX.sym("x", m.nx), ca.SX.sym("u", m.nu)
-    J = ca.Function("df_dx", [x, u], [ca.jacobian(m.f(x, u), x)])
-    rng = np.random.default_rng(seed)
-    rho = 0.0
-    for xs in (pb.x0, pb.xf):
-        u_hold = m.holding_control(xs[:n])
-        for k in range(samples + 1):
-            uk = u_hold if k == 0 else np.clip(u_hold + m.u_max * rng.uniform(-1, 1, m.nu), -m.u_max, m.u_max)
-            ev = np.linalg.eigvals(np.array(J(xs, uk), dtype=np.float64))
-            if np.all(np.isfinite(ev)):
-                rho = max(rho, float(np.max(np.abs(ev))))
-    return int(min(MAX_SUBSTEPS, max(1, np.ceil(pb.dt * rho))))

@@ -2,9 +2,11 @@
 
 :class:`NMPC` has do-mpc's controller shape, ``u = mpc.make_step(y)``, so a closed loop
 reads like the block diagram (see :func:`mpc.control.closed_loop.run_closed_loop`). Each step
-is warm-started from the previous plan shifted by one interval; if the solver fails,
-the controller applies the shifted previous plan's next control and says so in the
-step record. Targets, reference trajectories and the offset-free disturbance estimate
+is warm-started from the previous plan's primal and dual vectors shifted by one interval
+(a :class:`~mpc.nlp.plan.WarmStart`) and analyses nothing (the last plan's feedback gains,
+replays and discretisation check are computed only if :attr:`NMPC.plan` is asked for them);
+if the solver fails, the controller applies the shifted previous plan's next control and
+says so in the step record. Targets, reference trajectories and the offset-free disturbance estimate
 are parameters of the compiled NLP (:mod:`mpc.formulation.references`, :mod:`mpc.control.offset_free`):
 :meth:`NMPC.set_target` and :meth:`NMPC.set_reference` never recompile.
 """
@@ -25,7 +27,7 @@ from mpc.formulation.references import (
     ReferenceTrajectory,
     ScheduledReferences,
 )
-from mpc.nlp.plan import Plan
+from mpc.nlp.plan import Plan, WarmStart
 from mpc.nlp.solver import OCPSolver
 from toolkit import threads
 from toolkit.validation import as_vector
@@ -91,19 +93,15 @@ class NMPC(ScheduledReferences):
     def _make_step(self, y: np.ndarray) -> np.ndarray:
         ms = self.ocp.transcription
         y = as_vector(y, self.problem.nx, "the measured state y", error=ProblemError)
-        if self.plan is None:
-            warm = None
-        else:
-            warm = Plan(**{**self.plan.__dict__})
-            warm.w = ms.layout.shift(self.plan.w)
-            warm.lam_w = ms.layout.shift(self.plan.lam_w)
+        last = self.plan
+        warm = None if last is None else WarmStart(ms.layout.shift(last.w), ms.layout.shift(last.lam_w), last.lam_g)
         d = None if self.estimator is None else self.estimator.update(y)
         p = self.schedule.parameters(self.t, d)
         if self._cost_scale is None:
             w0 = ms.initial_guess("interpolation", y, self.schedule.layout.unpack(p).x[-1])
             self._cost_scale = self.ocp.cost_scale(w0, ms.parameters(y, problem_parameters=p))
         plan = self.ocp.solve(y, initial_guess="interpolation", warm_start=warm, cost_scale=self._cost_scale,
-                              replay_controls=False, parameters=p)
+                              parameters=p)
         fallback = False
         if plan.success or not self._next_u:
             self.plan = plan

@@ -1,21 +1,46 @@
-"""The result of an optimal-control solve: trajectories, solver report, feedback gains, replays on the plant."""
+"""The result of an optimal-control solve: trajectories and the solver's report, and the plan's
+analysis (replays on the plant, feedback gains, discretisation check), computed when asked."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+import copy
+from dataclasses import dataclass, field, fields
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mpc.analysis.feedback import PlanCheck, PlanContext
+from mpc.exceptions import AnalysisUnavailableError
 from toolkit.results import write_json
 
-__all__ = ["Plan"]
+__all__ = ["ANALYSIS_FIELDS", "Plan", "WarmStart"]
+
+#: The names of a plan's analysis, in :meth:`Plan.to_dict`'s order: computed when first read.
+ANALYSIS_FIELDS = ("replay_x", "replay_terminal_error", "K", "feedback_replay_x", "feedback_replay_terminal_error",
+                   "feedback_saturated_intervals", "discretisation_error", "substeps_needed", "rk4_substeps_needed",
+                   "discretisation")
+#: Fields that stay out of the dictionary: the solver's raw output and the analysis's context.
+_UNSERIALISED = ("w", "lam_w", "lam_g", "_context")
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """A starting point for :meth:`~mpc.nlp.solver.OCPSolver.solve`: the decision vector w
+    (n_w,) in a plan's layout and, optionally, the multipliers of its bounds lam_w (n_w,) and
+    of its constraints lam_g (n_g,) (e.g. a previous plan's, shifted by one interval in MPC)."""
+
+    w: np.ndarray
+    lam_w: np.ndarray | None = None
+    lam_g: np.ndarray | None = None
 
 
 @dataclass
 class Plan:
     """An optimal-control solution and how it was obtained.
+
+    What the solver produced (fields, serialised):
 
     Attributes:
         t: node times (N+1,), s.  x: states (N+1, nx).  u: torques (N, nu), N m.
@@ -23,15 +48,22 @@ class Plan:
         success, status, iterations: the solver's verdict.
         solve_time_s: time inside the solver call; build_time_s: transcription and
             solver construction (incl. code generation/compilation); wall_time_s: both
-            plus the replay.
+            plus the solve's set-up and read-out (not the analysis).
         constraint_violation: max violation of dynamics, boundary and bound constraints.
+        terminal_error: the problem's terminal error of x[-1] (the transcription's).
+        w, lam_w, lam_g: the raw primal and dual solution (warm starts; not serialised).
+
+    The analysis (read-only attributes computed from the problem the first time one is read,
+    then cached: :attr:`analysis`; a plan built without its problem, by hand or from a file,
+    raises :class:`~mpc.exceptions.AnalysisUnavailableError`):
+
         replay_x: states reached by the controls alone on the plant (the model's f, fine
             RK4): the *open-loop* replay. On an unstable plant it diverges however fine
             the transcription, so it is not the plan's check.
         replay_terminal_error: ‖replay_x[-1] − x_f‖₂ of the open-loop replay.
         K: feedback gains (N, nu, nx) along the plan, u_k(x) = clip(u_k + K_k (x − x_k),
             ±u_max) (:mod:`mpc.analysis.feedback`; crocoddyl's K with the opposite sign), N m per
-            state unit; None when not computed (``replay_controls=False``).
+            state unit; None for a plan that is not finite.
         feedback_replay_x: states of the plant under that feedback (fine RK4, zero-order
             hold): the plan's check.
         feedback_replay_terminal_error: ‖feedback_replay_x[-1] − x_f‖₂.
@@ -40,10 +72,11 @@ class Plan:
         discretisation_error: max over the intervals of ‖F(x_k, u_k) − F_fine(x_k, u_k)‖∞,
             the problem's integrator and substeps against fine RK4 from the same (x_k, u_k).
         substeps_needed: substeps of the plan's integrator that make it fine enough
-            (verified; = substeps when it is; None: beyond :data:`mpc.analysis.feedback.MAX_SUBSTEPS`).
+            (verified; = substeps when it is; None: beyond
+            :data:`mpc.analysis.discretisation.MAX_SUBSTEPS`).
         rk4_substeps_needed: the RK4 substeps that do, for a too coarse Euler plan.
-        discretisation: the whole :class:`mpc.analysis.feedback.DiscretisationCheck` as a dict:
-            tolerances, the defects' effect on the feedback replay's end, the verified
+        discretisation: the whole :class:`mpc.analysis.discretisation.DiscretisationCheck` as a
+            dict: tolerances, the defects' effect on the feedback replay's end, the verified
             errors, ``too_coarse`` and ``advice``.
     """
 
@@ -64,17 +97,7 @@ class Plan:
     x: np.ndarray
     u: np.ndarray
     constraint_violation: float
-    replay_x: np.ndarray
-    replay_terminal_error: float
     terminal_error: float
-    K: np.ndarray | None = None
-    feedback_replay_x: np.ndarray | None = None
-    feedback_replay_terminal_error: float | None = None
-    feedback_saturated_intervals: int | None = None
-    discretisation_error: float | None = None
-    substeps_needed: int | None = None
-    rk4_substeps_needed: int | None = None
-    discretisation: dict[str, Any] | None = None
     initial_guess: str = "interpolation"
     robot: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -82,12 +105,100 @@ class Plan:
     w: np.ndarray | None = field(default=None, repr=False)
     lam_w: np.ndarray | None = field(default=None, repr=False)
     lam_g: np.ndarray | None = field(default=None, repr=False)
+    # What the analysis needs (the problem, start, target, plant; not serialised).
+    _context: PlanContext | None = field(default=None, repr=False, compare=False)
 
+    # -- the analysis, when asked ----------------------------------------------------
+    @property
+    def analysis_available(self) -> bool:
+        """Whether the plan can compute its analysis (it holds its problem) or already has it."""
+        return self._context is not None or "analysis" in self.__dict__
+
+    def _require_context(self, what: str) -> PlanContext:
+        if self._context is None:
+            raise AnalysisUnavailableError(
+                f"the plan's {what} is unavailable: this plan does not hold the problem it solves (built by hand "
+                "or read from a file); plans returned by OCPSolver.solve compute it when asked")
+        return self._context
+
+    @cached_property
+    def replay_x(self) -> np.ndarray:
+        """The open-loop replay (N+1, nx): the controls alone on the plant (computed once)."""
+        return self._require_context("open-loop replay").open_loop_replay(self.u, self.T)
+
+    @cached_property
+    def replay_terminal_error(self) -> float:
+        """‖replay_x[-1] − x_f‖₂ (the problem's terminal error of the open-loop replay)."""
+        return self._require_context("open-loop replay").terminal_error(self.replay_x[-1])
+
+    @cached_property
+    def analysis(self) -> PlanCheck:
+        """The plan's :class:`~mpc.analysis.feedback.PlanCheck`: gains, feedback replay and
+        discretisation check (:func:`mpc.analysis.feedback.check_plan`, computed once)."""
+        return self._require_context("analysis (feedback gains, feedback replay, discretisation check)").check(
+            self.x, self.u, self.T)
+
+    @property
+    def K(self) -> np.ndarray | None:
+        return self.analysis.K
+
+    @property
+    def feedback_replay_x(self) -> np.ndarray | None:
+        return self.analysis.feedback_replay_x
+
+    @property
+    def feedback_replay_terminal_error(self) -> float:
+        return self.analysis.feedback_replay_terminal_error
+
+    @property
+    def feedback_saturated_intervals(self) -> int | None:
+        return self.analysis.saturated_intervals
+
+    @property
+    def discretisation(self) -> dict[str, Any] | None:
+        return self.analysis.discretisation_record()
+
+    @property
+    def discretisation_error(self) -> float | None:
+        d = self.analysis.discretisation
+        return None if d is None else d.error
+
+    @property
+    def substeps_needed(self) -> int | None:
+        d = self.analysis.discretisation
+        return None if d is None else d.substeps_needed
+
+    @property
+    def rk4_substeps_needed(self) -> int | None:
+        d = self.analysis.discretisation
+        return None if d is None else d.rk4_substeps_needed
+
+    @property
+    def discretisation_too_coarse(self) -> bool | None:
+        """Whether the discretisation check found the transcription too coarse (None: no check,
+        a plan that is not finite)."""
+        d = self.analysis.discretisation
+        return None if d is None else bool(d.too_coarse)
+
+    def analysis_fields(self) -> dict[str, Any]:
+        """The analysis by :data:`ANALYSIS_FIELDS` name (computing it); all None when unavailable."""
+        replay = self._context is not None or "replay_x" in self.__dict__
+        out: dict[str, Any] = {"replay_x": self.replay_x if replay else None,
+                               "replay_terminal_error": self.replay_terminal_error if replay else None}
+        check = self.analysis.plan_fields() if self.analysis_available else {}
+        out.update({name: check.get(name) for name in ANALYSIS_FIELDS[2:]})
+        return out
+
+    # -- output ------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary (arrays as nested lists)."""
-        d = asdict(self)
-        for key in ("w", "lam_w", "lam_g"):
-            d.pop(key)
+        """JSON-ready dictionary (arrays as nested lists), the analysis included (computed now
+        if it was not yet; None when the plan cannot compute it)."""
+        d: dict[str, Any] = {}
+        for f in fields(self):
+            if f.name == "initial_guess":
+                d.update(self.analysis_fields())
+            if f.name not in _UNSERIALISED:
+                d[f.name] = copy.deepcopy(getattr(self, f.name)) if f.name == "extra" else getattr(self, f.name)
         for key, value in list(d.items()):
             if isinstance(value, np.ndarray):
                 d[key] = value.tolist()
@@ -99,35 +210,32 @@ class Plan:
         return write_json(path, self.to_dict())
 
     def summary(self) -> str:
-        """A few lines for a terminal."""
+        """A few lines for a terminal (the analysis included, computed now if it was not yet)."""
         verdict = "solved" if self.success else "FAILED"
         hessian = " (Gauss-Newton Hessian)" if self.extra.get("hessian") == "gauss-newton" else ""
-        return (
+        head = (
             f"{self.objective} / {self.integrator} N={self.steps} (x{self.substeps}) / {self.solver}{hessian}: "
             f"{verdict} ({self.status})\n"
             f"  iterations {self.iterations}, solver time {self.solve_time_s * 1e3:.1f} ms, "
             f"build {self.build_time_s:.2f} s\n"
             f"  cost {self.cost:.6g}, T = {self.T:.4f} s, constraint violation {self.constraint_violation:.1e}\n"
-            f"  terminal error {self.terminal_error:.2e} (transcription), "
-            f"{_fmt(self.feedback_replay_terminal_error)} (plan with its feedback on the plant), "
-            f"{self.replay_terminal_error:.2e} (open-loop replay)"
-            + self._discretisation_line()
+            f"  terminal error {self.terminal_error:.2e} (transcription)"
         )
+        if not self.analysis_available:
+            return head + "; no analysis (the plan does not hold its problem)"
+        a = self.analysis_fields()
+        return (head + f", {_fmt(a['feedback_replay_terminal_error'])} (plan with its feedback on the plant), "
+                f"{_fmt(a['replay_terminal_error'])} (open-loop replay)" + _discretisation_line(a["discretisation"]))
 
-    @property
-    def discretisation_too_coarse(self) -> bool | None:
-        """Whether the discretisation check found the transcription too coarse (None: not checked)."""
-        return None if self.discretisation is None else bool(self.discretisation["too_coarse"])
 
-    def _discretisation_line(self) -> str:
-        d = self.discretisation
-        if d is None:
-            return ""
-        effect = d["terminal_effect"]
-        effect = "" if effect is None else f", moves the feedback replay's end by {effect:.1e}"
-        line = (f"\n  discretisation error {d['error']:.1e} per interval vs fine RK4 (tolerance {d['tolerance']:.0e})"
-                f"{effect}")
-        return line + (f": too coarse, use {d['advice']}" if d["too_coarse"] else "")
+def _discretisation_line(d: dict[str, Any] | None) -> str:
+    if d is None:
+        return ""
+    effect = d["terminal_effect"]
+    effect = "" if effect is None else f", moves the feedback replay's end by {effect:.1e}"
+    line = (f"\n  discretisation error {d['error']:.1e} per interval vs fine RK4 (tolerance {d['tolerance']:.0e})"
+            f"{effect}")
+    return line + (f": too coarse, use {d['advice']}" if d["too_coarse"] else "")
 
 
 def _fmt(value: float | None, spec: str = ".2e") -> str:

@@ -1,28 +1,26 @@
 """NLP solvers for a transcribed problem: IPOPT (default), FATROP and SQP on proxsuite.
 
 :class:`OCPSolver` builds the solver once (compiling its functions to C, cached on
-disk) and solves many times, e.g. from a new start state in MPC, with warm starts.
+disk) and solves many times, e.g. from a new start state in MPC, with warm starts. A solve
+only solves: the :class:`~mpc.nlp.plan.Plan` it returns computes its analysis (replays on
+the plant, feedback gains, discretisation check; :mod:`mpc.analysis`) when that is first
+read (``benchmarks/plan_analysis.py`` measures both).
 
 Default ('auto'): FATROP when the problem is stage-wise (fixed horizon), IPOPT when the
 horizon is free or the problem has a path constraint. Both are interior-point methods
-with the exact Hessian and take the same iterations on the seed problems; FATROP
-factorises the KKT system with a Riccati recursion over the stages instead of IPOPT's
-general sparse MUMPS, which makes it the faster of the two there
-(benchmarks/rest_to_rest.py measures it). A free horizon couples every stage through
+with the exact Hessian; FATROP factorises the KKT system with a Riccati recursion over
+the stages instead of IPOPT's general sparse MUMPS, which suits the stage-wise structure
+(``benchmarks/rest_to_rest.py`` compares them). A free horizon couples every stage through
 T; ``solver='fatrop'`` takes it as a state T_k with T_{k+1} = T_k
-(:class:`~mpc.transcription.layout.StagewiseTimeLayout`), which is stage-wise again. On the arm's
-minimum-time problem (RK4, N = 100) that was about twice as fast as IPOPT and found a
-shorter motion (T = 2.173 s against 2.212 s, both local minima: each solver started
-from the other's solution stays there or improves it), on the minimum-time-energy one
-it took more iterations than IPOPT (75 against 48) to the same optimum: 'auto' keeps
-IPOPT for free horizons. SQP on proxqp is offered but was the least robust from cold
-starts on these nonconvex problems.
+(:class:`~mpc.transcription.layout.StagewiseTimeLayout`), which is stage-wise again. Both
+solvers find local minima of the nonconvex minimum-time problems, not always the same
+ones, and neither is uniformly faster there: 'auto' keeps IPOPT for free horizons. SQP on
+proxqp is offered but is the least robust from cold starts on these nonconvex problems.
 
 Hessian ('auto'): exact, unless the dynamics are large: then the Gauss-Newton Hessian,
 with the dynamics compiled once as one C function with its Jacobian, and IPOPT
 (:mod:`mpc.transcription.hessian` decides, for the RTI too).
 """
-
 from __future__ import annotations
 
 import logging
@@ -33,12 +31,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from mpc.analysis.feedback import check_plan
+from mpc.analysis.feedback import PlanContext
 from mpc.codegen.build import compiled_nlpsol, compiler_available
 from mpc.exceptions import ProblemError, SolverError
 from mpc.formulation.problem import OptimalControlProblem
 from mpc.formulation.references import HorizonReference
-from mpc.nlp.plan import Plan
+from mpc.nlp.plan import Plan, WarmStart
 from mpc.transcription.guesses import GUESSES, nlp_layout
 from mpc.transcription.hessian import (
     HESSIANS,
@@ -58,14 +56,15 @@ logger = logging.getLogger(__name__)
 
 SOLVERS = ("auto", "ipopt", "fatrop", "sqp")
 #: Largest NLP built without being asked: above it the build and the solver's
-#: initialisation take minutes and gigabytes (FATROP needed about 2.3 kB per variable).
+#: initialisation take minutes and gigabytes.
 MAX_VARIABLES = 200_000
+#: The solver's memory per decision variable (bytes), for the estimate in the refusal's message.
 BYTES_PER_VARIABLE = 2.3e3
 
 #: Default convergence tolerances of :class:`OCPSolver` by Hessian. The Gauss-Newton
-#: iteration converges linearly (fast only where the residuals are small): to 1e-8 panda's
-#: rest-to-rest took over 1000 IPOPT iterations, to 1e-6 62; the plan is checked by its
-#: feedback replay either way.
+#: iteration converges linearly (fast only where the residuals are small), so a tight
+#: tolerance can cost it many times the iterations of a looser one; the plan is checked by
+#: its feedback replay either way.
 EXACT_TOL = 1e-8
 GAUSS_NEWTON_TOL = 1e-6
 
@@ -132,7 +131,8 @@ class OCPSolver:
         warm_start: configure the solver for warm starts (MPC).
         tol, max_iter: convergence tolerance (default :data:`EXACT_TOL`, or :data:`GAUSS_NEWTON_TOL`
             with the Gauss-Newton Hessian) and iteration limit.
-        replay_substeps: RK4 steps per interval when replaying controls on the plant.
+        replay_substeps: RK4 steps per interval of the plans' replays on the plant and of
+            their discretisation check's reference (their analysis, when asked).
         hessian: 'exact' (the Lagrangian's, through the dynamics), 'gauss-newton' (the
             cost's only, :meth:`~mpc.transcription.multiple_shooting.MultipleShooting.gauss_newton_hessian`:
             the dynamics are then compiled once as one function with its Jacobian and the
@@ -224,16 +224,17 @@ class OCPSolver:
         x_target: np.ndarray | None = None,
         *,
         initial_guess: str = "interpolation",
-        warm_start: Plan | np.ndarray | None = None,
+        warm_start: Plan | WarmStart | np.ndarray | None = None,
         cost_scale: float | None = None,
-        replay_controls: bool = True,
         reference: HorizonReference | None = None,
         disturbance: np.ndarray | None = None,
         parameters: np.ndarray | None = None,
     ) -> Plan:
         """Solve from ``x_init`` (default: the problem's x0) to ``x_target`` (default xf).
 
-        ``warm_start`` is a previous Plan (primal and dual) or a decision vector.
+        ``warm_start`` is a previous Plan (primal and dual), a :class:`~mpc.nlp.plan.WarmStart`
+        (e.g. a plan's vectors shifted by one interval) or a decision vector. The plan's
+        analysis is not computed here: it is when first read.
         ``reference``: the references over the horizon (:class:`~mpc.formulation.references.HorizonReference`,
         default: the problem's for ``x_target``); ``disturbance``: the input disturbance d
         (nu,) of the prediction model f(x, u + d), N m; ``parameters``: the problem's whole
@@ -259,15 +260,18 @@ class OCPSolver:
             cost_scale = as_positive(cost_scale, "cost_scale", error=ProblemError)
         n_w, n_g = nlp_layout(pb).n_w, ms.n_plan_g  # plans' layout (the NLP's may hold T on every node)
         args: dict[str, Any] = {"lbx": ms.lbw, "ubx": ms.ubw, "lbg": ms.lbg, "ubg": ms.ubg}
-        if isinstance(warm_start, Plan):
-            args["x0"] = ms.to_nlp(as_vector(warm_start.w, n_w, "warm_start.w", error=ProblemError))
-            if warm_start.lam_w is not None:
-                lam_w = as_vector(warm_start.lam_w, n_w, "warm_start.lam_w", error=ProblemError)
+        warm = warm_start
+        if isinstance(warm, Plan):
+            warm = WarmStart(warm.w, warm.lam_w, warm.lam_g)
+        if isinstance(warm, WarmStart):
+            args["x0"] = ms.to_nlp(as_vector(warm.w, n_w, "warm_start.w", error=ProblemError))
+            if warm.lam_w is not None:
+                lam_w = as_vector(warm.lam_w, n_w, "warm_start.lam_w", error=ProblemError)
                 args["lam_x0"] = ms.to_nlp(lam_w, multipliers=True)
                 args["lam_g0"] = ms.constraint_multipliers_to_nlp(
-                    as_vector(warm_start.lam_g, n_g, "warm_start.lam_g", error=ProblemError))
-        elif warm_start is not None:
-            args["x0"] = ms.to_nlp(as_vector(warm_start, n_w, "warm_start (decision vector)", error=ProblemError))
+                    as_vector(warm.lam_g, n_g, "warm_start.lam_g", error=ProblemError))
+        elif warm is not None:
+            args["x0"] = ms.to_nlp(as_vector(warm, n_w, "warm_start (decision vector)", error=ProblemError))
         else:
             args["x0"] = ms.to_nlp(ms.initial_guess(initial_guess, x_init, x_target))
         p1 = ms.parameters(x_init, reference=reference, disturbance=disturbance, problem_parameters=parameters)
@@ -297,11 +301,6 @@ class OCPSolver:
             float(np.max(np.maximum(ms.lbw - w_nlp, 0.0))),
             float(np.max(np.maximum(w_nlp - ms.ubw, 0.0))),
         )
-        xr = self._replay_model.replay(x_init, U, T / pb.steps, self.replay_substeps) if replay_controls else X.copy()
-        # The plan's check: its feedback gains, their replay on the plant, its discretisation (mpc.analysis.feedback).
-        check = {} if not replay_controls else check_plan(
-            pb, X, U, T, x_init=x_init, x_target=x_target, plant=self._replay_model, substeps=self.replay_substeps,
-            dynamics=self.dynamics).plan_fields()
         success = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w)))
         status = stats.get("return_status", stats.get("unified_return_status", "unknown"))
         if isinstance(status, (int, np.integer)):  # fatrop reports an integer code
@@ -328,9 +327,6 @@ class OCPSolver:
             x=X,
             u=U,
             constraint_violation=viol,
-            replay_x=xr,
-            replay_terminal_error=pb.terminal_error(xr[-1], x_target),
-            **check,
             terminal_error=pb.terminal_error(X[-1], x_target),
             initial_guess="warm start" if warm_start is not None else initial_guess,
             robot=pb.model.name,
@@ -338,6 +334,9 @@ class OCPSolver:
             w=w,
             lam_w=ms.from_nlp(np.array(sol["lam_x"]), multipliers=True),
             lam_g=ms.constraint_multipliers_from_nlp(np.array(sol["lam_g"])),
+            # What the plan's analysis needs, when asked (mpc.analysis.feedback).
+            _context=PlanContext(pb, x_init.copy(), np.array(x_target), self._replay_model, self.replay_substeps,
+                                 self.dynamics),
         )
         if not plan.success:
             logger.warning("%s did not converge: %s", self.solver_name, status)
@@ -346,8 +345,8 @@ class OCPSolver:
                 if self._fallback is None:
                     self._fallback = OCPSolver(pb, "ipopt", **self._options)
                 retry = self._fallback.solve(x_init, initial_guess=initial_guess, warm_start=warm_start,
-                                             cost_scale=cost_scale, replay_controls=replay_controls,
-                                             reference=reference, disturbance=disturbance, parameters=parameters)
+                                             cost_scale=cost_scale, reference=reference, disturbance=disturbance,
+                                             parameters=parameters)
                 retry.extra["fallback_from"] = {"solver": "fatrop", "status": status, "iterations": plan.iterations,
                                                 "solve_time_s": plan.solve_time_s}
                 retry.solve_time_s += plan.solve_time_s
@@ -363,10 +362,10 @@ def solve(problem: OptimalControlProblem, solver: str = "auto", *, initial_guess
           compile: bool = True, refine: bool = False, **options: Any) -> Plan:
     """Transcribe, build and solve ``problem`` (see :class:`OCPSolver`).
 
-    ``refine``: when the plan's discretisation check (:func:`mpc.analysis.feedback.discretisation_check`)
-    finds the intervals too coarse, solve again with the substeps it found sufficient,
-    warm-started from the plan (at most :data:`MAX_REFINEMENTS` times); the plan's
-    ``extra['refined_from']`` lists the coarser solves.
+    ``refine``: ask the plan for its discretisation check
+    (:func:`mpc.analysis.discretisation.discretisation_check`); when it finds the intervals
+    too coarse, solve again with the substeps it found sufficient, warm-started from the plan
+    (at most :data:`MAX_REFINEMENTS` times); the plan's ``extra['refined_from']`` lists the coarser solves.
     """
     plan = OCPSolver(problem, solver, compile=compile, **options).solve(initial_guess=initial_guess)
     history = []

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from mpc.analysis.feedback import stiffness_substeps
+from mpc.analysis.discretisation import stiffness_substeps
 from mpc.exceptions import ProblemError
 from mpc.formulation.model import robot_model
 from mpc.formulation.objectives import LQR, Objective, Tracking, objective_from_name
@@ -89,7 +89,7 @@ def joint_space_problem(robot: Robot, objective: str | Objective = "tracking", *
     whose neutral position lies outside its limits or within 10 % of their range from one
     (panda's fourth and sixth) starts from the middle of its range instead. Torque,
     velocity and position bounds: the URDF's; horizon: 2.5 times the travel at full speed
-    (at least 2 s); RK4 substeps: :func:`mpc.analysis.feedback.stiffness_substeps`.
+    (at least 2 s); RK4 substeps: :func:`mpc.analysis.discretisation.stiffness_substeps`.
     """
     n = _robot(robot).nv
     lo = np.clip(np.asarray(robot.model.lowerPositionLimit, dtype=np.float64), -np.pi, np.pi)
@@ -112,7 +112,7 @@ def joint_space_problem(robot: Robot, objective: str | Objective = "tracking", *
 
 
 def _with_stiffness_substeps(problem: OptimalControlProblem, overrides: dict[str, Any]) -> OptimalControlProblem:
-    """The problem with :func:`mpc.analysis.feedback.stiffness_substeps` unless substeps were given."""
+    """The problem with :func:`mpc.analysis.discretisation.stiffness_substeps` unless substeps were given."""
     if "substeps" in overrides:
         return problem
     return problem.with_(substeps=max(problem.substeps, stiffness_substeps(problem)))
