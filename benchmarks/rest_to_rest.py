@@ -33,7 +33,7 @@ How to read the table (one line per row and method):
 
 ``it``          solver iterations (identical over the repeats: same start, deterministic).
 ``median ms``   median over the repeats of the time inside the solver call (ours: ``Plan.solve_time_s``,
-                the ``nlpsol`` call; opti: the ``opti.solve()`` call, which adds < 1 ms of Opti
+                the ``nlpsol`` call; opti: the ``opti.solve()`` call, which adds Opti's own
                 bookkeeping); ``first ms`` the first solve after the build; build time is separate
                 (JSON).
 ``cost``        the unscaled objective J (rectangle rule over the intervals); ``T`` the horizon (s);

@@ -39,7 +39,7 @@ from mpc.control import (
     plot_trajectory,
     run_closed_loop,
 )
-from mpc.exceptions import ProblemError, SolverError
+from mpc.exceptions import AnalysisUnavailableError, ProblemError, SolverError
 from mpc.formulation import (
     LQR,
     DynamicModel,
@@ -71,7 +71,8 @@ from mpc.presets import (
 from mpc.rti import RTIController
 from mpc.transcription import MultipleShooting
 
-__all__ = ["CATALOGUE", "LQR", "NMPC", "ClosedLoopResult", "DisturbanceEstimator", "DynamicModel", "FrameTask",
+__all__ = ["CATALOGUE", "LQR", "NMPC", "AnalysisUnavailableError", "ClosedLoopResult", "DisturbanceEstimator",
+           "DynamicModel", "FrameTask",
            "HorizonReference", "MinTime", "MinTimeEnergy", "MultipleShooting", "OCPSolver", "Objective",
            "OptimalControlProblem", "PathConstraint", "Plan", "ProblemError", "RTIController", "ReferenceTrajectory",
            "SolverError", "Tracking", "circle_problem", "circle_trajectory", "joint_space_mpc_problem",

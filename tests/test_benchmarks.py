@@ -43,3 +43,24 @@ def test_robots_benchmark_quick_runs_and_reports_every_stage(tmp_path):
     assert arm["mpc"]["rti"]["failed_steps"] == 0 and arm["mpc"]["rti"]["steps_timed"] > 0
     assert "reach_solve" in arm  # measured, or its failure recorded
     assert out.with_suffix(".md").exists()
+
+
+@pytest.mark.slow
+def test_plan_analysis_benchmark_quick_writes_every_row(tmp_path):
+    """benchmarks/plan_analysis.py --quick: the NMPC step and solve rows, with and without the
+    old per-step work and the analysis, in its JSON; the optima agree (no time is asserted)."""
+    out = tmp_path / "plan_analysis.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "plan_analysis.py"), "--quick", "--json", str(out)],
+                          capture_output=True, text=True, env=dict(os.environ), timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads(out.read_text())
+    assert set(report["steps"]) == {"arm seed_mpc_problem", "ur5 joint_space_mpc_problem"}
+    assert set(report["solves"]) == {"arm seed tracking rk4 N=100", "ur5 joint_space_problem"}
+    for case in report["steps"].values():
+        assert set(case["rows"]) == {"now", "now + old per-step work"}
+        assert case["same_torques"] and case["same_iterations"]
+        assert all(r["median_ms"] > 0 and r["p99_ms"] >= r["median_ms"] for r in case["rows"].values())
+    for case in report["solves"].values():
+        assert set(case["rows"]) == {"now (solve)", "solve + analysis asked", "analysis alone"}
+        assert case["same_optimum"] and case["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert "x now" in proc.stdout

@@ -43,6 +43,12 @@ def test_solve_rest_to_rest_writes_json_plot_html(tmp_path):
                 "cost", "T", "t", "x", "u", "replay_terminal_error"):
         assert key in data
     assert data["success"] and data["replay_terminal_error"] < 1e-3
+    # The analysis, computed when the plan is written, travels with the JSON.
+    assert np.array(data["K"]).shape == (40, 2, 4) and np.array(data["replay_x"]).shape == (41, 4)
+    assert np.array(data["feedback_replay_x"]).shape == (41, 4) and data["feedback_replay_terminal_error"] < 1e-3
+    assert isinstance(data["feedback_saturated_intervals"], int) and data["substeps_needed"] == 2
+    assert data["discretisation_error"] == data["discretisation"]["error"]
+    assert data["discretisation"]["too_coarse"] is False and "rk4_substeps_needed" in data
     assert np.allclose(data["x"][-1], [np.pi / 2, 0, 0, 0], atol=1e-6)
     assert (tmp_path / "p.png").stat().st_size > 10_000 and (tmp_path / "a.html").stat().st_size > 10_000
 

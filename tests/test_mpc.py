@@ -47,6 +47,30 @@ def planar_module():
     return load_robot("planar_2dof")
 
 
+def test_nmpc_steps_analyse_nothing_and_copy_no_plan(planar_module, monkeypatch):
+    # Neither the plan's check nor the open-loop replay runs in a closed loop, and the warm
+    # start is the shifted vectors, not a copy of the plan; the last plan still analyses when asked.
+    from mpc.analysis import feedback
+    from mpc.formulation.model import DynamicModel
+    from mpc.nlp.plan import Plan
+
+    calls = []
+    for owner, name in ((feedback, "check_plan"), (feedback, "replay_with_feedback"),
+                        (feedback, "discretisation_check"), (DynamicModel, "replay")):
+        original = getattr(owner, name)
+        monkeypatch.setattr(owner, name, lambda *a, _f=original, _n=name, **k: calls.append(_n) or _f(*a, **k))
+    plans = []
+    plan_init = Plan.__init__
+    monkeypatch.setattr(Plan, "__init__", lambda self, *a, **k: plans.append(1) or plan_init(self, *a, **k))
+    pb = seed_mpc_problem(planar_module)
+    ctrl = NMPC(pb)
+    res = run_closed_loop(ctrl, Plant(planar_module, ctrl.dt), pb.x0, 2.0)
+    assert np.all(res.step_success) and calls == []
+    assert len(plans) == len(ctrl.records)  # one plan per solve, none copied to warm start
+    assert ctrl.plan.K.shape == (pb.steps, 2, 4)
+    assert calls == ["check_plan", "replay_with_feedback", "discretisation_check"]
+
+
 def test_default_mpc_reaches_target(nominal_loop):
     assert np.all(nominal_loop.step_success)
     assert nominal_loop.final_error < 1e-3
