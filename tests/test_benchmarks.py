@@ -50,7 +50,8 @@ def test_plan_analysis_benchmark_quick_writes_every_row(tmp_path):
     """benchmarks/plan_analysis.py --quick: the NMPC step and solve rows, with and without the
     old per-step work and the analysis, in its JSON; the optima agree (no time is asserted)."""
     out = tmp_path / "plan_analysis.json"
-    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "plan_analysis.py"), "--quick", "--json", str(out)],
+    script = ROOT / "benchmarks" / "plan_analysis.py"
+    proc = subprocess.run([sys.executable, str(script), "--quick", "--json", str(out)],
                           capture_output=True, text=True, env=dict(os.environ), timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     report = json.loads(out.read_text())
