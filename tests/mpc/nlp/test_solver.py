@@ -1,0 +1,113 @@
+"""mpc.nlp.solver: the NLP solvers on the transcription. FATROP and IPOPT reach the same
+optimum, plans satisfy their bounds and reach the target, warm starts save iterations, a
+failure is reported as one, bad options are refused before anything is built."""
+
+import numpy as np
+import pytest
+
+from mpc.exceptions import ProblemError
+from mpc.nlp.solver import OCPSolver, solve
+from mpc.presets.problems import joint_space_problem, seed_problem
+from mpc.transcription.guesses import nlp_layout
+
+
+@pytest.fixture(scope="module")
+def tracking_plans():
+    pb = seed_problem("tracking", steps=40, integrator="rk4", substeps=2)
+    return {s: OCPSolver(pb, s).solve() for s in ("ipopt", "fatrop")}
+
+
+def test_two_solvers_agree(tracking_plans):
+    a, b = tracking_plans["ipopt"], tracking_plans["fatrop"]
+    assert a.success and b.success
+    assert a.cost == pytest.approx(b.cost, rel=1e-6)
+    np.testing.assert_allclose(a.x, b.x, atol=1e-4)
+    np.testing.assert_allclose(a.u, b.u, atol=1e-1)
+
+
+def test_rk4_plan_replays_to_target(tracking_plans):
+    plan = tracking_plans["fatrop"]
+    assert plan.terminal_error < 1e-6
+    assert plan.replay_terminal_error < 1e-3
+    assert np.all(np.abs(plan.u) <= 1000 + 1e-6)
+    assert np.all(np.abs(plan.x[:, 2:]) <= 1.5 * np.pi + 1e-6)
+
+
+def test_euler_plan_misses_target_on_replay():
+    plan = solve(seed_problem("tracking", steps=50, integrator="euler"))
+    assert plan.success and plan.terminal_error < 1e-6
+    assert plan.replay_terminal_error > 1e-2  # Euler's discretisation error, reported honestly
+
+
+@pytest.mark.slow
+def test_min_time_uses_velocity_bound():
+    plan = solve(seed_problem("min-time", steps=40, integrator="rk4"))
+    assert plan.success
+    assert 1.5 < plan.T < 3.0
+    assert np.max(np.abs(plan.x[:, 2:])) == pytest.approx(1.5 * np.pi, abs=1e-4)
+    free = solve(seed_problem("min-time", steps=40, integrator="rk4", v_max=None))
+    assert free.success and free.T < plan.T - 0.1
+
+
+def test_warm_start_from_solution_takes_fewer_iterations():
+    s = OCPSolver(seed_problem("tracking", steps=30), "ipopt", warm_start=True)
+    cold = s.solve()
+    warm = s.solve(warm_start=cold)
+    assert warm.success and warm.iterations < cold.iterations
+
+
+def test_solver_failure_is_reported(planar):
+    # Unreachable in 0.05 s with |u| <= 1000 N m: infeasible, must not pass as a result.
+    pb = seed_problem("tracking", steps=10, horizon=0.05)
+    plan = OCPSolver(pb, "ipopt", max_iter=200).solve()
+    assert not plan.success
+    assert "Infeasible" in plan.status or "Maximum" in plan.status or "Restoration" in plan.status
+
+
+def test_same_transcription_solves_ur5(ur5):
+    # The bridge's ABA makes the arm's code work on any loaded robot: UR5 with its URDF limits.
+    pb = joint_space_problem(ur5, "tracking", steps=10)
+    plan = OCPSolver(pb, "ipopt", compile=False).solve()
+    assert plan.success, plan.status
+    assert plan.x.shape == (11, 12) and plan.u.shape == (10, 6)
+    np.testing.assert_allclose(plan.x[0], pb.x0, atol=1e-8)
+    np.testing.assert_allclose(plan.x[-1], pb.xf, atol=1e-6)
+    assert np.all(np.abs(plan.u) <= pb.u_max * (1 + 1e-6))
+    assert np.all(np.abs(plan.x[:, 6:]) <= pb.v_max * (1 + 1e-6))
+
+
+def test_fatrop_solves_the_free_horizon_as_a_state_and_plans_keep_the_plain_layout():
+    pb = seed_problem("min-time", steps=30, integrator="rk4")
+    ip, fa = OCPSolver(pb, "ipopt").solve(), OCPSolver(pb, "fatrop").solve()
+    assert ip.success and fa.success, (ip.status, fa.status)
+    assert fa.w.size == nlp_layout(pb).n_w and fa.lam_w.size == nlp_layout(pb).n_w and fa.lam_g.size == ip.lam_g.size
+    assert fa.constraint_violation < 1e-8 and fa.terminal_error < 1e-6
+    # Both are local minima of a nonconvex problem; each is a KKT point the other can confirm.
+    again = OCPSolver(pb, "ipopt").solve(warm_start=fa)
+    assert again.success and again.T == pytest.approx(fa.T, rel=1e-6), (again.T, fa.T)
+    refined = OCPSolver(pb, "fatrop").solve(warm_start=ip)
+    assert refined.success and refined.T <= ip.T * (1 + 1e-6)
+
+
+@pytest.mark.parametrize("options, needle", [
+    (dict(solver="snopt"), "unknown solver 'snopt'"),
+    (dict(tol=float("nan")), "tol"),
+    (dict(tol=-1e-6), "tol"),
+    (dict(max_iter=2.5), "max_iter"),
+    (dict(max_iter=0), "max_iter"),
+    (dict(replay_substeps=0), "replay_substeps"),
+    (dict(max_variables=10), "max_variables"),
+])
+def test_bad_solver_options_are_refused_before_anything_is_built(options, needle):
+    with pytest.raises(ProblemError, match=needle):
+        OCPSolver(seed_problem("tracking", steps=10), compile=False, **options)
+
+
+def test_bad_solve_arguments_are_refused():
+    s = OCPSolver(seed_problem("tracking", steps=10), "ipopt", compile=False)
+    with pytest.raises(ProblemError, match="x_init"):
+        s.solve(np.zeros(3))
+    with pytest.raises(ProblemError, match="initial guess"):
+        s.solve(initial_guess="random")
+    with pytest.raises(ProblemError, match="cost_scale"):
+        s.solve(cost_scale=-1.0)
