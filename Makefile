@@ -36,7 +36,7 @@ chromium:
 	  else echo "chromium missing and not root: the browser test will be skipped"; fi; }
 
 test: $(STAMP) chromium
-	cd tests && ../$(VENV)/bin/pytest -q
+	cd tests && ../$(VENV)/bin/pytest -q --durations=25
 
 # Seed 001's rest-to-rest problem: summary, PNG plots, HTML animation in out/.
 demo: $(STAMP)

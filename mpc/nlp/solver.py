@@ -275,6 +275,8 @@ class OCPSolver:
         args["p"] = p1.copy()
         args["p"][-1] = scale
 
+        # Progress for -v: a large NLP's solve can take minutes.
+        logger.info("%s: solving %d variables, %d constraints", self.solver_name, np.size(args["x0"]), np.size(ms.lbg))
         t0 = time.perf_counter()
         try:
             with interrupts.deferred():  # CasADi's solvers catch Ctrl-C: it is raised after them
