@@ -275,8 +275,6 @@ class OCPSolver:
         args["p"] = p1.copy()
         args["p"][-1] = scale
 
-        # Progress for -v: a large NLP's solve can take minutes.
-        logger.info("%s: solving %d variables, %d constraints", self.solver_name, np.size(args["x0"]), np.size(ms.lbg))
         t0 = time.perf_counter()
         try:
             with interrupts.deferred():  # CasADi's solvers catch Ctrl-C: it is raised after them
@@ -370,7 +368,11 @@ def solve(problem: OptimalControlProblem, solver: str = "auto", *, initial_guess
     warm-started from the plan (at most :data:`MAX_REFINEMENTS` times); the plan's
     ``extra['refined_from']`` lists the coarser solves.
     """
-    plan = OCPSolver(problem, solver, compile=compile, **options).solve(initial_guess=initial_guess)
+    ocp = OCPSolver(problem, solver, compile=compile, **options)
+    # Progress for -v (the CLI's solve): a large NLP's solve can take minutes.
+    logger.info("%s: solving %d variables, %d constraints", ocp.solver_name, np.size(ocp.transcription.lbw),
+                np.size(ocp.transcription.lbg))
+    plan = ocp.solve(initial_guess=initial_guess)
     history = []
     while refine and len(history) < MAX_REFINEMENTS:
         needed = plan.substeps_needed
