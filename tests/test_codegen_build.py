@@ -59,12 +59,21 @@ def _generate_one(f: ca.Function) -> str:
     return codegen_units.generate_c(f.name(), [f])
 
 
+#: A command of the run_compilers test: marks its start, waits until another has started
+#: (which never happens one at a time: exit 7 after 2400 polls, a hang's bound), says how
+#: many run now (starts minus ends), marks its end.
+TOGETHER = """
+cd "$1"; touch "s$2"; n=0
+until [ "$(ls | grep -c '^s')" -ge 2 ]; do n=$((n + 1)); [ $n -ge 2400 ] && exit 7; sleep 0.05; done
+running=$(( $(ls | grep -c '^s') - $(ls | grep -c '^e') )); touch "e$2"; echo "$2 $running"
+"""
+
+
 def test_run_compilers_keeps_the_order_and_runs_two_at_once(tmp_path):
-    start = time.perf_counter()
-    out = run_compilers([["sh", "-c", f"sleep 0.5; echo {i}"] for i in range(4)], jobs=2)
-    took = time.perf_counter() - start
-    assert [p.stdout.strip() for p in out] == ["0", "1", "2", "3"] and all(p.returncode == 0 for p in out)
-    assert took < 4 * 0.5  # two at a time: about 1 s, never the 2 s of one at a time
+    out = run_compilers([["sh", "-c", TOGETHER, "sh", str(tmp_path), str(i)] for i in range(4)], jobs=2)
+    assert [p.returncode for p in out] == [0, 0, 0, 0], [p.stderr for p in out]  # none waited alone
+    rows = [p.stdout.split() for p in out]
+    assert [r[0] for r in rows] == ["0", "1", "2", "3"] and all(int(r[1]) <= 2 for r in rows)
 
 
 def test_run_compilers_reports_each_failure():
@@ -165,9 +174,13 @@ def _record(event: BuildEvent) -> logging.LogRecord:
 EVENT = BuildEvent("start", "pgk6_f_ext", ("pgk6_f", "jac_pgk6_f"), 2_500_000, 2, ("-O1", "-O1"))
 
 
-def _run(handler: BuildProgress, seconds: float) -> None:
+def _run(handler: BuildProgress, seconds: float, shown=lambda text: True) -> None:
+    """A build's start, then its end (said to have lasted ``seconds``) once ``shown(text so
+    far)``: the display's thread had its time, however busy the machine (bounded: a hang)."""
     handler.emit(_record(EVENT))
-    time.sleep(seconds)
+    start = time.monotonic()
+    while not shown(handler.stream.getvalue()) and time.monotonic() - start < 600:
+        time.sleep(0.01)
     handler.emit(_record(replace(EVENT, phase="done", elapsed_s=seconds)))
 
 
@@ -176,7 +189,8 @@ def test_a_long_build_is_shown_with_what_it_compiles(tty, monkeypatch):
     monkeypatch.setattr(BuildProgress, "DELAY_S", 0.05)
     monkeypatch.setattr(BuildProgress, "TICK_S", 0.05)
     stream = _Stream(tty)
-    _run(BuildProgress(stream), 0.4)
+    # Until the line is shown, on a terminal rewritten twice with the elapsed time.
+    _run(BuildProgress(stream), 0.4, lambda text: text.count("\r\033[K") >= 3 if tty else "compiling" in text)
     text = stream.getvalue()
     assert "pgk6_f, jac_pgk6_f (2.5 MB of C, -O1, 2 units in parallel)" in text
     assert "compiled pgk6_f_ext" in text and "in 0.4 s" in text
@@ -187,7 +201,7 @@ def test_a_long_build_is_shown_with_what_it_compiles(tty, monkeypatch):
 
 
 def test_a_quick_build_is_silent(monkeypatch):
-    monkeypatch.setattr(BuildProgress, "DELAY_S", 5.0)
+    monkeypatch.setattr(BuildProgress, "DELAY_S", 3600.0)  # quick: ends long before it, however busy the machine
     stream = _Stream(True)
     _run(BuildProgress(stream), 0.01)
     assert stream.getvalue() == ""
@@ -205,7 +219,7 @@ def test_the_command_shows_a_build_on_stderr(tmp_path):
             "x = ca.SX.sym('x', 2); compiled_function(ca.Function('shown', [x], [ca.sin(x)]))")
     env = {"PYTHONPATH": str(root), "PINMPC_CACHE_DIR": str(tmp_path), "PATH": "/usr/bin:/bin",
            "OPENBLAS_NUM_THREADS": "1"}
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120,
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=900,
                           check=False)
     assert proc.returncode == 0, proc.stderr
     assert "pinmpc: compiling shown_ext: shown, jac_shown" in proc.stderr
@@ -220,7 +234,8 @@ def _optimised_in_cache(cache, name: str):
             pid = int(lock.read_text().strip() or 0)
         except (OSError, ValueError):
             continue
-        while codegen_cache.pid_alive(pid):  # not our child: poll until it has gone
+        start = time.monotonic()
+        while codegen_cache.pid_alive(pid) and time.monotonic() - start < 1200:  # not our child: poll (a hang's bound)
             time.sleep(0.1)
     libs = [p for p in cache.glob(f"{name}_*.so") if codegen.sidecar_path(p).exists()
             and "-O0" not in json.loads(codegen.sidecar_path(p).read_text())["flags"]]
