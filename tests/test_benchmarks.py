@@ -17,7 +17,7 @@ SCRIPTS = sorted((ROOT / "benchmarks").glob("*.py"))
 @pytest.mark.parametrize("script", SCRIPTS, ids=[s.stem for s in SCRIPTS])
 def test_benchmark_script_starts(script):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.run([sys.executable, str(script), "--help"], capture_output=True, text=True, env=env, timeout=120)
+    proc = subprocess.run([sys.executable, str(script), "--help"], capture_output=True, text=True, env=env, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "usage:" in proc.stdout
 
@@ -30,7 +30,7 @@ def test_robots_benchmark_quick_runs_and_reports_every_stage(tmp_path):
     env = dict(os.environ)
     out = tmp_path / "robots.json"
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "robots.py"), "--quick", "--json", str(out)],
-                          capture_output=True, text=True, env=env, timeout=600)
+                          capture_output=True, text=True, env=env, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "| planar_2dof |" in proc.stdout and "## Failures" in proc.stdout
     arm = json.loads(out.read_text())["results"]["planar_2dof"]

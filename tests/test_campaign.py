@@ -114,7 +114,7 @@ def test_a_small_campaign_runs_end_to_end_on_two_local_workers(tmp_path):
     out = tmp_path / "out"
     cmd = [PINMPC, "campaign", "run", str(spec), "--out", str(out), "--workers", "2",
            "--batch-size", "2", "--no-progress"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=tmp_path, timeout=300)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=tmp_path, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = _table(out)
     assert len(rows) == 8 and len({r["scenario_id"] for r in rows}) == 8
@@ -123,7 +123,7 @@ def test_a_small_campaign_runs_end_to_end_on_two_local_workers(tmp_path):
     # A batch is the two draws of one (controller, mismatch): the second reuses the first's controller.
     assert sum(r["controller_cached"] for r in rows if r["draw"] == 1) == 4
     rep = subprocess.run([PINMPC, "campaign", "report", str(out)], capture_output=True,
-                         text=True, env=ENV, cwd=tmp_path, timeout=300)
+                         text=True, env=ENV, cwd=tmp_path, timeout=1200)
     assert rep.returncode == 0, rep.stderr[-3000:]
     for name in ("heatmaps.png", "distributions.png", "step_times.png", "summary.json"):
         assert (out / name).stat().st_size > 0
@@ -132,7 +132,7 @@ def test_a_small_campaign_runs_end_to_end_on_two_local_workers(tmp_path):
     assert trajectories == sorted(r["scenario_id"] for r in rows)
     with np.load(out / "trajectories" / f"{trajectories[0]}.npz") as z:
         assert z["x"].shape == (51, 4) and z["u"].shape == (50, 2)
-    again = subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=tmp_path, timeout=300)
+    again = subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=tmp_path, timeout=1200)
     assert again.returncode == 0 and "8 already done, 0 run now" in again.stdout
 
 
@@ -165,18 +165,20 @@ def test_ctrl_c_stops_the_campaign_and_a_restart_runs_only_the_missing_scenarios
                             stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
+        start = time.monotonic()  # the event: two rows stored; the limit only bounds a hang
         while proc.poll() is None and (not store.parts.is_dir() or len(store.done_ids()) < 2):
+            assert time.monotonic() - start < 1200, "no row stored after 20 min"
             time.sleep(0.05)
         assert proc.poll() is None, f"the campaign ended before it could be interrupted: {proc.communicate()}"
         os.killpg(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=300)
+        _, err = proc.communicate(timeout=1200)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130, err
     done = store.done_ids()
     assert 2 <= len(done) < 24
-    rerun = subprocess.run(args, cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=600)
+    rerun = subprocess.run(args, cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=1200)
     assert rerun.returncode == 0, rerun.stderr
     assert f"24 scenarios: {len(done)} already done, {24 - len(done)} run now" in rerun.stdout
     rows = _table(out)

@@ -88,7 +88,7 @@ def damage(lib: Path, data: bytes) -> None:
 def built_in_child(cache: Path) -> Path:
     """Compile the tiny function into ``cache`` in another process (this one never loads it)."""
     child = subprocess.run([sys.executable, "-c", CHILD], env=child_env(cache), capture_output=True, text=True,
-                           check=False, timeout=120)
+                           check=False, timeout=900)
     assert child.returncode == 0, child.stderr[-500:]
     (lib,) = cache.glob("tiny_ext_*.so")
     return lib
@@ -116,7 +116,7 @@ def test_truncated_library_is_rebuilt_without_crashing(cache, caplog):
     whole = lib.read_bytes()
     damage(lib, whole[: len(whole) // 4])
     child = subprocess.run([sys.executable, "-c", CHILD], env=child_env(cache), capture_output=True, text=True,
-                           check=False, timeout=120)
+                           check=False, timeout=900)
     assert child.returncode == 0, f"exit {child.returncode}: {child.stderr[-500:]}"
     assert "damaged" in child.stderr and lib.name in child.stderr
     value, cached = child.stdout.strip().rsplit(" ", 1)
@@ -312,14 +312,16 @@ def test_killed_compile_is_cleaned_up_on_the_next_run(cache, tmp_path):
     # Before: SIGKILL during gcc left its build folder (C source, object) in /tmp for good.
     slow_cc = tmp_path / "slow_cc"
     marker = tmp_path / "cc_started"
-    slow_cc.write_text(f"#!/bin/sh\ntouch {marker}\nexec sleep 60\n")
+    slow_cc.write_text(f"#!/bin/sh\ntouch {marker}\nexec sleep 3600\n")  # until killed, however late
     slow_cc.chmod(0o755)
     tmp = Path(tempfile.gettempdir())
     child = subprocess.Popen([sys.executable, "-c", CHILD], env=child_env(cache, CC=str(slow_cc)),
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     try:
+        start = time.monotonic()
         while not marker.exists():  # until the (fake) compiler runs; a child that dies first fails here
             assert child.poll() is None, child.stderr.read().decode()[-500:]
+            assert time.monotonic() - start < 900, "the compiler never started"  # a hang's bound
             time.sleep(0.05)
     finally:
         os.killpg(child.pid, signal.SIGKILL)

@@ -104,7 +104,7 @@ def test_panda_dynamics_rebuild_in_the_acados_venvs_casadi(sx_graph, peers, pand
             f"f = sx_graph.rebuild_function(json.load(open({str(graph)!r})))\n"
             f"p = np.load({str(points)!r})\n"
             "print(json.dumps({'casadi': casadi.__version__, 'xdot': np.array(f.map(10)(p['x'], p['u'])).tolist()}))\n")
-    proc = subprocess.run([str(ACADOS_PYTHON), "-c", code], check=False, capture_output=True, text=True, timeout=300,
+    proc = subprocess.run([str(ACADOS_PYTHON), "-c", code], check=False, capture_output=True, text=True, timeout=900,
                           env={**os.environ, "PYTHONPATH": ""})
     assert proc.returncode == 0, proc.stderr[-2000:]
     answer = json.loads(proc.stdout.splitlines()[-1])

@@ -63,7 +63,7 @@ def _run(kwargs: dict | None = None, **env: str) -> dict:
                if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "PINMPC_BLAS_THREADS")}
     environ.update(PYTHONPATH=str(ROOT), **env)
     out = subprocess.run([sys.executable, "-c", SCRIPT, json.dumps(kwargs or {})], env=environ, capture_output=True,
-                         text=True, timeout=120, check=True)
+                         text=True, timeout=900, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 

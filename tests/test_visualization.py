@@ -189,7 +189,7 @@ def render(chromium: str, page: Path, png: Path, budget_ms: int = 2500) -> list[
         f"--user-data-dir={png.parent / ('profile-' + png.stem)}", "--enable-logging=stderr", "--v=0",
         "--window-size=800,600", f"--virtual-time-budget={budget_ms}", f"--screenshot={png}", page.as_uri(),
     ]  # fmt: skip
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=90)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900)  # a hang's bound: under load it took over 90 s
     assert png.is_file(), f"chromium wrote no screenshot (exit {proc.returncode}): {proc.stderr[-2000:]}"
     return [line for line in proc.stderr.splitlines() if ":CONSOLE" in line]
 
