@@ -1,6 +1,8 @@
-"""Fixtures of the whole suite, and its compile cache: every test compiles into one
-temporary ``PINMPC_CACHE_DIR`` of the session (subprocesses inherit it), never into the
-user's ``~/.cache/pinmpc``. Tests that need an empty cache set their own on top of it."""
+"""Fixtures of the whole suite, and where it writes: every test compiles into one temporary
+``PINMPC_CACHE_DIR`` of the session (subprocesses inherit it), never into the user's
+``~/.cache/pinmpc``; the tools it runs (matplotlib's font cache, Chromium's and IPython's
+profiles) keep their files in the session's folder too, not in the home folder. Tests that
+need an empty cache set their own on top of it."""
 
 import os
 
@@ -10,21 +12,28 @@ import pytest
 from toolkit.robot import load_robot
 
 CACHE_ENV = "PINMPC_CACHE_DIR"
+#: The other tools' folders under $HOME, moved for the session: XDG's cache and config
+#: (matplotlib, Chromium, dconf) and IPython's (the notebooks' kernels).
+TOOL_ENV = ("XDG_CACHE_HOME", "XDG_CONFIG_HOME", "IPYTHONDIR")
 
 
 @pytest.fixture(scope="session", autouse=True)
 def session_cache(tmp_path_factory):
     """The session's compile cache (``$PINMPC_CACHE_DIR``, read at each compilation by
-    ``mpc.codegen.cache.configured_cache_dir``): set before the first test, restored after the
-    last. One per session: each library is built once, not once per test."""
+    ``mpc.codegen.cache.configured_cache_dir``), set before the first test and restored
+    after the last, with the tools' folders of :data:`TOOL_ENV`. One per session: each
+    library is built once, not once per test."""
     folder = tmp_path_factory.mktemp("pinmpc-cache")
-    before = os.environ.get(CACHE_ENV)
-    os.environ[CACHE_ENV] = str(folder)
+    tools = tmp_path_factory.mktemp("tool-home")
+    values = {CACHE_ENV: str(folder), **{name: str(tools / name.lower()) for name in TOOL_ENV}}
+    before = {name: os.environ.get(name) for name in values}
+    os.environ.update(values)
     yield folder
-    if before is None:
-        os.environ.pop(CACHE_ENV, None)
-    else:
-        os.environ[CACHE_ENV] = before
+    for name, value in before.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
 
 
 @pytest.fixture(scope="session")

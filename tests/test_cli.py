@@ -56,8 +56,9 @@ def test_solve_warns_when_plan_does_not_replay(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "from x_f" in r.stderr and "--substeps" in r.stderr
     out = tmp_path / "refined.json"
+    # --no-compile: the refined NLPs (Euler x 735, x 797) are 80-90 MB of C, never compiled; generating it took 10 s.
     refined = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--integrator", "euler", "--steps", "20",
-                      "--json", str(out))
+                      "--no-compile", "--json", str(out))
     data = json.loads(out.read_text())
     assert refined.returncode == 0 and data["extra"]["refined_from"][0]["substeps"] == 1 and data["substeps"] > 1
     ok = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--integrator", "rk4", "--steps", "100")
