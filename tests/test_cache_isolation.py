@@ -1,5 +1,6 @@
 """The suite compiles into its session's temporary cache (tests/conftest.py), never into the
-user's ``~/.cache/pinmpc``: in this process and in the commands it starts."""
+user's ``~/.cache/pinmpc``: in this process and in the commands it starts; the tools' folders
+are temporary too."""
 
 from __future__ import annotations
 
@@ -34,6 +35,9 @@ CHILD = textwrap.dedent("""
 def test_the_session_cache_is_a_temporary_folder_outside_the_users(session_cache):
     assert os.environ["PINMPC_CACHE_DIR"] == str(session_cache) and configured_cache_dir() == session_cache
     assert not session_cache.resolve().is_relative_to(USER_CACHE.resolve())
+    from conftest import TOOL_ENV  # matplotlib's, Chromium's and IPython's folders: not the home's either
+
+    assert all(not Path(os.environ[name]).resolve().is_relative_to(Path.home().resolve()) for name in TOOL_ENV)
 
 
 def test_a_compilation_here_lands_in_the_session_cache(session_cache):
