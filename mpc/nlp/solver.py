@@ -367,7 +367,11 @@ def solve(problem: OptimalControlProblem, solver: str = "auto", *, initial_guess
     too coarse, solve again with the substeps it found sufficient, warm-started from the plan
     (at most :data:`MAX_REFINEMENTS` times); the plan's ``extra['refined_from']`` lists the coarser solves.
     """
-    plan = OCPSolver(problem, solver, compile=compile, **options).solve(initial_guess=initial_guess)
+    ocp = OCPSolver(problem, solver, compile=compile, **options)
+    # Progress for -v (the CLI's solve): a large NLP's solve can take minutes.
+    logger.info("%s: solving %d variables, %d constraints", ocp.solver_name, np.size(ocp.transcription.lbw),
+                np.size(ocp.transcription.lbg))
+    plan = ocp.solve(initial_guess=initial_guess)
     history = []
     while refine and len(history) < MAX_REFINEMENTS:
         needed = plan.substeps_needed
