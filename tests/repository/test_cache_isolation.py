@@ -20,7 +20,7 @@ from mpc.codegen.cache import configured_cache_dir
 
 pytestmark = pytest.mark.skipif(not codegen.compiler_available(), reason="needs a C compiler")
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 USER_CACHE = Path.home() / ".cache" / "pinmpc"
 
 CHILD = textwrap.dedent("""
