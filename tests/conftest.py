@@ -55,6 +55,12 @@ def session_cache(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def tool_folders() -> dict:
+    """The tools' folder variables (:data:`TOOL_ENV`) and where the session put them."""
+    return {name: os.environ[name] for name in TOOL_ENV}
+
+
+@pytest.fixture(scope="session")
 def planar():
     return load_robot("planar_2dof")
 

@@ -32,12 +32,12 @@ CHILD = textwrap.dedent("""
 """)
 
 
-def test_the_session_cache_is_a_temporary_folder_outside_the_users(session_cache):
+def test_the_session_cache_is_a_temporary_folder_outside_the_users(session_cache, tool_folders):
     assert os.environ["PINMPC_CACHE_DIR"] == str(session_cache) and configured_cache_dir() == session_cache
     assert not session_cache.resolve().is_relative_to(USER_CACHE.resolve())
-    from conftest import TOOL_ENV  # matplotlib's, Chromium's and IPython's folders: not the home's either
-
-    assert all(not Path(os.environ[name]).resolve().is_relative_to(Path.home().resolve()) for name in TOOL_ENV)
+    # matplotlib's, Chromium's and IPython's folders: not the home's either
+    assert tool_folders and all(not Path(v).resolve().is_relative_to(Path.home().resolve())
+                                for v in tool_folders.values())
 
 
 def test_a_compilation_here_lands_in_the_session_cache(session_cache):
