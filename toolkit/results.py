@@ -1,14 +1,19 @@
 """Results as files a person can open, written whole or not at all.
 
-Every output goes through :func:`atomic_write`: the content is written to a temporary file
-beside the target and renamed over it, so an interrupted run or a full disk never leaves a
-truncated JSON, PNG or HTML file behind (the rename is atomic on POSIX file systems).
+Every output goes through :func:`atomic_write`: a regular file is written to a temporary
+file beside it and renamed over it, so an interrupted run or a full disk never leaves a
+truncated JSON, PNG or HTML file behind (the rename is atomic on POSIX file systems). A
+symbolic link is followed (the file it names is replaced, the link stays); anything else
+that exists (a device such as ``/dev/stdout``, a FIFO) is written in place, never replaced;
+``-`` is the standard output.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import os
+import stat
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -22,18 +27,27 @@ def atomic_write(path: str | Path, write: Callable[[Path], Any]) -> Path:
     """Call ``write(tmp)`` on a temporary path beside ``path``, then rename it to ``path``.
 
     Parent folders are created. On any failure (including KeyboardInterrupt) the temporary
-    file is removed and ``path`` is left as it was.
+    file is removed and ``path`` is left as it was. A symbolic link is followed; a device or
+    a FIFO (or ``-``, the standard output) gets ``write(path)`` itself. Returns ``path``.
     """
-    path = Path(path).expanduser()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
+    given = Path("/dev/stdout") if str(path) == "-" else Path(path).expanduser()
+    if given.is_dir():
+        raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(given))
+    # /dev/stdout and /proc/self/fd/N name the stream, whatever file is behind it.
+    special = given.absolute().parts[1:2] in (("dev",), ("proc",))
+    target = given.resolve() if given.is_symlink() and not special else given
+    if special or target.exists() and not stat.S_ISREG(target.stat().st_mode):
+        write(given)  # a device or a FIFO: renaming over it would replace it with a plain file
+        return given
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp{target.suffix}")
     try:
         write(tmp)
-        os.replace(tmp, path)
+        os.replace(tmp, target)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    return path
+    return given
 
 
 def _default(obj: Any) -> Any:

@@ -14,6 +14,7 @@ Every MPC preset (:func:`seed_mpc_problem`, :func:`joint_space_mpc_problem`,
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 import numpy as np
@@ -33,6 +34,8 @@ from toolkit.validation import as_per_component, as_periods, as_positive
 __all__ = ["SEED_SETTINGS", "SEED_U_MAX", "SEED_V_MAX", "SEED_X0", "SEED_XF", "TRACKING_TORQUE_WEIGHT",
            "circle_problem", "joint_space_mpc_problem", "joint_space_problem", "mpc_steps", "reach_mpc_problem",
            "reach_problem", "seed_mpc_problem", "seed_problem"]
+
+logger = logging.getLogger(__name__)
 
 SEED_X0 = np.array([-5.0, -4.0, 0.0, 0.0])
 SEED_XF = np.array([np.pi / 2, 0.0, 0.0, 0.0])
@@ -125,8 +128,18 @@ def _with_stiffness_substeps(problem: OptimalControlProblem, overrides: dict[str
 
 
 def _urdf_limits(robot: Robot) -> dict[str, Any]:
-    v = np.asarray(robot.model.velocityLimit, dtype=np.float64)
-    return dict(v_max=v if np.all(np.isfinite(v)) and np.all(v > 0) else None,
+    """The URDF's velocity and position limits, per joint: a joint whose velocity limit is 0,
+    missing or not finite is unbounded in velocity (and said so), the others keep theirs."""
+    v = np.asarray(robot.model.velocityLimit, dtype=np.float64).copy()
+    unbounded = ~(np.isfinite(v) & (v > 0))
+    if unbounded.any():
+        m = robot.model
+        names = [next((m.names[j] for j in range(1, m.njoints) if m.idx_vs[j] <= i < m.idx_vs[j] + m.nvs[j]), str(i))
+                 for i in np.flatnonzero(unbounded)]
+        logger.warning("%s: no usable velocity limit in the URDF for %s: unbounded in velocity there "
+                       "(give v_max to bound them)", robot.name, ", ".join(names))
+        v[unbounded] = np.inf
+    return dict(v_max=None if unbounded.all() else v,
                 q_min=np.asarray(robot.model.lowerPositionLimit), q_max=np.asarray(robot.model.upperPositionLimit))
 
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
+import stat
 import sys
 import threading
 import time
@@ -131,20 +133,39 @@ def add_outputs(p: argparse.ArgumentParser, what: str = "the result", *, html: b
 
 
 def check_outputs(args: argparse.Namespace) -> None:
-    """Refuse output paths that cannot be written, before any work is done."""
+    """Refuse output paths that cannot be written, before any work is done: a wrong suffix, a
+    directory, a folder that cannot take a new file (read-only, no permission: probed by
+    creating one), the same file for two options. A device or a FIFO (``/dev/stdout``, ``-``
+    for the JSON) is written in place (:func:`toolkit.results.atomic_write`)."""
+    seen: dict[str, str] = {}
     for option, suffixes in (("json", None), ("plot", PLOT_SUFFIXES), ("html", (".html", ".htm"))):
         path = getattr(args, option, None)
         if path is None:
             continue
-        p = Path(path)
-        if suffixes and p.suffix.lower() not in suffixes:
+        p = Path("/dev/stdout") if str(path) == "-" else Path(path).expanduser()
+        special = p.absolute().parts[1:2] in (("dev",), ("proc",)) or p.exists() and not p.is_dir() \
+            and not stat.S_ISREG(p.stat().st_mode)
+        if suffixes and not special and p.suffix.lower() not in suffixes:
             raise ParameterError(f"--{option} {path}: expected a file ending in {' or '.join(suffixes)}")
-        parent = p.parent if str(p.parent) else Path(".")
         if p.is_dir():
             raise ParameterError(f"--{option} {path}: is a directory")
+        key = str(p.absolute()) if special else os.path.realpath(p)
+        if key in seen:
+            raise ParameterError(f"--{option} {path}: the same file as --{seen[key]}; give each output its own")
+        seen[key] = option
+        if special:
+            continue
+        target = p.resolve()
+        parent = target.parent
         existing = next((a for a in (parent, *parent.parents) if a.exists()), Path("."))
         if not existing.is_dir():
             raise ParameterError(f"--{option} {path}: {existing} is not a directory")
+        probe = existing / f".pinmpc-write-probe.{os.getpid()}"
+        try:  # what access() cannot tell (a read-only mount, root's permissions): create a file there
+            os.close(os.open(probe, os.O_CREAT | os.O_WRONLY, 0o600))
+            os.unlink(probe)
+        except OSError as exc:
+            raise ParameterError(f"--{option} {path}: cannot write in {existing} ({exc.strerror})") from None
 
 
 def wrote(path: str | Path) -> None:

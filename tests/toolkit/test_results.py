@@ -43,3 +43,51 @@ def test_figures_are_written_whole_in_the_format_of_their_suffix(tmp_path):
         path = save_figure(fig, tmp_path / f"fig{suffix}", "a title")
         assert path.read_bytes().startswith(magic)
     assert sorted(p.suffix for p in tmp_path.iterdir()) == [".pdf", ".png", ".svg"]
+
+
+def test_a_symbolic_link_is_followed_and_stays_a_link(tmp_path):
+    real = tmp_path / "runs" / "plan.json"
+    real.parent.mkdir()
+    real.write_text("old")
+    link = tmp_path / "latest.json"
+    link.symlink_to(real)
+    assert write_json(link, {"a": 1}) == link
+    assert link.is_symlink() and json.loads(real.read_text()) == {"a": 1}
+    assert sorted(p.name for p in real.parent.iterdir()) == ["plan.json"]  # no temporary left
+
+
+def test_a_fifo_is_written_in_place_not_replaced(tmp_path):
+    import os
+    import stat
+    import threading
+
+    fifo = tmp_path / "pipe.json"
+    os.mkfifo(fifo)
+    got: list[str] = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()))
+    reader.start()
+    write_json(fifo, {"b": [1.0, 2.0]})
+    reader.join(timeout=600)
+    assert json.loads(got[0]) == {"b": [1.0, 2.0]}
+    assert stat.S_ISFIFO(fifo.stat().st_mode)
+
+
+def test_a_device_is_never_replaced_and_its_error_is_raised():
+    import os
+    import stat
+
+    with pytest.raises(OSError) as err:
+        write_json("/dev/full", {"c": 1})
+    assert err.value.errno == errno.ENOSPC
+    assert stat.S_ISCHR(os.stat("/dev/full").st_mode)
+    assert not [n for n in os.listdir("/dev") if n.startswith(".full.")]
+
+
+def test_dash_is_the_standard_output(capfd):
+    write_json("-", {"d": 2})
+    assert json.loads(capfd.readouterr().out) == {"d": 2}
+
+
+def test_a_directory_is_refused(tmp_path):
+    with pytest.raises(IsADirectoryError):
+        write_json(tmp_path, {"e": 3})

@@ -206,3 +206,28 @@ def test_mpc_command_builds_its_controller_through_the_factory(monkeypatch, tmp_
     assert problem.steps == 3 and problem.dt == pytest.approx(0.1)
     data = json.loads(out.read_text())
     assert len(data["u"]) == 2 and data["settings"]["solver"].startswith("rti" if kind == "rti" else "")
+
+
+def test_outputs_are_checked_before_any_work(tmp_path):
+    sim = ("simulate", "planar_2dof", "--q", "-5 -4", "--duration", "0.2")
+    same = run_cli(*sim, "--json", str(tmp_path / "a.png"), "--plot", str(tmp_path / "a.png"))
+    assert same.returncode == 2 and "the same file as --json" in same.stderr
+    assert not (tmp_path / "a.png").exists()
+    linked = tmp_path / "link.png"
+    linked.symlink_to(tmp_path / "b.png")
+    alias = run_cli(*sim, "--plot", str(tmp_path / "b.png"), "--json", str(linked))
+    assert alias.returncode == 2 and "--plot" in alias.stderr and "the same file as --json" in alias.stderr
+    unwritable = run_cli(*sim, "--json", "/sys/pinmpc-probe/out.json")  # a read-only mount, even for root
+    assert unwritable.returncode == 2 and "cannot write in /sys" in unwritable.stderr, unwritable.stderr
+
+
+def test_outputs_to_a_device_or_stdout_are_written_there_and_a_full_device_fails(tmp_path):
+    import stat
+
+    sim = ("simulate", "planar_2dof", "--q", "-5 -4", "--duration", "0.2")
+    out = run_cli(*sim, "--json", "-")
+    assert out.returncode == 0, out.stderr
+    assert '"energy_drift_J"' in out.stdout or "{" in out.stdout
+    full = run_cli(*sim, "--json", "/dev/full")
+    assert full.returncode == 2 and "No space left on device" in full.stderr
+    assert stat.S_ISCHR(Path("/dev/full").stat().st_mode)
