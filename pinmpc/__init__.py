@@ -3,7 +3,9 @@
 ``import pinmpc`` gives the names a user needs from both libraries: :mod:`toolkit` (robots,
 dynamics, controllers, plants, the closed loop) and :mod:`mpc` (problems, transcription,
 solvers and plans, NMPC, RTI, campaigns); their package docstrings draw the flow. The
-``pinmpc`` command (:mod:`pinmpc.cli`) is the application on top of both.
+``pinmpc`` command (:mod:`pinmpc.cli`, started by :mod:`pinmpc.console`) is the application
+on top of both. The names are loaded on first use, so that the command starts (and takes
+Ctrl-C) before the libraries are imported.
 
 Example::
 
@@ -13,18 +15,40 @@ Example::
     print(plan.summary())
 """
 
-from __future__ import annotations
+from __future__ import annotations  # nothing else here: the command's Ctrl-C handling starts after this import
 
-from importlib.metadata import PackageNotFoundError, version
 
-import mpc
-import toolkit
-from mpc import *  # noqa: F403  (the libraries' public names: one list each, in their __all__)
-from toolkit import *  # noqa: F403
+def _libraries() -> tuple:
+    import mpc
+    import toolkit
 
-try:
-    __version__ = version("pinmpc")
-except PackageNotFoundError:  # running from a source tree that was never installed
-    __version__ = "0+unknown"
+    return toolkit, mpc
 
-__all__ = ["__version__", *toolkit.__all__, *mpc.__all__]
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("pinmpc")
+    except PackageNotFoundError:  # running from a source tree that was never installed
+        return "0+unknown"
+
+
+def __getattr__(name: str) -> object:
+    # The public names (``__all__``): the version and both libraries' own ``__all__``.
+    if name == "__all__":
+        toolkit, mpc = _libraries()
+        return ["__version__", *toolkit.__all__, *mpc.__all__]
+    if name == "__version__":
+        value = _version()
+    else:
+        library = next((lib for lib in _libraries() if name in lib.__all__), None)
+        if library is None:
+            raise AttributeError(f"module 'pinmpc' has no attribute '{name}'")
+        value = getattr(library, name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__getattr__("__all__")})

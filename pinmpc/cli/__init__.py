@@ -12,6 +12,7 @@ import logging
 import sys
 import warnings
 
+from pinmpc.exits import EXIT_INTERRUPTED
 from toolkit.exceptions import PinmpcError
 
 from . import (
@@ -25,7 +26,6 @@ from . import (
 )
 from .common import (
     EXIT_BAD_INPUT,
-    EXIT_INTERRUPTED,
     Parser,
     common_options,
     install_build_progress,
@@ -77,6 +77,12 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 
 
 def console_main() -> int:
-    """The ``pinmpc`` console script: :func:`main` with Ctrl-C that always stops it."""
+    """The ``pinmpc`` command (:func:`main`) with Ctrl-C that always stops it, in one line:
+    parsing the arguments included (:mod:`pinmpc.console` covers the imports before)."""
     interrupt.install()
-    return main()
+    try:
+        return main()
+    except KeyboardInterrupt:
+        interrupt.finished()
+        print(interrupt.MESSAGE, file=sys.stderr)
+        return EXIT_INTERRUPTED

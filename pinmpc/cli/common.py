@@ -18,14 +18,14 @@ from typing import Any
 
 import numpy as np
 
+from pinmpc.exits import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 from toolkit.exceptions import ParameterError
 
-__all__ = ["PLOT_SUFFIXES", "BuildProgress", "DeprecatedAlias", "Parser", "add_command", "add_frame_target",
+__all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "PLOT_SUFFIXES", "BuildProgress", "DeprecatedAlias", "Parser", "add_command", "add_frame_target",
            "add_mismatch", "add_motion", "add_outputs", "add_problem", "check_outputs", "common_options", "failure",
            "floats", "frame_target_overrides", "install_build_progress", "mismatch_spec", "motion_overrides",
            "refuse", "remove_build_progress", "variance_to_std", "wrote"]
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 #: File types of the output options.
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")

@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import signal
 
+from pinmpc.exits import INTERRUPTED_MESSAGE as MESSAGE
 from toolkit import interrupts
 
 __all__ = ["GRACE_S", "MESSAGE", "finished", "install"]
@@ -22,7 +23,6 @@ __all__ = ["GRACE_S", "MESSAGE", "finished", "install"]
 logger = logging.getLogger(__name__)
 
 GRACE_S = 2  # s: how long the command gets to stop on its own after Ctrl-C
-MESSAGE = "pinmpc: interrupted"
 
 
 def install() -> None:

@@ -196,7 +196,9 @@ def test_every_module_declares_its_public_names():
         defined = [n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))
                    and not n.name.startswith("_")]
         declared = any(isinstance(n, ast.Assign) and any(getattr(t, "id", "") == "__all__" for t in n.targets)
-                       for n in tree.body)
+                       for n in tree.body) or any(  # or served on first use by the module's __getattr__
+            isinstance(n, ast.FunctionDef) and n.name == "__getattr__" and "__all__" in ast.unparse(n)
+            for n in tree.body)
         if (defined or path.name == "__init__.py" and len(tree.body) > 1) and not declared:
             missing.append(_rel(path))
     assert not missing
