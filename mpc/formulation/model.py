@@ -23,9 +23,26 @@ from toolkit.integrators import discrete_dynamics
 from toolkit.robot import Robot
 from toolkit.validation import as_int, as_per_component, as_rows, as_vector
 
-__all__ = ["LIMITS", "DynamicModel", "continuous_dynamics", "robot_acceleration_derivatives", "robot_model"]
+__all__ = ["LIMITS", "MAX_STATE_MAGNITUDE", "DynamicModel", "check_state_magnitude", "continuous_dynamics",
+           "robot_acceleration_derivatives", "robot_model"]
 
 LIMITS = ("u_max", "v_max", "q_min", "q_max")
+#: The largest magnitude of a state component (rad, m, rad/s or m/s): orders of magnitude
+#: beyond any robot's, and far below where the solvers' squares and sums overflow.
+MAX_STATE_MAGNITUDE = 1e6
+
+
+def check_state_magnitude(x: np.ndarray, name: str) -> np.ndarray:
+    """``x`` (a state, or states as rows) if every component is within ±:data:`MAX_STATE_MAGNITUDE`;
+    else :class:`ProblemError` naming the first component beyond it. A state like that is
+    a typo or a sensor fault: handed to a solver it overflows (and the solver spins)."""
+    big = np.argwhere(np.abs(x) > MAX_STATE_MAGNITUDE)
+    if big.size:
+        index = tuple(int(i) for i in big[0])
+        where = ", ".join(str(i) for i in index)
+        raise ProblemError(f"{name}[{where}] = {x[index]:.3g} is beyond any physical state "
+                           f"(|x| <= {MAX_STATE_MAGNITUDE:g} in rad, m, rad/s or m/s)")
+    return x
 
 
 def _per_component(value: Any, n: int, name: str) -> np.ndarray | None:

@@ -19,7 +19,12 @@ import casadi as ca
 import numpy as np
 
 from mpc.exceptions import ProblemError
-from mpc.formulation.model import LIMITS, DynamicModel, robot_model
+from mpc.formulation.model import (
+    LIMITS,
+    DynamicModel,
+    check_state_magnitude,
+    robot_model,
+)
 from mpc.formulation.objectives import (
     Objective,
     StageReference,
@@ -126,8 +131,8 @@ class OptimalControlProblem:
                                f"got {type(self.model).__name__}")
         m = self.model
         nx, n = m.nx, m.nq
-        object.__setattr__(self, "x0", as_vector(self.x0, nx, "x0"))
-        object.__setattr__(self, "xf", as_vector(self.xf, nx, "xf"))
+        object.__setattr__(self, "x0", check_state_magnitude(as_vector(self.x0, nx, "x0"), "x0"))
+        object.__setattr__(self, "xf", check_state_magnitude(as_vector(self.xf, nx, "xf"), "xf"))
         if not isinstance(self.objective, Objective):
             raise ProblemError(f"objective must be an mpc.formulation.objectives.Objective, got {type(self.objective).__name__}")
         object.__setattr__(self, "steps", as_int(self.steps, "steps", minimum=1, error=ProblemError))
@@ -169,7 +174,8 @@ class OptimalControlProblem:
                 if not pc.violation(x) <= 1e-12:
                     raise ProblemError(f"{label} violates the {pc.name} (by {pc.violation(x):.3g})")
         if self.x_ref is not None:
-            object.__setattr__(self, "x_ref", as_rows(self.x_ref, nx, "x_ref", error=ProblemError))
+            object.__setattr__(self, "x_ref", check_state_magnitude(as_rows(self.x_ref, nx, "x_ref", error=ProblemError),
+                                                                    "x_ref"))
             if self.x_ref.shape[0] != self.steps + 1:
                 raise ProblemError(f"x_ref must have N + 1 = {self.steps + 1} rows, got {self.x_ref.shape[0]}")
         self.reference()  # refuses a malformed u_ref now
@@ -326,7 +332,8 @@ class OptimalControlProblem:
         objective's task reference."""
         N = self.steps
         if xf is not None:
-            X = np.tile(as_vector(xf, self.nx, "x_target", error=ProblemError), (N + 1, 1))
+            X = np.tile(check_state_magnitude(as_vector(xf, self.nx, "x_target", error=ProblemError), "x_target"),
+                        (N + 1, 1))
         else:
             X = np.tile(self.xf, (N + 1, 1)) if self.x_ref is None else self.x_ref
         U = input_reference(self.model, self.u_ref, X, self.nominal_horizon() / N)

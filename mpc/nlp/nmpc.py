@@ -21,6 +21,7 @@ import numpy as np
 from mpc.control.offset_free import DisturbanceEstimator
 from mpc.control.records import StepRecord
 from mpc.exceptions import ProblemError
+from mpc.formulation.model import check_state_magnitude
 from mpc.formulation.problem import OptimalControlProblem
 from mpc.formulation.references import (
     ReferenceSchedule,
@@ -92,7 +93,8 @@ class NMPC(ScheduledReferences):
 
     def _make_step(self, y: np.ndarray) -> np.ndarray:
         ms = self.ocp.transcription
-        y = as_vector(y, self.problem.nx, "the measured state y", error=ProblemError)
+        y = check_state_magnitude(as_vector(y, self.problem.nx, "the measured state y", error=ProblemError),
+                                  "the measured state y")
         last = self.plan
         warm = None if last is None else WarmStart(ms.layout.shift(last.w), ms.layout.shift(last.lam_w), last.lam_g)
         d = None if self.estimator is None else self.estimator.update(y)

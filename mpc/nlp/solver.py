@@ -34,6 +34,7 @@ import numpy as np
 from mpc.analysis.feedback import PlanContext
 from mpc.codegen.build import compiled_nlpsol, compiler_available
 from mpc.exceptions import ProblemError, SolverError
+from mpc.formulation.model import check_state_magnitude
 from mpc.formulation.problem import OptimalControlProblem
 from mpc.formulation.references import HorizonReference
 from mpc.nlp.plan import Plan, WarmStart
@@ -243,7 +244,8 @@ class OCPSolver:
         """
         pb, ms = self.problem, self.transcription
         t_start = time.perf_counter()
-        x_init = pb.x0 if x_init is None else as_vector(x_init, pb.nx, "x_init", error=ProblemError)
+        x_init = pb.x0 if x_init is None else check_state_magnitude(
+            as_vector(x_init, pb.nx, "x_init", error=ProblemError), "x_init")
         if parameters is not None:
             parameters = as_vector(parameters, pb.reference_layout.size, "parameters", error=ProblemError)
             reference = pb.reference_layout.unpack(parameters)
@@ -251,6 +253,7 @@ class OCPSolver:
             reference = pb.reference(x_target)
         elif not isinstance(reference, HorizonReference):
             raise ProblemError(f"reference must be an mpc.formulation.references.HorizonReference, got {type(reference).__name__}")
+        check_state_magnitude(reference.x, "the reference states")
         x_target = reference.x[-1]
         if initial_guess not in GUESSES:
             raise ProblemError(f"unknown initial guess '{initial_guess}': choose one of {', '.join(GUESSES)}")

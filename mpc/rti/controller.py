@@ -32,6 +32,7 @@ import numpy as np
 from mpc.control.offset_free import DisturbanceEstimator
 from mpc.control.records import StepRecord
 from mpc.exceptions import ProblemError
+from mpc.formulation.model import check_state_magnitude
 from mpc.formulation.problem import OptimalControlProblem
 from mpc.formulation.references import (
     ReferenceSchedule,
@@ -555,10 +556,14 @@ class RTIController(ScheduledReferences):
     # -- helpers -----------------------------------------------------------------------
     def _check_state(self, y: np.ndarray) -> np.ndarray:
         if type(y) is not np.ndarray or y.dtype != np.float64 or y.shape != (self.nx,):
-            y = np.asarray(y, dtype=np.float64).reshape(-1)
+            try:
+                y = np.asarray(y, dtype=np.float64).reshape(-1)
+            except (TypeError, ValueError):
+                raise ProblemError(f"the measured state must be a finite vector of length {self.nx}, "
+                                   f"got {y!r}") from None
         if y.shape != (self.nx,) or not math.isfinite(y.sum()):
             raise ProblemError(f"the measured state must be a finite vector of length {self.nx}, got {y}")
-        return y
+        return check_state_magnitude(y, "the measured state y")
 
     def _torque(self, u_scaled: np.ndarray) -> np.ndarray:
         """u = u_max ũ clipped to the bounds (N m), a new array: the caller keeps it."""

@@ -92,3 +92,33 @@ def test_acceleration_derivatives_match_finite_differences(robot_name, request, 
 def test_a_robot_with_nq_different_from_nv_is_refused_by_name(ur5_free_flyer):
     with pytest.raises(ProblemError, match="nq = 13 != nv = 12"):
         robot_model(ur5_free_flyer)
+
+
+@pytest.mark.parametrize("field", ["x0", "xf"])
+def test_a_state_beyond_anything_physical_is_refused_by_the_problem(planar, field):
+    from mpc.formulation.model import MAX_STATE_MAGNITUDE
+    from mpc.presets.problems import seed_problem
+
+    with pytest.raises(ProblemError, match=rf"{field}\[0\] = 1e\+308 is beyond any physical state"):
+        seed_problem("tracking", **{field: [1e308, 0.0, 0.0, 0.0]}, steps=5)
+    seed_problem("tracking", **{field: [0.9 * MAX_STATE_MAGNITUDE, 0.0, 0.0, 0.0]}, steps=5)  # big, not absurd
+
+
+def test_a_measurement_beyond_anything_physical_never_reaches_a_solver(planar):
+    from mpc.nlp.nmpc import NMPC
+    from mpc.nlp.solver import OCPSolver
+    from mpc.presets.problems import seed_mpc_problem, seed_problem
+    from mpc.rti import RTIController
+
+    problem = seed_mpc_problem(planar)
+    for controller in (NMPC(problem, compile=False), RTIController(problem, compile=False)):
+        with pytest.raises(ProblemError, match=r"measured state y\[0\] = 1e\+300"):
+            controller.make_step(np.array([1e300, 0.0, 0.0, 0.0]))
+        assert not controller.records
+    with pytest.raises(ProblemError, match="measured state must be a finite vector of length 4"):
+        RTIController(problem, compile=False).make_step("abcd")
+    solver = OCPSolver(seed_problem("tracking", steps=5), "ipopt", compile=False)
+    with pytest.raises(ProblemError, match=r"x_init\[1\] = -1e\+200"):
+        solver.solve(np.array([0.0, -1e200, 0.0, 0.0]))
+    with pytest.raises(ProblemError, match=r"x_target\[0\]"):
+        solver.solve(x_target=np.array([1e10, 0.0, 0.0, 0.0]))

@@ -231,3 +231,9 @@ def test_outputs_to_a_device_or_stdout_are_written_there_and_a_full_device_fails
     full = run_cli(*sim, "--json", "/dev/full")
     assert full.returncode == 2 and "No space left on device" in full.stderr
     assert stat.S_ISCHR(Path("/dev/full").stat().st_mode)
+
+
+def test_a_target_beyond_anything_physical_is_refused_at_once():
+    r = run_cli("solve", "rest-to-rest", "--qf", "1e308 0")
+    assert r.returncode == 2 and "xf[0] = 1e+308 is beyond any physical state" in r.stderr
+    assert "CasADi" not in r.stderr  # never handed to a solver
