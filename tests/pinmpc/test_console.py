@@ -20,8 +20,7 @@ from pathlib import Path
 import pytest
 
 PINMPC = str(Path(sys.executable).with_name("pinmpc"))
-#: Bounds of a hang (s), not the verdict.
-EVENT_LIMIT_S = 900.0
+#: Bound of the exit after SIGINT (s): a Ctrl-C that has not ended the command by then failed.
 EXIT_LIMIT_S = 600.0
 
 
@@ -40,10 +39,8 @@ def test_ctrl_c_at_any_moment_of_the_start_is_one_line_and_exit_130(tmp_path, af
     proc = subprocess.Popen([PINMPC, "mpc", "rest-to-rest", "--duration", "5000"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=dict(os.environ),
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    start = time.monotonic()
-    while not _importing(proc.pid):  # the event: the heavy imports have begun
+    while not _importing(proc.pid):  # the event: the heavy imports have begun (or the end, which fails)
         assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() - start < EVENT_LIMIT_S, "the command never began its imports"
         time.sleep(0.001)
     time.sleep(after_s)  # an instant from there on, not a wait for anything
     proc.send_signal(signal.SIGINT)

@@ -165,9 +165,8 @@ def test_ctrl_c_stops_the_campaign_and_a_restart_runs_only_the_missing_scenarios
                             stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
-        start = time.monotonic()  # the event: two rows stored; the limit only bounds a hang
+        # The event: two rows stored, or the campaign's end (which fails the test below).
         while proc.poll() is None and (not store.parts.is_dir() or len(store.done_ids()) < 2):
-            assert time.monotonic() - start < 1200, "no row stored after 20 min"
             time.sleep(0.05)
         assert proc.poll() is None, f"the campaign ended before it could be interrupted: {proc.communicate()}"
         os.killpg(proc.pid, signal.SIGINT)

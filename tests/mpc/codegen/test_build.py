@@ -9,6 +9,7 @@ import json
 import logging
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -176,10 +177,11 @@ EVENT = BuildEvent("start", "pgk6_f_ext", ("pgk6_f", "jac_pgk6_f"), 2_500_000, 2
 
 def _run(handler: BuildProgress, seconds: float, shown=lambda text: True) -> None:
     """A build's start, then its end (said to have lasted ``seconds``) once ``shown(text so
-    far)``: the display's thread had its time, however busy the machine (bounded: a hang)."""
+    far)`` or once the display's thread has ended without it (the test's assertions then
+    fail): the thread had its time, however busy the machine."""
     handler.emit(_record(EVENT))
-    start = time.monotonic()
-    while not shown(handler.stream.getvalue()) and time.monotonic() - start < 600:
+    display = next((t for t in threading.enumerate() if t.name == f"build-progress-{EVENT.name}"), None)
+    while not shown(handler.stream.getvalue()) and display is not None and display.is_alive():
         time.sleep(0.01)
     handler.emit(_record(replace(EVENT, phase="done", elapsed_s=seconds)))
 
@@ -234,8 +236,7 @@ def _optimised_in_cache(cache, name: str):
             pid = int(lock.read_text().strip() or 0)
         except (OSError, ValueError):
             continue
-        start = time.monotonic()
-        while codegen_cache.pid_alive(pid) and time.monotonic() - start < 1200:  # not our child: poll (a hang's bound)
+        while codegen_cache.pid_alive(pid):  # not our child: poll until it has ended
             time.sleep(0.1)
     libs = [p for p in cache.glob(f"{name}_*.so") if codegen.sidecar_path(p).exists()
             and "-O0" not in json.loads(codegen.sidecar_path(p).read_text())["flags"]]

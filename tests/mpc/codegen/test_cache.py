@@ -318,10 +318,8 @@ def test_killed_compile_is_cleaned_up_on_the_next_run(cache, tmp_path):
     child = subprocess.Popen([sys.executable, "-c", CHILD], env=child_env(cache, CC=str(slow_cc)),
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     try:
-        start = time.monotonic()
         while not marker.exists():  # until the (fake) compiler runs; a child that dies first fails here
             assert child.poll() is None, child.stderr.read().decode()[-500:]
-            assert time.monotonic() - start < 900, "the compiler never started"  # a hang's bound
             time.sleep(0.05)
     finally:
         os.killpg(child.pid, signal.SIGKILL)

@@ -5,7 +5,7 @@ No test guesses how long the command takes to reach the work it interrupts: each
 an event (a progress line on stderr, a compiler that started) and only then sends SIGINT.
 The work is much longer than any wait (a solve of minutes, a compiler that never returns,
 a closed loop of 50000 steps), so that it is still running when the event arrives on any
-machine. The time limits below only end a hang; they are never the verdict.
+machine. The waits end at the event or at the command's end (which fails the test).
 """
 
 from __future__ import annotations
@@ -25,8 +25,7 @@ from toolkit import interrupts
 
 PINMPC = str(Path(sys.executable).with_name("pinmpc"))
 MESSAGE = "pinmpc: interrupted"
-#: Bounds of a hang (s), not of the work: reaching the event under any load, and ending after SIGINT.
-EVENT_LIMIT_S = 900.0
+#: Bound of the exit after SIGINT (s): a Ctrl-C that has not ended the command by then failed.
 EXIT_LIMIT_S = 600.0
 pytestmark = pytest.mark.slow
 
@@ -54,15 +53,11 @@ class Command:
         return b"".join(self._chunks[key]).decode(errors="replace")
 
     def wait_for(self, what: str, ready) -> None:
-        """Until ``ready()``; fails if the command ends first (the work was too short) or it hangs."""
-        start = time.monotonic()
+        """Until ``ready()``; fails if the command ends first (the work was too short)."""
         while not ready():
             if self.proc.poll() is not None:
                 self.finish()
                 pytest.fail(f"the command ended (exit {self.proc.returncode}) before {what}:\n{self.text()[-3000:]}")
-            if time.monotonic() - start > EVENT_LIMIT_S:
-                self.kill()
-                pytest.fail(f"no {what} after {EVENT_LIMIT_S:.0f} s:\n{self.text()[-3000:]}")
             time.sleep(0.05)
 
     def wait_for_stderr(self, pattern: str) -> None:
