@@ -20,7 +20,21 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_write", "save_figure", "write_json"]
+__all__ = ["atomic_write", "output_path", "save_figure", "write_json", "written_in_place"]
+
+
+def output_path(path: str | Path) -> Path:
+    """The path an output option names: ``-`` is the standard output (``/dev/stdout``)."""
+    return Path("/dev/stdout") if str(path) == "-" else Path(path).expanduser()
+
+
+def written_in_place(path: Path) -> bool:
+    """Whether :func:`atomic_write` writes ``path`` itself instead of renaming a new file over
+    it: a stream (``/dev/…``, ``/proc/self/fd/…``, whatever file is behind it), or anything that
+    exists and is neither a regular file nor a folder (a device, a FIFO)."""
+    if path.absolute().parts[1:2] in (("dev",), ("proc",)):
+        return True
+    return path.exists() and not path.is_dir() and not stat.S_ISREG(path.stat().st_mode)
 
 
 def atomic_write(path: str | Path, write: Callable[[Path], Any]) -> Path:
@@ -30,15 +44,13 @@ def atomic_write(path: str | Path, write: Callable[[Path], Any]) -> Path:
     file is removed and ``path`` is left as it was. A symbolic link is followed; a device or
     a FIFO (or ``-``, the standard output) gets ``write(path)`` itself. Returns ``path``.
     """
-    given = Path("/dev/stdout") if str(path) == "-" else Path(path).expanduser()
+    given = output_path(path)
     if given.is_dir():
         raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(given))
-    # /dev/stdout and /proc/self/fd/N name the stream, whatever file is behind it.
-    special = given.absolute().parts[1:2] in (("dev",), ("proc",))
-    target = given.resolve() if given.is_symlink() and not special else given
-    if special or target.exists() and not stat.S_ISREG(target.stat().st_mode):
+    if written_in_place(given):
         write(given)  # a device or a FIFO: renaming over it would replace it with a plain file
         return given
+    target = given.resolve() if given.is_symlink() else given
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp{target.suffix}")
     try:

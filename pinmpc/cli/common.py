@@ -7,7 +7,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import stat
 import sys
 import threading
 import time
@@ -20,6 +19,7 @@ import numpy as np
 
 from pinmpc.exits import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 from toolkit.exceptions import ParameterError
+from toolkit.results import output_path, written_in_place
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "PLOT_SUFFIXES", "BuildProgress", "DeprecatedAlias", "Parser", "add_command", "add_frame_target",
            "add_mismatch", "add_motion", "add_outputs", "add_problem", "check_outputs", "common_options", "failure",
@@ -142,9 +142,8 @@ def check_outputs(args: argparse.Namespace) -> None:
         path = getattr(args, option, None)
         if path is None:
             continue
-        p = Path("/dev/stdout") if str(path) == "-" else Path(path).expanduser()
-        special = p.absolute().parts[1:2] in (("dev",), ("proc",)) or p.exists() and not p.is_dir() \
-            and not stat.S_ISREG(p.stat().st_mode)
+        p = output_path(path)
+        special = written_in_place(p)
         if suffixes and not special and p.suffix.lower() not in suffixes:
             raise ParameterError(f"--{option} {path}: expected a file ending in {' or '.join(suffixes)}")
         if p.is_dir():
