@@ -158,27 +158,29 @@ class Plan:
     def discretisation(self) -> dict[str, Any] | None:
         return self.analysis.discretisation_record()
 
+    def _discretisation(self, name: str) -> Any:
+        """One figure of the discretisation check (None: no check, a plan that is not finite)."""
+        d = self.analysis.discretisation
+        return None if d is None else getattr(d, name)
+
     @property
     def discretisation_error(self) -> float | None:
-        d = self.analysis.discretisation
-        return None if d is None else d.error
+        return self._discretisation("error")
 
     @property
     def substeps_needed(self) -> int | None:
-        d = self.analysis.discretisation
-        return None if d is None else d.substeps_needed
+        return self._discretisation("substeps_needed")
 
     @property
     def rk4_substeps_needed(self) -> int | None:
-        d = self.analysis.discretisation
-        return None if d is None else d.rk4_substeps_needed
+        return self._discretisation("rk4_substeps_needed")
 
     @property
     def discretisation_too_coarse(self) -> bool | None:
         """Whether the discretisation check found the transcription too coarse (None: no check,
         a plan that is not finite)."""
-        d = self.analysis.discretisation
-        return None if d is None else bool(d.too_coarse)
+        too_coarse = self._discretisation("too_coarse")
+        return None if too_coarse is None else bool(too_coarse)
 
     def analysis_fields(self) -> dict[str, Any]:
         """The analysis by :data:`ANALYSIS_FIELDS` name (computing it); all None when unavailable."""
