@@ -36,7 +36,10 @@ def check_state_magnitude(x: np.ndarray, name: str) -> np.ndarray:
     """``x`` (a state, or states as rows) if every component is within ±:data:`MAX_STATE_MAGNITUDE`;
     else :class:`ProblemError` naming the first component beyond it. A state like that is
     a typo or a sensor fault: handed to a solver it overflows (and the solver spins)."""
-    big = np.argwhere(np.abs(x) > MAX_STATE_MAGNITUDE)
+    magnitude = np.abs(x)
+    if magnitude.size == 0 or magnitude.max() <= MAX_STATE_MAGNITUDE:  # the common case, once per controller step
+        return x
+    big = np.argwhere(magnitude > MAX_STATE_MAGNITUDE)
     if big.size:
         index = tuple(int(i) for i in big[0])
         where = ", ".join(str(i) for i in index)
