@@ -29,7 +29,7 @@ MAX_LINES = 600
 #: The packages of mpc, bottom up: each imports only packages of the rows before its own.
 MPC_LAYERS = (
     ("exceptions",),
-    ("codegen", "formulation", "control"),
+    ("codegen", "formulation", "control", "world"),
     ("transcription",),
     ("analysis",),
     ("nlp", "rti"),
