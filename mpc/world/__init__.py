@@ -1,6 +1,30 @@
-r"""The world around the robot: obstacles with poses, static or moving, from Python or a
-scene file (:mod:`mpc.world.scene`), and the robot's collision model: its links inside
-spheres and capsules, its self-collision pairs (:mod:`mpc.world.collision_model`).
+r"""The world around the robot: obstacles, the robot's collision model, and the distances
+between them, symbolic (for constraints) and exact (for the check).
+
+The flow::
+
+    Scene (scene.py)                obstacles with poses, static or moving; load_scene(TOML)
+    CollisionModel (collision_model.py)
+                                    the URDF's collision geometry on the robot's model, each
+                                    link inside a sphere or capsule; self-collision link pairs
+          │
+          ▼
+    CollisionDistances (distances.py)
+                                    d(q, p): the pairs' signed distances as one CasADi
+                                    Function of q and the obstacles' poses p, its Jacobian,
+                                    the same formulas on numbers (geometry.py)
+    ExactDistances (exact.py)       coal's distances between the URDF's meshes and the
+                                    obstacles, along a trajectory: ClosestApproach
+
+Example::
+
+    from toolkit.robot import load_robot
+    from mpc.world import CollisionDistances, ExactDistances, load_scene, robot_collision_model
+    robot = load_robot("panda")
+    model = robot_collision_model(robot)
+    scene = load_scene("scenes/table_box.toml")
+    d = CollisionDistances(model, scene)          # d.function(q, p), d.jacobian(q, p)
+    print(d(robot.neutral()).min(), ExactDistances(model, scene).distances(robot.neutral()).min())
 """
 
 from mpc.world.collision_model import (
@@ -8,11 +32,13 @@ from mpc.world.collision_model import (
     LinkCapsule,
     LinkSphere,
     collision_geometry,
+    robot_collision_model,
     enclosing_capsule,
     enclosing_sphere,
     find_srdf,
-    robot_collision_model,
 )
+from mpc.world.distances import DEFAULT_SMOOTHING, CollisionDistances, DistancePair
+from mpc.world.exact import ClosestApproach, ExactDistances
 from mpc.world.scene import (
     SHAPES,
     Box,
@@ -28,6 +54,7 @@ from mpc.world.scene import (
     parse_scene,
 )
 
-__all__ = ["SHAPES", "Box", "Capsule", "CollisionModel", "ConstantVelocity", "Cylinder", "HalfSpace", "LinkCapsule",
-           "LinkSphere", "Obstacle", "Scene", "Sphere", "Waypoints", "collision_geometry", "enclosing_capsule",
+__all__ = ["DEFAULT_SMOOTHING", "SHAPES", "Box", "Capsule", "ClosestApproach", "CollisionDistances", "CollisionModel",
+           "ConstantVelocity", "Cylinder", "DistancePair", "ExactDistances", "HalfSpace", "LinkCapsule", "LinkSphere",
+           "Obstacle", "Scene", "Sphere", "Waypoints", "collision_geometry", "enclosing_capsule",
            "enclosing_sphere", "find_srdf", "load_scene", "parse_scene", "robot_collision_model"]
