@@ -56,10 +56,16 @@ _SHORTEST_AXIS = 1e-6
 
 
 # -- primitives in a link frame ---------------------------------------------------------
-def _link_name(link: Any) -> str:
+def _check(primitive: Any, points: tuple[str, ...]) -> None:
+    """Check a primitive's link name, points (3,) each, m, and radius (m) in place."""
+    link = primitive.link
     if not isinstance(link, str) or not link:
         raise ProblemError(f"a primitive's link must be a frame name, got {link!r}")
-    return link
+    for name in points:
+        value = as_vector(getattr(primitive, name), 3, f"{link}: {primitive.kind} {name} (m)", error=ProblemError)
+        object.__setattr__(primitive, name, value)
+    radius = as_positive(primitive.radius, f"{link}: {primitive.kind} radius (m)", error=ProblemError)
+    object.__setattr__(primitive, "radius", radius)
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,19 +78,11 @@ class LinkSphere:
     kind = "sphere"
 
     def __post_init__(self) -> None:
-        _link_name(self.link)
-        object.__setattr__(self, "center", as_vector(self.center, 3, f"{self.link}: sphere center (m)",
-                                                     error=ProblemError))
-        object.__setattr__(self, "radius", as_positive(self.radius, f"{self.link}: sphere radius (m)",
-                                                       error=ProblemError))
+        _check(self, ("center",))
 
     def world(self, translation: Any, rotation: Any) -> tuple:
         """The centre in the world, given the link frame's placement (numbers or CasADi)."""
         return (translation + rotation @ self.center,)
-
-    def local_points(self) -> np.ndarray:
-        """The defining points (1, 3) in the link frame."""
-        return self.center[None, :]
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,22 +96,13 @@ class LinkCapsule:
     kind = "capsule"
 
     def __post_init__(self) -> None:
-        _link_name(self.link)
-        for end in ("a", "b"):
-            object.__setattr__(self, end, as_vector(getattr(self, end), 3, f"{self.link}: capsule end {end} (m)",
-                                                    error=ProblemError))
+        _check(self, ("a", "b"))
         if np.linalg.norm(self.b - self.a) < _SHORTEST_AXIS:
             raise ProblemError(f"{self.link}: a capsule's ends a and b must differ (else it is a LinkSphere)")
-        object.__setattr__(self, "radius", as_positive(self.radius, f"{self.link}: capsule radius (m)",
-                                                       error=ProblemError))
 
     def world(self, translation: Any, rotation: Any) -> tuple:
         """The ends in the world, given the link frame's placement (numbers or CasADi)."""
         return (translation + rotation @ self.a, translation + rotation @ self.b)
-
-    def local_points(self) -> np.ndarray:
-        """The defining points (2, 3) in the link frame."""
-        return np.vstack([self.a, self.b])
 
 
 Primitive = LinkSphere | LinkCapsule
@@ -121,21 +110,8 @@ Primitive = LinkSphere | LinkCapsule
 
 def primitive_distance(ops: Any, first: Primitive, first_world: tuple, second: Primitive, second_world: tuple) -> Any:
     """Signed distance (m) between two robot primitives given their world points
-    (:meth:`LinkSphere.world`); exact (:mod:`mpc.world.geometry`)."""
-    radii = first.radius + second.radius
-    if first.kind == "sphere" and second.kind == "sphere":
-        return geo.norm(ops, first_world[0] - second_world[0]) - radii
-    if first.kind == "sphere" or second.kind == "sphere":
-        point, segment = (first_world, second_world) if first.kind == "sphere" else (second_world, first_world)
-        return geo.point_segment(ops, point[0], *segment) - radii
-    return geo.segment_segment(ops, *first_world, *second_world) - radii
-
-
-def _point_distances(primitive: Primitive, points: np.ndarray) -> np.ndarray:
-    """Signed distances (K,) of points (K, 3) in the link frame to a primitive."""
-    if primitive.kind == "sphere":
-        return np.linalg.norm(points - primitive.center, axis=1) - primitive.radius
-    return _segment_distances(points, primitive.a, primitive.b) - primitive.radius
+    (:meth:`LinkSphere.world`); exact (:func:`mpc.world.geometry.round_distance`)."""
+    return geo.round_distance(ops, first_world, first.radius, second_world, second.radius)
 
 
 def _segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

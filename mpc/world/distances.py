@@ -74,18 +74,11 @@ def obstacle_distance(ops: Any, primitive: Primitive, world: tuple, obstacle: Ob
     to an obstacle at (position, rotation); exact or a conservative lower bound
     (:mod:`mpc.world.geometry`)."""
     r = primitive.radius
-    if isinstance(obstacle, (Sphere, Capsule)):
-        if isinstance(obstacle, Sphere):
-            other: tuple = (position,)
-        else:
-            axis = rotation[:, 2] * (0.5 * obstacle.length)
-            other = (position - axis, position + axis)
-        if primitive.kind == "sphere" and len(other) == 1:
-            return geo.norm(ops, world[0] - position) - r - obstacle.radius
-        if primitive.kind == "sphere" or len(other) == 1:
-            point, segment = (world, other) if primitive.kind == "sphere" else (other, world)
-            return geo.point_segment(ops, point[0], *segment) - r - obstacle.radius
-        return geo.segment_segment(ops, *world, *other) - r - obstacle.radius
+    if isinstance(obstacle, Sphere):
+        return geo.round_distance(ops, world, r, (position,), obstacle.radius)
+    if isinstance(obstacle, Capsule):
+        axis = rotation[:, 2] * (0.5 * obstacle.length)
+        return geo.round_distance(ops, world, r, (position - axis, position + axis), obstacle.radius)
     sphere = primitive.kind == "sphere"
     if isinstance(obstacle, Box):
         half = obstacle.half_size

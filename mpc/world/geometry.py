@@ -49,8 +49,8 @@ import casadi as ca
 import numpy as np
 
 __all__ = ["NORM_REGULARISATION", "NUMERIC", "SYMBOLIC", "norm", "point_box", "point_cylinder", "point_halfspace",
-           "point_segment", "segment_box", "segment_cylinder", "segment_halfspace", "segment_segment", "smooth_max",
-           "smooth_min"]
+           "point_segment", "round_distance", "segment_box", "segment_cylinder", "segment_halfspace", "segment_segment",
+           "smooth_max", "smooth_min"]
 
 #: η of the regularised norm (m): its value at 0 is differentiable, and at most η low.
 NORM_REGULARISATION = 1e-6
@@ -156,6 +156,18 @@ def segment_segment(ops: Any, p1: Any, q1: Any, p2: Any, q2: Any) -> Any:
     s = ops.select(below, _clamp01(ops, -c / a), ops.select(above, _clamp01(ops, (b - c) / a), s))
     t = ops.select(below, 0.0, ops.select(above, 1.0, t_num / e))
     return norm(ops, r + s * d1 - t * d2)
+
+
+def round_distance(ops: Any, first: tuple, first_radius: float, second: tuple, second_radius: float) -> Any:
+    """Signed distance (m) between two round shapes, each a point (a 1-tuple: a ball) or a
+    segment (a 2-tuple of ends: a capsule) with a radius (m); exact."""
+    radii = first_radius + second_radius
+    if len(first) == 1 and len(second) == 1:
+        return norm(ops, first[0] - second[0]) - radii
+    if len(first) == 1 or len(second) == 1:
+        point, segment = (first, second) if len(first) == 1 else (second, first)
+        return point_segment(ops, point[0], *segment) - radii
+    return segment_segment(ops, *first, *second) - radii
 
 
 def _in_frame(rotation: Any, center: Any, p: Any) -> Any:
