@@ -37,6 +37,7 @@ from mpc.campaign import load_spec, run_campaign, write_report
 from mpc.control import (
     ClosedLoopResult,
     DisturbanceEstimator,
+    plot_closed_loop,
     plot_plan,
     plot_trajectory,
     run_closed_loop,
@@ -81,7 +82,8 @@ __all__ = ["CATALOGUE", "LQR", "NMPC", "AnalysisUnavailableError", "ClosedLoopRe
            "HorizonReference", "MinTime", "MinTimeEnergy", "MultipleShooting", "OCPSolver", "Objective",
            "OptimalControlProblem", "PathConstraint", "Plan", "ProblemError", "RTIController", "ReferenceTrajectory",
            "SolverError", "Tracking", "circle_problem", "circle_trajectory", "joint_space_mpc_problem",
-           "joint_space_problem", "load_spec", "make_mpc_controller", "pgk6_mpc_problem", "pgk6_problem", "plot_plan",
+           "joint_space_problem", "load_spec", "make_mpc_controller", "pgk6_mpc_problem", "pgk6_problem", "plot_closed_loop",
+           "plot_plan",
            "plot_trajectory", "problem_entry", "reach_mpc_problem", "reach_problem", "riccati_terminal_weight",
            "robot_model", "run_campaign", "run_closed_loop", "seed_mpc_problem", "seed_problem", "solve",
            "write_report"]

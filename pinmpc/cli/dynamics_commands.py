@@ -79,11 +79,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         wrote(write_json(args.json, {"robot": robot.name, "t": traj.t, "q": q, "v": v, "energy_J": E,
                                      "energy_drift_J": float(E.max() - E.min())}))
     if args.plot:
-        from mpc.control.plotting import plot_trajectory
+        from mpc.control.plotting import plot_free_motion
 
-        u = np.zeros((len(traj.t) - 1, robot.nv))
-        wrote(plot_trajectory(traj.t, traj.x, u, args.plot,
-                              title=f"{robot.name}: free motion, energy drift {E.max() - E.min():.1e} J"))
+        wrote(plot_free_motion(traj.t, traj.x, E, args.plot,
+                               title=f"{robot.name}: free motion (zero torque), energy drift {E.max() - E.min():.1e} J"))
     if args.html:
         from toolkit.visualization import animate
 

@@ -54,7 +54,7 @@ def _mismatch_text(setup: Any, spec: str | float) -> str:
 
 def cmd_mpc(args: argparse.Namespace) -> int:
     from mpc.control.closed_loop import run_closed_loop
-    from mpc.control.plotting import plot_trajectory
+    from mpc.control.plotting import plot_closed_loop
 
     check_outputs(args)
     entry = problem_entry(args.problem)
@@ -117,9 +117,10 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     if args.json:
         wrote(result.save_json(args.json))
     if args.plot:
-        wrote(plot_trajectory(result.t, result.x, result.u, args.plot, xf=problem.xf, u_max=problem.u_max,
-                              v_max=problem.v_max, labels=list(setup.plot_labels) if setup.plot_labels else None,
-                              title=f"{verdict}closed-loop {solver}: final error {result.final_error:.2e}"))
+        wrote(plot_closed_loop(result, args.plot, problem=problem, reference=reference,
+                               labels=list(setup.plot_labels) if setup.plot_labels else None,
+                               heading=f"{'FAILED: ' if failed else ''}{args.problem} on {robot_name}, "
+                                       f"closed-loop {solver}"))
     if args.html:
         from toolkit.visualization import animate
 

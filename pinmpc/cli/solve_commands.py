@@ -113,7 +113,8 @@ def cmd_solve(args: argparse.Namespace) -> int:
     if args.json:
         wrote(plan.save_json(args.json))
     if args.plot:
-        wrote(plot_plan(plan, args.plot, xf=problem.xf, u_max=problem.u_max, v_max=problem.v_max))
+        wrote(plot_plan(plan, args.plot, problem=problem,
+                         labels=list(setup.plot_labels) if setup.plot_labels else None))
     if args.html:
         from toolkit.visualization import animate
 
