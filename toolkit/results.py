@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_write", "output_path", "save_figure", "write_json", "written_in_place"]
+__all__ = ["atomic_write", "output_path", "readable_log_axis", "save_figure", "write_json", "written_in_place"]
 
 
 def output_path(path: str | Path) -> Path:
@@ -90,3 +90,23 @@ def save_figure(fig: Any, path: str | Path, title: str | None = None, *, dpi: in
         return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format=fmt))
     finally:
         plt.close(fig)
+
+
+def readable_log_axis(axis: Any) -> None:
+    """Plain tick labels (1, 2 and 5 x 10^k; more for a range under a decade) on a log axis
+    (a matplotlib ``ax.xaxis`` or ``ax.yaxis``) that spans less than two decades, where
+    matplotlib's own labels a single tick or writes its minor ticks over each other; call it
+    once the data is drawn."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    if axis.get_scale() != "log":
+        return
+    ax = axis.axes
+    lo, hi = sorted(ax.get_ylim() if axis is ax.yaxis else ax.get_xlim())  # the limits after autoscaling
+    if not (lo > 0 and hi > lo) or np.log10(hi / lo) >= 2:
+        return
+    decades = np.log10(hi / lo)  # a narrower range takes more ticks per decade, to show two or more
+    subs = (1.0, 2.0, 5.0) if decades >= 1 else (1.0, 1.5, 2.0, 3.0, 5.0, 7.0) if decades >= 0.4 else np.arange(1.0, 10.0)
+    axis.set_major_locator(LogLocator(subs=subs))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())

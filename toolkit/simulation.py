@@ -362,7 +362,9 @@ def summary_table(results: dict[str, SimulationResult] | Sequence[SimulationResu
 
 def plot_results(results: dict[str, SimulationResult] | Sequence[SimulationResult], path: str | Path,
                  title: str | None = None) -> Path:
-    """PNG of the tracking error (rad) and the torque (N m) of every joint vs time."""
+    """PNG of the tracking error q_d − q (rad) and the torque τ (N m) of every joint vs time
+    (s): per joint an error panel above a torque panel, four joints a row; each controller
+    in its own line style, so that coinciding runs stay visible."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -374,19 +376,31 @@ def plot_results(results: dict[str, SimulationResult] | Sequence[SimulationResul
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     n = runs[0].q.shape[1]
-    fig, axes = plt.subplots(2, n, figsize=(3.2 * n + 1, 6), sharex=True, squeeze=False)
-    for r in runs:
+    cols = min(n, 4)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(2 * rows, cols, figsize=(3.4 * cols + 1, 5.6 * rows), sharex=True, squeeze=False)
+    styles = ("-", "--", ":", "-.")
+    for k, r in enumerate(runs):
+        style = dict(ls=styles[k % len(styles)], lw=1.6 if k == 0 else 1.2)
         for j in range(n):
-            axes[0, j].plot(r.t, r.error[:, j], label=r.controller)
-            axes[1, j].plot(r.t, r.tau[:, j], label=r.controller)
-    for j in range(n):
-        axes[0, j].set_title(f"joint {j + 1}")
-        axes[1, j].set_xlabel("t (s)")
-        for ax in axes[:, j]:
+            axes[2 * (j // cols), j % cols].plot(r.t, r.error[:, j], label=r.controller, **style)
+            axes[2 * (j // cols) + 1, j % cols].plot(r.t, r.tau[:, j], label=r.controller, **style)
+    for j in range(rows * cols):
+        err, tau = axes[2 * (j // cols), j % cols], axes[2 * (j // cols) + 1, j % cols]
+        if j >= n:
+            err.set_visible(False)
+            tau.set_visible(False)
+            continue
+        err.set_title(f"joint {j + 1}: error q_d − q [rad]", fontsize=9)
+        tau.set_title(f"joint {j + 1}: torque τ [N m]", fontsize=9)
+        tau.set_xlabel("t [s]")
+        tau.tick_params(labelbottom=True)
+        for ax in (err, tau):
             ax.grid(True, alpha=0.3)
-    axes[0, 0].set_ylabel("error q_d − q (rad)")
-    axes[1, 0].set_ylabel("torque (N m)")
-    axes[0, -1].legend(fontsize=8)
+        if j % cols == 0:
+            err.set_ylabel("q_d − q [rad]")
+            tau.set_ylabel("τ [N m]")
+    axes[0, cols - 1].legend(fontsize=8, loc="best")
     return save_figure(fig, path, title, dpi=110)
 
 

@@ -21,7 +21,10 @@ import numpy as np
 
 from mpc.campaign.spec import METRICS, CampaignError
 from mpc.campaign.store import ResultStore
-from toolkit.results import save_figure, write_json
+from mpc.control.plotting import JOINT_LABELS, label_unit
+from mpc.exceptions import ProblemError
+from mpc.presets.catalogue import problem_entry
+from toolkit.results import readable_log_axis, save_figure, write_json
 
 logger = logging.getLogger(__name__)
 
@@ -48,6 +51,36 @@ def _groups(c: dict[str, np.ndarray]) -> list[tuple[str, str, str, float]]:
     keys = {(r, k, m, float(n)) for r, k, m, n in zip(c["robot"], c["controller"], c["mismatch"], c["noise_std"])}
     order = {m: i for i, m in enumerate(_mismatch_order({k[2] for k in keys}))}
     return sorted(keys, key=lambda k: (k[0], k[1], order[k[2]], k[3]))
+
+
+def _metric_units(c: dict[str, np.ndarray], sel: np.ndarray | None = None) -> dict[str, str]:
+    """The unit of every metric over the problems of the table's rows (``sel``: a mask of
+    them, default all), from each problem's setup (its plot labels; a frame task's final
+    error is in m); several are joined by ' | '."""
+    found: dict[str, list[str]] = {m: [] for m in METRICS}
+    rows = np.ones(len(c["problem"]), dtype=bool) if sel is None else sel
+    for problem, robot in sorted({(str(p), str(r)) for p, r in zip(c["problem"][rows], c["robot"][rows])}):
+        try:
+            _, setup = problem_entry(problem).setup(robot)
+        except ProblemError:  # a problem this version does not know: no unit to name
+            continue
+        labels = setup.plot_labels or JOINT_LABELS
+        q, v, u = (label_unit(labels[k][1]) for k in range(3))
+        units = {"final_error": "m" if setup.cartesian else f"{q}; {v}", "rms_error": q, "max_torque": u,
+                 "constraint_violation": f"{q}, {v} or {u}, the bound's"}
+        for metric, unit in units.items():
+            if unit not in found[metric]:
+                found[metric].append(unit)
+    out = {m: " | ".join(units) for m, units in found.items()}
+    out.update({m: "s" for m in METRICS if m.endswith("_s")})
+    return out
+
+
+def _metric_label(metric: str, units: dict[str, str]) -> str:
+    """'final error [rad; rad/s]': a metric's name and its unit (times in s)."""
+    name = metric[:-2] if metric.endswith("_s") else metric
+    unit = units.get(metric, "")
+    return name.replace("_", " ") + (f" [{unit}]" if unit else "")
 
 
 def _quantiles(x: np.ndarray) -> dict[str, float]:
@@ -97,26 +130,29 @@ def _heatmaps(c: dict[str, np.ndarray], path: Path) -> Path:
                     rate[a, b] = np.mean(c["success"][sel].astype(bool))
                     fe = c["final_error"][sel].astype(float)
                     err[a, b] = np.median(fe[np.isfinite(fe)]) if np.isfinite(fe).any() else np.nan
-        for i, (data, label, cmap, fmt) in enumerate(((rate, "success rate", "RdYlGn", "{:.0%}"),
-                                                      (np.log10(err), "log10 median final error", "viridis",
-                                                       "{:.2f}"))):
+        unit = _metric_units(c, (c["robot"] == robot) & (c["controller"] == ctrl))["final_error"]
+        error_label = f"log10 of the median final error [{unit or 'its unit'}]"
+        for i, (data, label, cmap, fmt) in enumerate(((rate, "success rate [share of the scenarios]", "RdYlGn",
+                                                       "{:.0%}"), (np.log10(err), error_label, "viridis", "{:.2f}"))):
             ax = axes[i, j]
             im = ax.imshow(data, cmap=cmap, aspect="auto", vmin=0 if i == 0 else lo, vmax=1 if i == 0 else hi)
             for a in range(len(mms)):
                 for b in range(len(noises)):
                     if np.isfinite(data[a, b]):
-                        ax.text(b, a, fmt.format(data[a, b]), ha="center", va="center", fontsize=8)
+                        r, g, bl, _ = im.cmap(im.norm(data[a, b]))  # white text on a dark cell
+                        ax.text(b, a, fmt.format(data[a, b]), ha="center", va="center", fontsize=8,
+                                color="white" if 0.299 * r + 0.587 * g + 0.114 * bl < 0.5 else "black")
             ax.set_xticks(range(len(noises)), [f"{n:.3g}" for n in noises])
             ax.set_yticks(range(len(mms)), mms)
-            ax.set_xlabel("noise std (rad)")
+            ax.set_xlabel("noise std [rad]")
             ax.set_ylabel("mismatch")
             ax.set_title(f"{ctrl} ({robot})\n{label}", fontsize=9)
-            fig.colorbar(im, ax=ax, fraction=0.046)
+            fig.colorbar(im, ax=ax, fraction=0.046).set_label("share" if i == 0 else "log10", fontsize=8)
     fig.tight_layout()
     return save_figure(fig, path)
 
 
-def _distributions(c: dict[str, np.ndarray], metrics: list[str], path: Path) -> Path:
+def _distributions(c: dict[str, np.ndarray], metrics: list[str], path: Path, units: dict[str, str]) -> Path:
     import matplotlib.pyplot as plt
 
     groups = _groups(c)
@@ -133,21 +169,28 @@ def _distributions(c: dict[str, np.ndarray], metrics: list[str], path: Path) -> 
         ax.boxplot(data, showfliers=True)
         ax.set_xticks(range(1, len(labels) + 1), labels, rotation=60, ha="right", fontsize=7)
         ax.set_yscale("log")
-        ax.set_ylabel(metric)
+        readable_log_axis(ax.yaxis)
+        ax.set_ylabel(_metric_label(metric, units))
+        ax.set_title(f"{_metric_label(metric, units)} per grid point (controller | mismatch | noise std [rad])",
+                     fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0, 0].set_title("distributions per grid point (controller | mismatch | noise std)")
     fig.tight_layout()
     return save_figure(fig, path)
 
 
 def _step_times(c: dict[str, np.ndarray], path: Path) -> Path:
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for ax, metric in zip(axes, ("step_time_median_s", "step_time_p99_s")):
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for ax, metric, what in zip(axes, ("step_time_median_s", "step_time_p99_s"), ("median", "99th percentile")):
+        ax.set_title(f"{what} of the step times per scenario [ms]", fontsize=9)
+        ax.set_xlabel(f"{what} step time [ms]")
+        ax.set_ylabel("scenarios")
         x_all = c[metric].astype(float)
         ok = np.isfinite(x_all) & (x_all > 0)
         if not ok.any():
+            ax.text(0.5, 0.5, "no step times", ha="center", va="center", transform=ax.transAxes)
             continue
         bins = np.logspace(np.log10(x_all[ok].min()), np.log10(x_all[ok].max()) + 1e-9, 40)
         for ctrl in sorted(set(c["controller"])):
@@ -155,8 +198,8 @@ def _step_times(c: dict[str, np.ndarray], path: Path) -> Path:
             if x.size:
                 ax.hist(x * 1e3, bins=bins * 1e3, alpha=0.6, label=ctrl)
         ax.set_xscale("log")
-        ax.set_xlabel(f"{metric.replace('_s', '')} (ms)")
-        ax.set_ylabel("scenarios")
+        readable_log_axis(ax.xaxis)
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
         ax.legend(fontsize=8)
     fig.tight_layout()
     return save_figure(fig, path)
@@ -177,7 +220,7 @@ def write_report(root: str | Path, out: str | Path | None = None) -> dict[str, P
     metrics = (spec.get("report") or {}).get("metrics") or ["final_error", "rms_error"]
     c = _columns(table)
     paths = {"heatmaps": _heatmaps(c, dest / "heatmaps.png"),
-             "distributions": _distributions(c, list(metrics), dest / "distributions.png"),
+             "distributions": _distributions(c, list(metrics), dest / "distributions.png", _metric_units(c)),
              "step_times": _step_times(c, dest / "step_times.png")}
     summary = summarise(table)
     summary["campaign"] = spec.get("name", "")

@@ -27,10 +27,10 @@ from typing import Any
 import numpy as np
 
 from toolkit.dynamics import frame_placement
-from toolkit.results import save_figure
+from toolkit.results import readable_log_axis, save_figure
 
-__all__ = ["JOINT_LABELS", "FramePath", "frame_path", "is_frame_task", "plot_closed_loop", "plot_free_motion",
-           "plot_plan", "plot_trajectory"]
+__all__ = ["JOINT_LABELS", "FramePath", "frame_path", "is_frame_task", "label_unit", "plot_closed_loop",
+           "plot_free_motion", "plot_plan", "plot_trajectory"]
 
 #: (x, y) labels of the joint-space panels: positions, velocities, torques, the q1-q2 plane.
 JOINT_LABELS = (("t [s]", "q [rad]"), ("t [s]", "q̇ [rad/s]"), ("t [s]", "u [N m]"), ("q1 [rad]", "q2 [rad]"))
@@ -154,10 +154,16 @@ def _inside(ax: Any, y: np.ndarray) -> np.ndarray:
     return np.clip(np.where(np.isfinite(y), y, np.nan), lo - 10 * span, hi + 10 * span)
 
 
-def _unit(label: str) -> str:
+def label_unit(label: str) -> str:
     """The unit of an axis label, the text in its last brackets ('q [rad]' -> 'rad')."""
     found = re.findall(r"\[([^\]]*)\]", label)
     return found[-1] if found else ""
+
+
+def _state_units(labels: list[tuple[str, str]] | None) -> str:
+    """The units of a state x = (q, q̇), from the position and velocity labels ('rad; rad/s')."""
+    labels = labels or JOINT_LABELS
+    return f"{label_unit(labels[0][1])}; {label_unit(labels[1][1])}"
 
 
 def _finish(ax: Any, title: str, xlabel: str, ylabel: str, legend: bool = False) -> None:
@@ -210,6 +216,7 @@ def _error_scale(ax: Any, e: np.ndarray) -> None:
     tail = np.median(e[-max(1, e.size // 4):])
     if e[0] > 100 * tail and np.all(e >= 0) and e.max() > 0:
         ax.set_yscale("log")
+        readable_log_axis(ax.yaxis)
 
 
 def _figure_legend(fig: Any, axes: list[Any], title: str) -> None:
@@ -375,7 +382,7 @@ def plot_plan(plan: Any, path: str | Path, *, problem: Any = None, xf: np.ndarra
         if plan.feedback_replay_terminal_error is not None:
             ends.append(f"{plan.feedback_replay_terminal_error:.1e} with feedback")
         ends.append(f"{plan.replay_terminal_error:.1e} open loop")
-    units = f"{_unit((labels or JOINT_LABELS)[0][1])}; {_unit((labels or JOINT_LABELS)[1][1])}"
+    units = _state_units(labels)
     tail = f"replay's end ‖x(T) − x_f‖ [{units}]: {', '.join(ends)}" if ends else ""
     if frame is not None:
         tail = f"frame '{frame.frame}' {frame.error[-1]:.1e} m from its target at T" + (f"; {tail}" if tail else "")
@@ -393,8 +400,7 @@ def plot_closed_loop(result: Any, path: str | Path, *, problem: Any, reference: 
     task = problem.objective if is_frame_task(problem.objective) else None
     frame = None if task is None else frame_path(task, result.t, result.x, reference)
     if frame is None:
-        units = f"{_unit((labels or JOINT_LABELS)[0][1])}; {_unit((labels or JOINT_LABELS)[1][1])}"
-        error = f"final ‖x_K − x_f‖ {result.final_error:.2e} [{units}]"
+        error = f"final ‖x_K − x_f‖ {result.final_error:.2e} [{_state_units(labels)}]"
     else:
         e = frame.error[np.isfinite(frame.error)]
         error = f"frame '{frame.frame}' error: final {frame.error[-1]:.2e} m"

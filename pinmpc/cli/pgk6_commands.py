@@ -102,7 +102,7 @@ def cmd_track(args: argparse.Namespace) -> int:
                                      "reference": repr(reference), "omega": args.omega, "simulator": args.simulator,
                                      "results": out}))
     if args.plot:
-        wrote(plot_tracking(runs, args.plot, title=f"pgk6: platform tracking ({model})"))
+        wrote(plot_tracking(runs, args.plot, title=f"pgk6: platform tracking, {args.simulator} simulator"))
     if args.html:
         from toolkit.visualization import animate
 

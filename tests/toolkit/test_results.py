@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from toolkit.results import atomic_write, save_figure, write_json
+from toolkit.results import atomic_write, readable_log_axis, save_figure, write_json
 
 
 def _full_disk(tmp: Path) -> None:
@@ -43,6 +43,24 @@ def test_figures_are_written_whole_in_the_format_of_their_suffix(tmp_path):
         path = save_figure(fig, tmp_path / f"fig{suffix}", "a title")
         assert path.read_bytes().startswith(magic)
     assert sorted(p.suffix for p in tmp_path.iterdir()) == [".pdf", ".png", ".svg"]
+
+
+@pytest.mark.parametrize("lo, hi", [(7e-3, 1.8e-2), (2.6e-4, 3.0e-4), (8e-4, 3e-2)])
+def test_a_narrow_log_axis_gets_two_or_more_plain_labels(lo, hi):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    ax.semilogy([0, 1], [lo, hi])
+    readable_log_axis(ax.yaxis)
+    fig.canvas.draw()
+    y0, y1 = ax.get_ylim()
+    shown = [t.get_text() for t, v in zip(ax.get_yticklabels(), ax.get_yticks()) if y0 <= v <= y1]
+    assert len(shown) >= 2 and all(text and "10^" not in text and "times" not in text for text in shown), shown
+    assert not any(t.get_text() for t in ax.get_yminorticklabels())
+    plt.close(fig)
 
 
 def test_a_symbolic_link_is_followed_and_stays_a_link(tmp_path):

@@ -45,7 +45,7 @@ from ..controllers import (
 )
 from ..exceptions import ParameterError
 from ..loop import run_loop
-from ..results import save_figure
+from ..results import readable_log_axis, save_figure
 from ..simulation import SimulationResult
 from ..trajectories import JointReference, PeriodicTrajectory
 from ..validation import as_vector
@@ -316,8 +316,8 @@ def run_tracking_study(plant: PGK6, controllers: Sequence[str] = ("ctc", "low-sp
 
 def plot_tracking(runs: dict[tuple[str, float], TrackingRun] | Sequence[TrackingRun], path: str | Path,
                   title: str | None = None) -> Path:
-    """PNG: position error, orientation error (log scale) and actuator forces vs time, one
-    column per platform-mass factor of the controllers' model (side by side)."""
+    """PNG: position error (m), orientation error (rad; both log scale) and actuator forces
+    (N) vs time (s), one column per platform-mass factor of the controllers' model (side by side)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -340,13 +340,16 @@ def plot_tracking(runs: dict[tuple[str, float], TrackingRun] | Sequence[Tracking
             line = axes[2, c].plot(t, run.result.tau[:, 0], style, label=f"{label} (leg 1)")[0]
             axes[2, c].plot(t, run.result.tau[:, 1:], style, color=line.get_color(), alpha=0.35, lw=0.8)
         head = "exact model" if abs(f - 1.0) < 1e-12 else f"model platform mass x{f:g}"
-        axes[0, c].set_title(head)
-        axes[0, c].set_ylabel("‖position error‖ (m)")
-        axes[1, c].set_ylabel("‖orientation error‖ (rad)")
-        axes[2, c].set_ylabel("actuator force (N)")
-        axes[2, c].set_xlabel("t (s)")
+        axes[0, c].set_title(f"{head}: platform position error [m]", fontsize=10)
+        axes[1, c].set_title(f"{head}: platform orientation error [rad]", fontsize=10)
+        axes[2, c].set_title(f"{head}: actuator forces [N] (leg 1 dark, legs 2-6 light)", fontsize=10)
+        axes[0, c].set_ylabel("‖position error‖ [m]")
+        axes[1, c].set_ylabel("‖orientation error‖ [rad]")
+        axes[2, c].set_ylabel("actuator force [N]")
+        axes[2, c].set_xlabel("t [s]")
         for ax in axes[:, c]:
             ax.grid(True, alpha=0.3)
+            readable_log_axis(ax.yaxis)
         axes[0, c].legend(fontsize=8)
     return save_figure(fig, path, title, dpi=100)
 
