@@ -195,7 +195,7 @@ def _time_panel(ax: Any, t: np.ndarray, Y: np.ndarray, *, step: bool = False, ta
     shared = bounds is None or np.unique(np.abs(np.atleast_1d(bounds))).size == 1
     for k, (i, b) in enumerate(near):  # one limit for all: red; else each in its coordinate's colour
         ax.axhline(b, color="r" if shared else f"C{i % 10}", ls=(0, (1, 2)), lw=1.1,
-                   label=("limit" if shared else "limit (in its joint's colour)") if k == 0 else None)
+                   label=("limit" if shared else "limit (in its line's colour)") if k == 0 else None)
     for values, style, label in overlays:
         if values is None:
             continue
@@ -276,7 +276,7 @@ def plot_trajectory(t: np.ndarray, x: np.ndarray, u: np.ndarray, path: str | Pat
         _state_plane(ax[1, 1], t, x, n, targets, labels[3], custom)
     else:
         _frame_panels(fig, ax[1, 1], ax[2, 0], ax[2, 1], frame)
-    _figure_legend(fig, [ax[0, 0], ax[0, 1], ax[1, 0]], "joint" if not custom else "coordinate")
+    _figure_legend(fig, [ax[0, 0], ax[0, 1], ax[1, 0]], "joint" if not custom else "q: coordinate\nu: input")
     return save_figure(fig, path, title, dpi=110)
 
 
@@ -300,7 +300,7 @@ def _state_plane(ax: Any, t: np.ndarray, x: np.ndarray, n: int, targets: np.ndar
     ax.plot(x[0, 0], x[0, j], "go", label="start")
     if targets is not None:
         ax.plot(targets[0], targets[j], "r*", ms=12, label="target")
-    _finish(ax, f"{labels[1]} against {labels[0]}", labels[0], labels[1], legend=True)
+    _finish(ax, f"path: {labels[1]} against {labels[0]}", labels[0], labels[1], legend=True)
 
 
 def _frame_panels(fig: Any, ax_p: Any, ax_e: Any, ax_path: Any, frame: FramePath) -> None:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..results import save_figure
+from ..results import readable_log_axis, save_figure
 from .counting import SEED_FORMULA_TEXT, SEED_FORMULAS
 from .result import CostStudyResult
 
@@ -48,9 +48,10 @@ def plot_cost_study(result: CostStudyResult, path: str | Path) -> Path:
             ax.loglog(grid, [formulas[idx](n) for n in grid], linestyle="--", color=_FAMILY_COLOR[fam],
                       alpha=0.7, label=f"seed {fam}: {SEED_FORMULA_TEXT[fam][idx]}")
         ax.set_xlabel("number of joints n")
-        ax.set_title(f"{kind} per trajectory point")
+        ax.set_title(f"{kind} per trajectory point [operations]")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_ylabel("operations")
+        readable_log_axis(ax.xaxis)  # n = 1, 2, 5, 10, not 2 x 10^0
+    axes[0].set_ylabel("operations per point")
     for ax in axes:
         ax.legend(fontsize=7, loc="upper left")
     return save_figure(fig, path, f"Cost of the inverse dynamics τ(q, q̇, q̈), random serial chains (seed {result.seed})",

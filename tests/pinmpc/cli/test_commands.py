@@ -180,6 +180,30 @@ def test_simulate_writes_json_and_plot(tmp_path):
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow
+def test_mpc_circle_plots_the_frame_path_against_the_circle(tmp_path, monkeypatch):
+    from mpc.control import plotting
+
+    saved = []
+    real = plotting.save_figure
+    monkeypatch.setattr(plotting, "save_figure", lambda fig, *a, **kw: (saved.append(fig), real(fig, *a, **kw))[1])
+    out, png = tmp_path / "circle.json", tmp_path / "circle.png"
+    assert _code(["mpc", "circle", "--robot", "ur5", "--solver", "rti", "--duration", "1", "--no-progress",
+                  "--json", str(out), "--plot", str(png)]) == 0
+    data = json.loads(out.read_text())
+    (fig,) = saved
+    path_ax = next(a for a in fig.axes if a.get_title().startswith("frame path"))
+    labels = {ln.get_label(): ln for ln in path_ax.get_lines()}
+    assert {"reference", "frame path", "start"} <= set(labels)
+    reference = labels["reference"].get_xydata()
+    # A quarter of the 0.1 m circle (1 s of 4): the reference's chord, the frame's path on it.
+    assert np.linalg.norm(reference[-1] - reference[0]) == pytest.approx(0.1 * np.sqrt(2), rel=1e-3)
+    assert np.abs(labels["frame path"].get_xydata() - reference).max() < 1e-2
+    error_ax = next(a for a in fig.axes if a.get_title().startswith("task error"))
+    assert error_ax.get_lines()[0].get_ydata()[-1] == pytest.approx(data["settings"]["task_error"], rel=1e-6)
+    assert "m" in fig.get_suptitle() and png.read_bytes()[:4] == b"\x89PNG"
+
+
 @pytest.mark.parametrize("argv, kind, settings", [
     ([], "nmpc", {"solver": "auto"}),
     (["--solver", "ipopt"], "nmpc", {"solver": "ipopt"}),
