@@ -6,7 +6,9 @@ is warm-started from the previous plan's primal and dual vectors shifted by one 
 (a :class:`~mpc.nlp.plan.WarmStart`) and analyses nothing (the last plan's feedback gains,
 replays and discretisation check are computed only if :attr:`NMPC.plan` is asked for them);
 if the solver fails, the controller applies the shifted previous plan's next control and
-says so in the step record. Targets, reference trajectories and the offset-free disturbance estimate
+says so in the step record. Each solve but the first has a wall-time budget (default: the
+sampling period): a solve stopped by it counts as failed (its record's status starts with
+'time budget'); the first, with no plan to fall back on, has the solver's ``max_wall_time``. Targets, reference trajectories and the offset-free disturbance estimate
 are parameters of the compiled NLP (:mod:`mpc.formulation.references`, :mod:`mpc.control.offset_free`):
 :meth:`NMPC.set_target` and :meth:`NMPC.set_reference` never recompile.
 """
@@ -14,6 +16,7 @@ are parameters of the compiled NLP (:mod:`mpc.formulation.references`, :mod:`mpc
 from __future__ import annotations
 
 import logging
+import math
 from typing import Any
 
 import numpy as np
@@ -31,7 +34,7 @@ from mpc.formulation.references import (
 from mpc.nlp.plan import Plan, WarmStart
 from mpc.nlp.solver import OCPSolver
 from toolkit import threads
-from toolkit.validation import as_vector
+from toolkit.validation import as_positive, as_vector
 
 __all__ = ["NMPC"]
 
@@ -51,11 +54,15 @@ class NMPC(ScheduledReferences):
         reference: a :class:`~mpc.formulation.references.ReferenceTrajectory` to track (default: the problem's set point).
         blas_threads: BLAS/OpenMP threads inside :meth:`make_step` (:mod:`toolkit.threads`;
             default 1 or ``PINMPC_BLAS_THREADS``; None leaves them alone).
+        time_budget: wall-time budget of each solve after the first (s; default None: the
+            sampling period; ``math.inf``: the solver's ``max_wall_time``).
+        options: :class:`~mpc.nlp.solver.OCPSolver`'s (max_iter, max_wall_time, hessian, ...).
     """
 
     def __init__(self, problem: OptimalControlProblem, solver: str = "auto", *, compile: bool = True,
                  offset_free: bool = False, disturbance_gain: float = 0.5, reference: ReferenceTrajectory | None = None,
-                 blas_threads: Any = threads.DEFAULT, **options: Any):
+                 blas_threads: Any = threads.DEFAULT, time_budget: float | None = None,
+                 **options: Any):
         if not isinstance(problem, OptimalControlProblem):
             raise ProblemError(f"problem must be an mpc.formulation.problem.OptimalControlProblem, got {type(problem).__name__}")
         if problem.free_time:
@@ -64,6 +71,9 @@ class NMPC(ScheduledReferences):
         self.threads = threads.blas_threads(blas_threads)
         self.ocp = OCPSolver(problem, solver, compile=compile, warm_start=True, **options)
         self.dt = float(problem.horizon) / problem.steps
+        #: each solve's budget after the first (s); None: the solver's max_wall_time
+        self.time_budget: float | None = (self.dt if time_budget is None else None if time_budget == math.inf
+                                          else as_positive(time_budget, "time_budget", error=ProblemError))
         self.schedule = ReferenceSchedule(problem)
         if reference is not None:
             self.schedule.set_trajectory(reference)
@@ -102,20 +112,26 @@ class NMPC(ScheduledReferences):
         if self._cost_scale is None:
             w0 = ms.initial_guess("interpolation", y, self.schedule.layout.unpack(p).x[-1])
             self._cost_scale = self.ocp.cost_scale(w0, ms.parameters(y, problem_parameters=p))
+        budget = None if last is None else self.time_budget  # the first solve has nothing to fall back on
         plan = self.ocp.solve(y, initial_guess="interpolation", warm_start=warm, cost_scale=self._cost_scale,
-                              parameters=p)
+                              parameters=p, max_wall_time=budget)
         fallback = False
+        status = plan.status
+        if budget is not None and plan.stop is not None and plan.stop.cause == "time limit":
+            status = f"time budget {budget:.3g} s exceeded after {plan.iterations} iterations ({plan.status})"
         if plan.success or not self._next_u:
             self.plan = plan
             self._next_u = list(plan.u)
         else:
             fallback = True
-            logger.warning("t = %.2f s: %s failed (%s); applying the previous plan", self.t, plan.solver, plan.status)
+            cause = "" if plan.stop is None else f", {plan.stop.cause}"
+            logger.warning("t = %.2f s: %s failed (%s%s); applying the previous plan", self.t, plan.solver,
+                           plan.status, cause)
         u = self._next_u.pop(0) if self._next_u else np.zeros(self.problem.nu)
         if self.estimator is not None:
             self.estimator.record(y, u)
         rescued = plan.solver if "fallback_from" in plan.extra else ""
-        self.records.append(StepRecord(self.t, plan.success, plan.status, plan.iterations, plan.solve_time_s, fallback,
+        self.records.append(StepRecord(self.t, plan.success, status, plan.iterations, plan.solve_time_s, fallback,
                                        rescued))
         self.t += self.dt
         return np.asarray(u, dtype=np.float64)

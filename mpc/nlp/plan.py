@@ -1,21 +1,35 @@
 """The result of an optimal-control solve: trajectories and the solver's report, and the plan's
-analysis (replays on the plant, feedback gains, discretisation check), computed when asked."""
+analysis (replays on the plant, feedback gains, discretisation check), computed when asked.
+
+A plan's :attr:`Plan.verdict` is 'solved' (the solver converged), 'acceptable' (it stopped
+at an iteration or time limit, or an acceptable level, but the plan meets its checks:
+:attr:`Plan.acceptance`) or 'failed'; :attr:`Plan.diagnosis` says why in one line."""
 
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mpc.analysis.discretisation import DISCRETISATION_RTOL
 from mpc.analysis.feedback import PlanCheck, PlanContext
 from mpc.exceptions import AnalysisUnavailableError
+from mpc.nlp.diagnosis import CHECKED_CAUSES, SolverStop, slow_solve
 from toolkit.results import write_json
 
-__all__ = ["ANALYSIS_FIELDS", "Plan", "WarmStart"]
+__all__ = ["ACCEPTABLE_ERROR", "ANALYSIS_FIELDS", "VERDICTS", "Acceptance", "Plan", "WarmStart"]
+
+#: The checks of a plan that stopped at a limit: its feedback replay ends within this of the
+#: target (the problem's terminal error) and its states leave their bounds by at most this ·
+#: max(1, max_k ‖x_k‖∞) (state units); its defects and bounds hold to the discretisation
+#: check's tolerance (:data:`mpc.analysis.discretisation.DISCRETISATION_RTOL` · the same scale).
+ACCEPTABLE_ERROR = 1e-3
+#: What a plan is: the solver converged; it stopped at a limit but the plan meets its checks; neither.
+VERDICTS = ("solved", "acceptable", "failed")
 
 #: The names of a plan's analysis, in :meth:`Plan.to_dict`'s order: computed when first read.
 ANALYSIS_FIELDS = ("replay_x", "replay_terminal_error", "K", "feedback_replay_x", "feedback_replay_terminal_error",
@@ -36,6 +50,21 @@ class WarmStart:
     lam_g: np.ndarray | None = None
 
 
+@dataclass(frozen=True)
+class Acceptance:
+    """Whether a plan meets its checks (:attr:`Plan.acceptance`).
+
+    Attributes:
+        passed: all of them hold.
+        checks: each check with its figure and tolerance, e.g. "defects 3.0e-04 <= 1.0e-03".
+        failed: those that do not hold.
+    """
+
+    passed: bool
+    checks: tuple[str, ...]
+    failed: tuple[str, ...]
+
+
 @dataclass
 class Plan:
     """An optimal-control solution and how it was obtained.
@@ -51,6 +80,9 @@ class Plan:
             plus the solve's set-up and read-out (not the analysis).
         constraint_violation: max violation of dynamics, boundary and bound constraints.
         terminal_error: the problem's terminal error of x[-1] (the transcription's).
+        stop: why the solver stopped (:class:`~mpc.nlp.diagnosis.SolverStop`: the cause,
+            the reason in one line, what to try, the limits, the violations and the dual
+            infeasibility); None for a plan built by hand.
         w, lam_w, lam_g: the raw primal and dual solution (warm starts; not serialised).
 
     The analysis (read-only attributes computed from the problem the first time one is read,
@@ -100,6 +132,7 @@ class Plan:
     terminal_error: float
     initial_guess: str = "interpolation"
     robot: str = ""
+    stop: SolverStop | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     # Raw solver output for warm starts (not serialised).
     w: np.ndarray | None = field(default=None, repr=False)
@@ -191,6 +224,69 @@ class Plan:
         out.update({name: check.get(name) for name in ANALYSIS_FIELDS[2:]})
         return out
 
+    # -- the verdict ---------------------------------------------------------------------
+    @cached_property
+    def acceptance(self) -> Acceptance:
+        """The checks of a plan that stopped short of convergence (computing its analysis):
+        its defects and bounds hold to the discretisation tolerance, its feedback replay
+        ends within :data:`ACCEPTABLE_ERROR` of the target and stays inside the state bounds
+        (:data:`ACCEPTABLE_ERROR` · max(1, max_k ‖x_k‖∞))."""
+        problem = self._require_context("acceptance check").problem
+        finite = bool(np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.u)))
+        scale = max(1.0, float(np.max(np.abs(self.x)))) if finite else 0.0
+        tol, replay_tol = DISCRETISATION_RTOL * scale, ACCEPTABLE_ERROR * scale
+        defects = self.constraint_violation if self.stop is None else self.stop.constraint_violation
+        bounds = 0.0 if self.stop is None else self.stop.bound_violation
+        replay = self.feedback_replay_terminal_error if finite else float("nan")
+        xr = self.feedback_replay_x if finite else None
+        outside = (max(problem.model.state_violation(x) for x in xr[1:]) if xr is not None and len(xr) > 1
+                   else float("nan"))
+        def check(text: str, value: float, limit: float) -> tuple[str, bool]:
+            ok = bool(value <= limit)
+            return text.format(value=value, rel="<=" if ok else ">", limit=limit), ok
+
+        results = [check("defects {value:.1e} {rel} {limit:.1e}", defects, tol),
+                   check("bounds held to {value:.1e} ({rel} {limit:.1e})", bounds, tol),
+                   check("feedback replay ends {value:.1e} from the target ({rel} {limit:g})", replay,
+                         ACCEPTABLE_ERROR),
+                   check("the replay's states outside their bounds by {value:.1e} ({rel} {limit:.1e})", outside,
+                         replay_tol)]
+        if not finite:
+            results.insert(0, ("the plan is finite", False))
+        failed = tuple(text for text, ok in results if not ok)
+        return Acceptance(not failed, tuple(text for text, _ in results), failed)
+
+    @property
+    def verdict(self) -> str:
+        """'solved', 'acceptable' (stopped at a limit, the checks met: :attr:`acceptance`,
+        computed now) or 'failed' (:data:`VERDICTS`)."""
+        if self.success:
+            return "solved"
+        if self.stop is not None and self.stop.cause in CHECKED_CAUSES and self.analysis_available \
+                and self.acceptance.passed:
+            return "acceptable"
+        return "failed"
+
+    @property
+    def diagnosis(self) -> str:
+        """One line: why the solve failed and what to try, why a plan is only acceptable
+        (which checks it passed), or why a solved plan took long ('' for a quick one)."""
+        verdict = self.verdict
+        if verdict == "solved":
+            return slow_solve(solver=self.solver, iterations=self.iterations, solve_time_s=self.solve_time_s,
+                              hessian=self.extra.get("hessian", ""), codegen=self.extra.get("codegen") or {},
+                              fallback=self.extra.get("fallback_from"))
+        if self.stop is None:
+            return f"{self.solver} did not converge ({self.status})"
+        if verdict == "acceptable":
+            return f"{self.stop.reason}, but the plan meets its checks: {', '.join(self.acceptance.checks)}"
+        checked = self.stop.cause in CHECKED_CAUSES and self.analysis_available
+        failed = f"; the plan fails its checks ({', '.join(self.acceptance.failed)})" if checked else ""
+        first = self.extra.get("fallback_from")
+        first = (f"{first['solver']} failed first ({first['status']}, {first['iterations']} iterations), then "
+                 if first else "")
+        return f"{first}{self.stop.reason}{failed}" + (f"; {self.stop.advice}" if self.stop.advice else "")
+
     # -- output ------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary (arrays as nested lists), the analysis included (computed now
@@ -199,8 +295,11 @@ class Plan:
         for f in fields(self):
             if f.name == "initial_guess":
                 d.update(self.analysis_fields())
-            if f.name not in _UNSERIALISED:
+            if f.name == "stop":
+                d["stop"] = None if self.stop is None else asdict(self.stop)
+            elif f.name not in _UNSERIALISED:
                 d[f.name] = copy.deepcopy(getattr(self, f.name)) if f.name == "extra" else getattr(self, f.name)
+        d["verdict"], d["diagnosis"] = self.verdict, self.diagnosis
         for key, value in list(d.items()):
             if isinstance(value, np.ndarray):
                 d[key] = value.tolist()
@@ -211,9 +310,13 @@ class Plan:
     def save_json(self, path: str | Path) -> Path:
         return write_json(path, self.to_dict())
 
-    def summary(self) -> str:
-        """A few lines for a terminal (the analysis included, computed now if it was not yet)."""
-        verdict = "solved" if self.success else "FAILED"
+    def summary(self, *, diagnosis: bool = True) -> str:
+        """A few lines for a terminal (the analysis included, computed now if it was not yet),
+        the :attr:`diagnosis` last (``diagnosis=False``: without it)."""
+        verdict = self.verdict
+        why = self.diagnosis if diagnosis else ""
+        why = f"\n  {'why' if verdict == 'failed' else 'note'}: {why}" if why else ""
+        verdict = "FAILED" if verdict == "failed" else verdict
         hessian = " (Gauss-Newton Hessian)" if self.extra.get("hessian") == "gauss-newton" else ""
         head = (
             f"{self.objective} / {self.integrator} N={self.steps} (x{self.substeps}) / {self.solver}{hessian}: "
@@ -224,10 +327,11 @@ class Plan:
             f"  terminal error {self.terminal_error:.2e} (transcription)"
         )
         if not self.analysis_available:
-            return head + "; no analysis (the plan does not hold its problem)"
+            return head + "; no analysis (the plan does not hold its problem)" + why
         a = self.analysis_fields()
         return (head + f", {_fmt(a['feedback_replay_terminal_error'])} (plan with its feedback on the plant), "
-                f"{_fmt(a['replay_terminal_error'])} (open-loop replay)" + _discretisation_line(a["discretisation"]))
+                f"{_fmt(a['replay_terminal_error'])} (open-loop replay)" + _discretisation_line(a["discretisation"])
+                + why)
 
 
 def _discretisation_line(d: dict[str, Any] | None) -> str:

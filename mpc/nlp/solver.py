@@ -20,6 +20,12 @@ proxqp is offered but is the least robust from cold starts on these nonconvex pr
 Hessian ('auto'): exact, unless the dynamics are large: then the Gauss-Newton Hessian,
 with the dynamics compiled once as one C function with its Jacobian, and IPOPT
 (:mod:`mpc.transcription.hessian` decides, for the RTI too).
+
+Limits: every solve stops at ``max_iter`` iterations and after ``max_wall_time`` seconds
+(defaults :data:`~mpc.nlp.limits.DEFAULT_MAX_ITER`, :data:`~mpc.nlp.limits.DEFAULT_MAX_WALL_TIME`;
+both per solve too; :mod:`mpc.nlp.limits`): IPOPT and SQP stop at the deadline, FATROP at an
+iteration budget of the time left (its solver built once per iteration limit). The plan's
+:attr:`~mpc.nlp.plan.Plan.stop` says why the solver stopped (:mod:`mpc.nlp.diagnosis`).
 """
 from __future__ import annotations
 
@@ -37,6 +43,15 @@ from mpc.exceptions import ProblemError, SolverError
 from mpc.formulation.model import check_state_magnitude
 from mpc.formulation.problem import OptimalControlProblem
 from mpc.formulation.references import HorizonReference
+from mpc.nlp.diagnosis import classify_status, dual_infeasibility, fatrop_status, solver_stop
+from mpc.nlp.limits import (
+    DEFAULT_MAX_ITER,
+    DEFAULT_MAX_WALL_TIME,
+    TIME_LIMIT_STATUS,
+    Deadline,
+    FatropBudget,
+    as_wall_time,
+)
 from mpc.nlp.plan import Plan, WarmStart
 from mpc.transcription.guesses import GUESSES, nlp_layout
 from mpc.transcription.hessian import (
@@ -50,8 +65,8 @@ from mpc.transcription.multiple_shooting import MultipleShooting
 from toolkit import interrupts
 from toolkit.validation import as_int, as_positive, as_vector
 
-__all__ = ["HESSIANS", "LARGE_DYNAMICS_INSTRUCTIONS", "OCPSolver", "SOLVERS", "large_dynamics", "resolve_hessian",
-           "solve", "solver_options"]
+__all__ = ["DEFAULT_MAX_ITER", "DEFAULT_MAX_WALL_TIME", "HESSIANS", "LARGE_DYNAMICS_INSTRUCTIONS", "OCPSolver",
+           "SOLVERS", "large_dynamics", "resolve_hessian", "solve", "solver_options"]
 
 logger = logging.getLogger(__name__)
 
@@ -71,6 +86,7 @@ GAUSS_NEWTON_TOL = 1e-6
 
 #: Solver statuses that mean "interrupted by the user" (CasADi catches SIGINT in its solvers).
 INTERRUPTED = ("User_Requested_Stop", "USER_REQUESTED_STOP")
+
 def solver_options(solver: str, *, tol: float, max_iter: int, warm_start: bool, n_g: int,
                    equality: list[bool] | None = None) -> tuple[str, dict]:
     """CasADi plugin name and options for one of :data:`SOLVERS`; ``equality`` flags which of
@@ -132,6 +148,9 @@ class OCPSolver:
         warm_start: configure the solver for warm starts (MPC).
         tol, max_iter: convergence tolerance (default :data:`EXACT_TOL`, or :data:`GAUSS_NEWTON_TOL`
             with the Gauss-Newton Hessian) and iteration limit.
+        max_wall_time: wall-time limit of each :meth:`solve` (s; None: none), the 'auto'
+            fallback to IPOPT included, the build not. FATROP takes it as an iteration
+            budget (see the module's notes).
         replay_substeps: RK4 steps per interval of the plans' replays on the plant and of
             their discretisation check's reference (their analysis, when asked).
         hessian: 'exact' (the Lagrangian's, through the dynamics), 'gauss-newton' (the
@@ -152,7 +171,8 @@ class OCPSolver:
         compile: bool = True,
         warm_start: bool = False,
         tol: float | None = None,
-        max_iter: int = 1000,
+        max_iter: int = DEFAULT_MAX_ITER,
+        max_wall_time: float | None = DEFAULT_MAX_WALL_TIME,
         replay_substeps: int = 50,
         hessian: str = "auto",
         max_variables: int = MAX_VARIABLES,
@@ -164,6 +184,7 @@ class OCPSolver:
         # A NaN tol reaches IPOPT unchecked and a float max_iter is truncated by the plugin.
         tol = None if tol is None else as_positive(tol, "tol", error=ProblemError)
         max_iter = as_int(max_iter, "max_iter", minimum=1, error=ProblemError)
+        max_wall_time = as_wall_time(max_wall_time)
         replay_substeps = as_int(replay_substeps, "replay_substeps", minimum=1, error=ProblemError)
         max_variables = as_int(max_variables, "max_variables", minimum=1, error=ProblemError)
         n_w = nlp_layout(problem).n_w
@@ -183,7 +204,9 @@ class OCPSolver:
                              or problem.terminal_rows > problem.nx)  # FATROP: at most nx rows on a node
             solver = "fatrop" if fatrop_ok else "ipopt"
         self._options = dict(compile=compile, warm_start=warm_start, tol=tol, max_iter=max_iter,
-                             replay_substeps=replay_substeps, hessian=hessian, max_variables=max_variables)
+                             max_wall_time=max_wall_time, replay_substeps=replay_substeps, hessian=hessian,
+                             max_variables=max_variables)
+        self.max_iter, self.max_wall_time = max_iter, max_wall_time
         self._fallback: OCPSolver | None = None
         if solver == "fatrop" and problem.path_constraint is not None:
             raise ProblemError(f"fatrop needs a stage-wise problem: the {problem.path_constraint.name} are not laid "
@@ -202,13 +225,21 @@ class OCPSolver:
                                       equality=(ms.lbg == ms.ubg).tolist())
         if hessian == "gauss-newton":
             opts["hess_lag"] = ms.gauss_newton_hessian()
+        self._deadline = None if solver == "fatrop" else Deadline(ms.nlp)  # FATROP calls no callback
+        if self._deadline is not None:
+            opts["iteration_callback"] = self._deadline
+        self._plugin, self._solver_opts, self._nlp_source = plugin, opts, ms.nlp
         try:
             if compile_nlp:
                 self._solver, self.codegen = compiled_nlpsol(f"ocp_{solver}", plugin, ms.nlp, opts)
+                if self.codegen.get("compiled") and self.codegen.get("path"):
+                    self._nlp_source = self.codegen["path"]
             else:
                 self._solver = ca.nlpsol(f"ocp_{solver}", plugin, ms.nlp, opts)
         except RuntimeError as exc:
             raise SolverError(f"cannot create the {solver} solver: {exc}") from None
+        self._variants: dict[int, ca.Function] = {max_iter: self._solver}
+        self.fatrop_budget = FatropBudget() if solver == "fatrop" else None
         self.build_time_s = time.perf_counter() - start
         self.default_cost_scale: float | None = None
         # Plans are replayed on the model's own f with fine RK4 (compiled if the NLP's is).
@@ -230,6 +261,8 @@ class OCPSolver:
         reference: HorizonReference | None = None,
         disturbance: np.ndarray | None = None,
         parameters: np.ndarray | None = None,
+        max_iter: int | None = None,
+        max_wall_time: float | None = None,
     ) -> Plan:
         """Solve from ``x_init`` (default: the problem's x0) to ``x_target`` (default xf).
 
@@ -241,9 +274,14 @@ class OCPSolver:
         (nu,) of the prediction model f(x, u + d), N m; ``parameters``: the problem's whole
         parameter vector instead (references, disturbance and weights, e.g. a controller's
         :class:`~mpc.formulation.references.ReferenceSchedule`'s). None of them recompiles anything.
+        ``max_iter``, ``max_wall_time`` (s): this solve's limits (default: the solver's); the
+        time counts from this call, the 'auto' fallback to IPOPT included.
         """
         pb, ms = self.problem, self.transcription
         t_start = time.perf_counter()
+        max_iter = self.max_iter if max_iter is None else as_int(max_iter, "max_iter", minimum=1, error=ProblemError)
+        max_wall_time = self.max_wall_time if max_wall_time is None else as_wall_time(max_wall_time)
+        deadline = None if max_wall_time is None else t_start + max_wall_time
         x_init = pb.x0 if x_init is None else check_state_magnitude(
             as_vector(x_init, pb.nx, "x_init", error=ProblemError), "x_init")
         if parameters is not None:
@@ -282,14 +320,25 @@ class OCPSolver:
         args["p"] = p1.copy()
         args["p"][-1] = scale
 
+        budget_note = ""
+        if deadline is not None and self._deadline is None:  # FATROP: the time left as iterations
+            solver, budget_note = self._fatrop_budget(args, max_iter, deadline)
+        else:
+            solver = self._variant(max_iter)
+            if self._deadline is not None:
+                self._deadline.arm(deadline)
         t0 = time.perf_counter()
         try:
             with interrupts.deferred():  # CasADi's solvers catch Ctrl-C: it is raised after them
-                sol = self._solver(**args)
+                sol = solver(**args)
         except RuntimeError as exc:
             raise SolverError(f"{self.solver_name} raised: {exc}") from None
+        finally:
+            timed_out = self._deadline is not None and self._deadline.stopped
+            if self._deadline is not None:
+                self._deadline.arm(None)
         solve_time = time.perf_counter() - t0
-        stats = self._solver.stats()
+        stats = solver.stats()
 
         w_nlp = np.array(sol["x"]).reshape(-1)
         w = ms.from_nlp(w_nlp)
@@ -299,19 +348,29 @@ class OCPSolver:
         t = np.linspace(0.0, T, pb.steps + 1)
         cost = float(ms.cost_fn(w_nlp, p1))
         g = np.array(ms.defects_fn(w_nlp, p1)).reshape(-1)
-        viol = max(
-            float(np.max(np.maximum(np.maximum(ms.lbg - g, g - ms.ubg), 0.0))) if g.size else 0.0,
-            float(np.max(np.maximum(ms.lbw - w_nlp, 0.0))),
-            float(np.max(np.maximum(w_nlp - ms.ubw, 0.0))),
-        )
+        g_viol = float(np.max(np.maximum(np.maximum(ms.lbg - g, g - ms.ubg), 0.0))) if g.size else 0.0
+        w_viol = max(float(np.max(np.maximum(ms.lbw - w_nlp, 0.0))), float(np.max(np.maximum(w_nlp - ms.ubw, 0.0))))
         success = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w)))
         status = stats.get("return_status", stats.get("unified_return_status", "unknown"))
-        if isinstance(status, (int, np.integer)):  # fatrop reports an integer code
-            status = "Solve_Succeeded" if success else f"fatrop_return_code_{status}"
+        if self.solver_name == "fatrop":  # its own flag says why; return_status is a bare code
+            status = "Solve_Succeeded" if success else fatrop_status(stats.get("fatrop", {}).get("return_flag", status))
         status = str(status)
-        if status in INTERRUPTED:  # CasADi turned Ctrl-C into a status: it is the user's stop
+        if timed_out:  # the callback stopped it: the status is CasADi's 'User_Requested_Stop'
+            status = TIME_LIMIT_STATUS
+        elif status in INTERRUPTED:  # CasADi turned Ctrl-C into a status: it is the user's stop
             raise KeyboardInterrupt(f"{self.solver_name} interrupted")
         interrupts.check()  # ... or swallowed it
+        iterations = int(stats.get("iter_count", -1))
+        cause = classify_status(status, success)
+        if budget_note and cause == "iteration limit":  # FATROP stopped at the budget of its time limit
+            cause = "time limit"
+        if self.fatrop_budget is not None:
+            self.fatrop_budget.record(solve_time, iterations)
+        stop = solver_stop(cause, problem=pb, solver=self.solver_name, status=status, iterations=iterations,
+                           solve_time_s=solve_time, max_iter=max_iter, max_wall_time=max_wall_time, x_init=x_init,
+                           x_target=np.asarray(x_target), constraint_violation=g_viol, bound_violation=w_viol,
+                           dual_infeasibility=None if success else dual_infeasibility(solver, sol, args["p"]),
+                           budget_note=budget_note)
         plan = Plan(
             objective=pb.objective.name,
             integrator=pb.integrator,
@@ -320,7 +379,7 @@ class OCPSolver:
             solver=self.solver_name,
             success=bool(success),
             status=status,
-            iterations=int(stats.get("iter_count", -1)),
+            iterations=iterations,
             solve_time_s=solve_time,
             build_time_s=self.build_time_s,
             wall_time_s=self.build_time_s + (time.perf_counter() - t_start),
@@ -329,10 +388,11 @@ class OCPSolver:
             t=t,
             x=X,
             u=U,
-            constraint_violation=viol,
+            constraint_violation=max(g_viol, w_viol),
             terminal_error=pb.terminal_error(X[-1], x_target),
             initial_guess="warm start" if warm_start is not None else initial_guess,
             robot=pb.model.name,
+            stop=stop,
             extra={"codegen": self.codegen, "cost_scale": scale, "hessian": self.hessian},
             w=w,
             lam_w=ms.from_nlp(np.array(sol["lam_x"]), multipliers=True),
@@ -342,19 +402,50 @@ class OCPSolver:
                                  self.dynamics),
         )
         if not plan.success:
-            logger.warning("%s did not converge: %s", self.solver_name, status)
-            if self.auto and self.solver_name == "fatrop":
-                # 'auto' falls back to IPOPT (general sparse KKT) from the same start.
+            logger.warning("%s did not converge: %s (%s)", self.solver_name, status, stop.cause)
+            left = None if deadline is None else deadline - time.perf_counter()
+            # 'auto' falls back to IPOPT (general sparse KKT) from the same start, in the time left;
+            # not when the time is spent or the start or target cannot be met by any solver.
+            if (self.auto and self.solver_name == "fatrop" and (left is None or left > 0)
+                    and stop.cause not in ("time limit", "infeasible start", "infeasible target")):
                 if self._fallback is None:
                     self._fallback = OCPSolver(pb, "ipopt", **self._options)
                 retry = self._fallback.solve(x_init, initial_guess=initial_guess, warm_start=warm_start,
                                              cost_scale=cost_scale, reference=reference, disturbance=disturbance,
-                                             parameters=parameters)
-                retry.extra["fallback_from"] = {"solver": "fatrop", "status": status, "iterations": plan.iterations,
-                                                "solve_time_s": plan.solve_time_s}
+                                             parameters=parameters, max_iter=max_iter,
+                                             max_wall_time=None if deadline is None else max(
+                                                 deadline - time.perf_counter(), 1e-6))
+                retry.extra["fallback_from"] = {"solver": "fatrop", "status": status, "cause": stop.cause,
+                                                "iterations": plan.iterations, "solve_time_s": plan.solve_time_s}
                 retry.solve_time_s += plan.solve_time_s
                 return retry
         return plan
+
+    # -- limits ------------------------------------------------------------------------
+    def _variant(self, max_iter: int) -> ca.Function:
+        """The solver with iteration limit ``max_iter`` (built once per limit, from the
+        compiled library when there is one)."""
+        solver = self._variants.get(max_iter)
+        if solver is None:
+            opts = dict(self._solver_opts)
+            key = {"ipopt": "ipopt.max_iter", "fatrop": "fatrop.max_iter"}.get(self._plugin, "max_iter")
+            opts[key] = max_iter
+            try:
+                solver = ca.nlpsol(f"ocp_{self.solver_name}_{max_iter}", self._plugin, self._nlp_source, opts)
+            except RuntimeError as exc:
+                raise SolverError(f"cannot create the {self.solver_name} solver: {exc}") from None
+            self._variants[max_iter] = solver
+        return solver
+
+    def _fatrop_budget(self, args: dict[str, Any], max_iter: int, deadline: float) -> tuple[ca.Function, str]:
+        """(solver, note) for a FATROP solve that must end by ``deadline``: its iteration
+        limit the time left over its time per iteration, when that is fewer than ``max_iter``."""
+        budget = self.fatrop_budget
+        if budget.iteration_time_s is None:
+            budget.estimate(self._solver, args["x0"], args["p"],
+                            args.get("lam_g0", np.zeros(self.transcription.lbg.size)))
+        n = budget.iterations(deadline - time.perf_counter(), max_iter)
+        return (self._variant(max_iter), "") if n is None else (self._variant(n), budget.note(n))
 
 
 #: Re-solves of :func:`solve` with ``refine=True`` at most.
@@ -363,30 +454,44 @@ MAX_REFINEMENTS = 2
 
 def solve(problem: OptimalControlProblem, solver: str = "auto", *, initial_guess: str = "interpolation",
           compile: bool = True, refine: bool = False, **options: Any) -> Plan:
-    """Transcribe, build and solve ``problem`` (see :class:`OCPSolver`).
+    """Transcribe, build and solve ``problem`` (see :class:`OCPSolver`; ``options`` are its
+    keywords: max_iter, max_wall_time, hessian, ...).
 
     ``refine``: ask the plan for its discretisation check
     (:func:`mpc.analysis.discretisation.discretisation_check`); when it finds the intervals
     too coarse, solve again with the substeps it found sufficient, warm-started from the plan
     (at most :data:`MAX_REFINEMENTS` times); the plan's ``extra['refined_from']`` lists the coarser solves.
+    ``max_wall_time`` bounds the solves together (the refinements get the time left; none
+    starts once it is spent); the builds are not counted.
     """
     ocp = OCPSolver(problem, solver, compile=compile, **options)
     # Progress for -v (the CLI's solve): a large NLP's solve can take minutes.
     logger.info("%s: solving %d variables, %d constraints", ocp.solver_name, np.size(ocp.transcription.lbw),
                 np.size(ocp.transcription.lbg))
+    limit = ocp.max_wall_time
+    start = time.perf_counter()
     plan = ocp.solve(initial_guess=initial_guess)
+    spent = time.perf_counter() - start
     history = []
     while refine and len(history) < MAX_REFINEMENTS:
         needed = plan.substeps_needed
         if needed is None or needed <= problem.substeps:
+            break
+        if limit is not None and spent >= limit:
+            logger.info("intervals too coarse (%.2g), but the wall-time limit (%g s) is spent: not refined",
+                        plan.discretisation_error, limit)
+            plan.extra["refinement_skipped"] = f"the wall-time limit ({limit:g} s) was spent"
             break
         history.append({"substeps": problem.substeps, "status": plan.status, "iterations": plan.iterations,
                         "discretisation_error": plan.discretisation_error, "solve_time_s": plan.solve_time_s})
         logger.info("intervals too coarse (%.2g): solving again with %d substeps", plan.discretisation_error, needed)
         problem = problem.with_(substeps=needed)
         warm = plan.w if plan.w is not None and np.all(np.isfinite(plan.w)) else None
-        plan = OCPSolver(problem, solver, compile=compile, **options).solve(initial_guess=initial_guess,
-                                                                            warm_start=warm)
+        finer = OCPSolver(problem, solver, compile=compile, **options)
+        start = time.perf_counter()
+        plan = finer.solve(initial_guess=initial_guess, warm_start=warm,
+                           max_wall_time=None if limit is None else limit - spent)
+        spent += time.perf_counter() - start
     if history:
         plan.extra["refined_from"] = history
     return plan

@@ -22,7 +22,7 @@ from toolkit.exceptions import ParameterError
 from toolkit.results import output_path, written_in_place
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "PLOT_SUFFIXES", "BuildProgress", "DeprecatedAlias", "Parser", "add_command", "add_frame_target",
-           "add_mismatch", "add_motion", "add_outputs", "add_problem", "check_outputs", "common_options", "failure",
+           "add_mismatch", "add_motion", "add_outputs", "add_problem", "add_solver_limits", "check_outputs", "common_options", "failure",
            "floats", "frame_target_overrides", "install_build_progress", "mismatch_spec", "motion_overrides",
            "refuse", "remove_build_progress", "variance_to_std", "wrote"]
 
@@ -122,6 +122,16 @@ def motion_overrides(args: argparse.Namespace, nq: int) -> dict[str, Any]:
             raise ParameterError(f"--u-max: expected 1 or {nq} positive numbers (N m), got {' '.join(map(str, u))}")
         out["u_max"] = np.broadcast_to(np.asarray(u, dtype=np.float64), (nq,)).copy()
     return out
+
+
+def add_solver_limits(p: argparse.ArgumentParser, wall_time: str) -> None:
+    """--max-iter N and --max-wall-time S of the NLP solver (``wall_time``: the latter's help).
+    Both default to None (the library's defaults), so that :func:`refuse` sees them given."""
+    from mpc.nlp.limits import DEFAULT_MAX_ITER
+
+    p.add_argument("--max-iter", type=positive_int, default=None, metavar="N",
+                   help=f"iteration limit of each NLP solve (default {DEFAULT_MAX_ITER})")
+    p.add_argument("--max-wall-time", type=positive_float, default=None, metavar="S", help=wall_time)
 
 
 def add_outputs(p: argparse.ArgumentParser, what: str = "the result", *, html: bool = True) -> None:

@@ -23,6 +23,7 @@ from .common import (
     add_motion,
     add_outputs,
     add_problem,
+    add_solver_limits,
     check_outputs,
     failure,
     frame_target_overrides,
@@ -43,7 +44,9 @@ def _controller(args: argparse.Namespace, problem: Any, reference: Any = None) -
     if args.solver == "rti":
         return make_mpc_controller("rti", problem, qp=args.qp or "auto", offset_free=args.offset_free,
                                    reference=reference)
-    return make_mpc_controller("nmpc", problem, solver=args.solver, offset_free=args.offset_free, reference=reference)
+    limits = {"max_iter": args.max_iter, "time_budget": args.max_wall_time}
+    return make_mpc_controller("nmpc", problem, solver=args.solver, offset_free=args.offset_free, reference=reference,
+                               **{k: v for k, v in limits.items() if v is not None})
 
 
 def _mismatch_text(setup: Any, spec: str | float) -> str:
@@ -61,6 +64,9 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     robot_name, setup = entry.setup(args.robot)
     if args.solver != "rti":
         refuse(args, ["qp"], "it is the QP form of --solver rti")
+    else:
+        refuse(args, ["max_iter", "max_wall_time"], "they are the NLP solver's limits (--solver auto, ipopt, fatrop "
+                                                    "or sqp)")
     if not setup.seed_settings:
         refuse(args, ["seed_settings"], f"the seed's MPC settings exist for seed 001's arm, not for {robot_name}")
     if not setup.noise:
@@ -163,6 +169,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--qp", choices=QP_FORMS, default=None,
                    help=f"QP form of --solver rti (default auto: condensed for N nu <= {CONDENSED_MAX_CONTROLS}, "
                         "else riccati)")
+    add_solver_limits(p, "wall-time budget of each NMPC solve after the first (s; default: the sampling period); a "
+                         "solve stopped by it applies the previous plan")
     add_outputs(p, "the closed loop")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_mpc)

@@ -7,7 +7,8 @@ import math
 import sys
 
 from mpc.formulation.objectives import OBJECTIVES
-from mpc.nlp.plan import Plan
+from mpc.nlp.limits import DEFAULT_MAX_WALL_TIME
+from mpc.nlp.plan import ACCEPTABLE_ERROR, Plan
 from mpc.nlp.solver import MAX_VARIABLES, SOLVERS
 from mpc.presets.catalogue import problem_entry
 from mpc.transcription.guesses import GUESSES
@@ -20,6 +21,7 @@ from .common import (
     add_motion,
     add_outputs,
     add_problem,
+    add_solver_limits,
     check_outputs,
     failure,
     frame_target_overrides,
@@ -33,8 +35,9 @@ from .common import (
 __all__ = ["REPLAY_WARN", "cmd_solve", "register", "replay_notes"]
 
 #: Replay terminal error ‖x(T) − x_f‖ on the fine plant above which ``solve`` warns: a plan
-#: that satisfies its own discrete dynamics but not the robot's is not a solution.
-REPLAY_WARN = 1e-3
+#: that satisfies its own discrete dynamics but not the robot's is not a solution (the
+#: tolerance of an acceptable plan's replay).
+REPLAY_WARN = ACCEPTABLE_ERROR
 
 
 def _substeps_flags(plan: Plan) -> str:
@@ -103,13 +106,18 @@ def cmd_solve(args: argparse.Namespace) -> int:
         overrides["seed_settings"] = True
     problem = setup.ocp(system, args.objective or "tracking", **overrides)
     # Given substeps are the user's; otherwise too coarse intervals are solved again, finer.
+    limits = {"max_iter": args.max_iter, "max_wall_time": args.max_wall_time}
     plan = solve(problem, args.solver, initial_guess=args.guess, compile=not args.no_compile, hessian=args.hessian,
-                 max_variables=args.max_variables, refine=args.substeps is None and not args.seed_settings)
+                 max_variables=args.max_variables, refine=args.substeps is None and not args.seed_settings,
+                 **{k: v for k, v in limits.items() if v is not None})
     plan.extra["problem"] = problem.describe()
-    print(plan.summary())
-    if plan.success:
-        for note in replay_notes(plan):
+    print(plan.summary(diagnosis=False))
+    verdict, diagnosis = plan.verdict, plan.diagnosis
+    if verdict == "solved":
+        for note in replay_notes(plan) + ([f"note: {diagnosis}"] if diagnosis else []):
             print(note, file=sys.stderr)
+    elif verdict == "acceptable":
+        print(f"pinmpc: warning: {diagnosis}", file=sys.stderr)
     if args.json:
         wrote(plan.save_json(args.json))
     if args.plot:
@@ -118,10 +126,10 @@ def cmd_solve(args: argparse.Namespace) -> int:
         from toolkit.visualization import animate
 
         robot, q = setup.frames(system, plan.x)
-        verdict = "solved" if plan.success else f"FAILED ({plan.status})"
-        wrote(animate(robot, plan.t, q, args.html, title=f"{args.problem} on {robot_name}, {plan.objective}: {verdict}"))
-    if not plan.success:
-        return failure(f"solver failed: {plan.status}")
+        title = f"FAILED ({plan.stop.cause if plan.stop else plan.status})" if verdict == "failed" else verdict
+        wrote(animate(robot, plan.t, q, args.html, title=f"{args.problem} on {robot_name}, {plan.objective}: {title}"))
+    if verdict == "failed":
+        return failure(diagnosis)
     return EXIT_OK
 
 
@@ -148,5 +156,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-compile", action="store_true", help="do not compile the NLP (or the dynamics) to C")
     p.add_argument("--max-variables", type=positive_int, default=MAX_VARIABLES, metavar="N",
                    help=f"refuse larger NLPs (default {MAX_VARIABLES}: beyond it builds take minutes and GBs)")
+    add_solver_limits(p, f"wall-time limit of the solves together (s; default {DEFAULT_MAX_WALL_TIME:g}; "
+                         "the 'auto' fallback and the finer re-solves included, the builds not)")
     add_outputs(p, "the plan")
     p.set_defaults(func=cmd_solve)

@@ -114,6 +114,31 @@ def test_failed_step_falls_back_to_previous_plan(planar_module):
     np.testing.assert_allclose(u1, expected_next)
 
 
+def test_a_solve_over_its_time_budget_falls_back_and_says_so(planar_module):
+    pb = seed_mpc_problem(planar_module)
+    ctrl = NMPC(pb, compile=False, time_budget=1e-9)  # no solve fits
+    assert NMPC(pb, compile=False).time_budget == pytest.approx(ctrl.dt)  # the default: the sampling period
+    u0 = ctrl.make_step(pb.x0)  # the first solve has no plan to fall back on: no budget
+    first = ctrl.records[-1]
+    assert first.success and not first.fallback and np.all(np.isfinite(u0))
+    expected = ctrl.plan.u[1]
+    u1 = ctrl.make_step(Plant(planar_module, ctrl.dt).reset(pb.x0))
+    rec = ctrl.records[-1]
+    assert not rec.success and rec.fallback and rec.status.startswith("time budget 1e-09 s exceeded after")
+    assert rec.solve_time_s > 0 and rec.iterations <= 2
+    np.testing.assert_allclose(u1, expected)  # the shifted previous plan's control
+
+
+def test_the_time_budget_is_checked(planar_module):
+    import math
+
+    pb = seed_mpc_problem(planar_module)
+    assert NMPC(pb, compile=False, time_budget=math.inf).time_budget is None  # the solver's max_wall_time
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ProblemError, match="time_budget"):
+            NMPC(pb, compile=False, time_budget=bad)
+
+
 def test_nmpc_needs_fixed_horizon(planar_module):
     from mpc.presets.problems import seed_problem
 

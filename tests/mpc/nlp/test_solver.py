@@ -1,6 +1,7 @@
 """mpc.nlp.solver: the NLP solvers on the transcription. FATROP and IPOPT reach the same
 optimum, plans satisfy their bounds and reach the target, warm starts save iterations, a
-failure is reported as one, bad options are refused before anything is built."""
+failure is reported as one with its cause, the iteration and wall-time limits stop every
+solver, bad options are refused before anything is built."""
 
 import numpy as np
 import pytest
@@ -62,6 +63,88 @@ def test_solver_failure_is_reported(planar):
     plan = OCPSolver(pb, "ipopt", max_iter=200).solve()
     assert not plan.success
     assert "Infeasible" in plan.status or "Maximum" in plan.status or "Restoration" in plan.status
+    # ... and stays a failure: the cause and what to try in one line.
+    assert plan.verdict == "failed" and plan.stop.cause == "local infeasibility", plan.diagnosis
+    assert "locally infeasible" in plan.diagnosis and "--horizon" in plan.diagnosis and "\n" not in plan.diagnosis
+
+
+#: 21 iterations of either solver to converge: room for a limit to stop it.
+MANY_ITERATIONS = dict(steps=20, substeps=2)
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "sqp"])
+def test_the_wall_time_limit_stops_ipopt_and_sqp(solver):
+    s = OCPSolver(seed_problem("tracking", **MANY_ITERATIONS), solver, compile=False)
+    plan = s.solve(max_wall_time=1e-9)  # past before the first iteration ends
+    assert plan.status == "Maximum_WallTime_Exceeded" and plan.stop.cause == "time limit"
+    assert plan.iterations <= 2 and plan.verdict == "failed"
+    assert "wall-time limit (1e-09 s" in plan.diagnosis and "--max-wall-time" in plan.diagnosis
+    again = s.solve(max_iter=30)  # the limit was this solve's only
+    assert again.stop.cause in ("converged", "iteration limit") and again.iterations > 2
+
+
+def test_the_wall_time_limit_stops_fatrop_by_an_iteration_budget():
+    s = OCPSolver(seed_problem("tracking", **MANY_ITERATIONS), "fatrop", compile=False)
+    plan = s.solve(max_wall_time=1e-9)
+    assert plan.stop.cause == "time limit" and plan.status == "MaxIterExceeded" and plan.iterations <= 2
+    assert "iteration budget of 1" in plan.diagnosis
+    assert s.solve().success and s.fatrop_budget.iteration_time_s > 0
+    # The budget is the time left over the time per iteration, rounded down to a power of √2.
+    s.fatrop_budget.iteration_time_s = 1.0
+    plan = s.solve(max_wall_time=5.0)
+    assert plan.stop.cause == "time limit" and "iteration budget of 4 at 1 s each" in plan.diagnosis
+    assert plan.iterations <= 5
+
+
+def test_auto_spends_no_fallback_on_a_spent_time_limit():
+    s = OCPSolver(seed_problem("tracking", **MANY_ITERATIONS), compile=False)
+    plan = s.solve(max_wall_time=1e-9)
+    assert plan.solver == "fatrop" and plan.stop.cause == "time limit" and "fallback_from" not in plan.extra
+    assert s._fallback is None
+
+
+def test_the_iteration_limit_names_the_violation_and_the_dual_infeasibility():
+    plan = OCPSolver(seed_problem("tracking", **MANY_ITERATIONS), "ipopt", compile=False, max_iter=5).solve()
+    assert plan.stop.cause == "iteration limit" and plan.verdict == "failed"
+    stop = plan.stop
+    assert stop.constraint_violation > 1e-3 and stop.dual_infeasibility > 0 and stop.max_iter == 5
+    assert (f"iteration limit (5; 5 iterations" in plan.diagnosis
+            and f"constraint violation {stop.constraint_violation:.1e}" in plan.diagnosis
+            and f"dual infeasibility {stop.dual_infeasibility:.1e}" in plan.diagnosis
+            and "the plan fails its checks (defects" in plan.diagnosis and "--max-iter" in plan.diagnosis)
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "fatrop"])
+def test_a_plan_that_meets_its_checks_at_the_iteration_limit_is_acceptable(solver):
+    s = OCPSolver(seed_problem("tracking", **MANY_ITERATIONS), solver, compile=False, max_iter=18)
+    plan = s.solve()
+    assert not plan.success and plan.stop.cause == "iteration limit"
+    assert plan.verdict == "acceptable" and plan.acceptance.passed, plan.acceptance
+    assert "but the plan meets its checks: defects" in plan.diagnosis and "feedback replay ends" in plan.diagnosis
+    assert s.solve(max_iter=100).verdict == "solved"  # another limit for one solve
+
+
+def test_an_infeasible_start_names_the_joint_and_the_bound():
+    pb = seed_problem("tracking", **MANY_ITERATIONS)
+    x_init = pb.x0.copy()
+    x_init[2] = 10.0  # joint 1's velocity, above its 1.5 pi rad/s
+    plan = OCPSolver(pb, "ipopt", compile=False, max_iter=100).solve(x_init)
+    assert plan.verdict == "failed" and plan.stop.cause == "infeasible start", plan.diagnosis
+    assert ("the start's joint 'joint1' velocity, 10 rad/s, is above its upper limit 4.712 rad/s" in plan.diagnosis
+            and "--q0" in plan.diagnosis)
+
+
+def test_solve_shares_the_wall_time_limit_with_the_refinements(monkeypatch):
+    # Euler N = 20 is too coarse: the finer solve gets the time the first one left.
+    limits = []
+    original = OCPSolver.solve
+    monkeypatch.setattr(OCPSolver, "solve", lambda self, *a, **k: limits.append((self.max_wall_time,
+                                                                                 k.get("max_wall_time")))
+                        or original(self, *a, **k))
+    plan = solve(seed_problem("tracking", steps=20, integrator="euler"), "ipopt", compile=False, refine=True,
+                 max_wall_time=50.0)
+    assert plan.success and len(plan.extra["refined_from"]) == len(limits) - 1 >= 1
+    assert limits[0] == (50.0, None) and all(0 < left < 50.0 for _, left in limits[1:])
 
 
 def test_same_transcription_solves_ur5(ur5):
@@ -95,6 +178,8 @@ def test_fatrop_solves_the_free_horizon_as_a_state_and_plans_keep_the_plain_layo
     (dict(tol=-1e-6), "tol"),
     (dict(max_iter=2.5), "max_iter"),
     (dict(max_iter=0), "max_iter"),
+    (dict(max_wall_time=0.0), "max_wall_time"),
+    (dict(max_wall_time=float("nan")), "max_wall_time"),
     (dict(replay_substeps=0), "replay_substeps"),
     (dict(max_variables=10), "max_variables"),
 ])
@@ -111,3 +196,7 @@ def test_bad_solve_arguments_are_refused():
         s.solve(initial_guess="random")
     with pytest.raises(ProblemError, match="cost_scale"):
         s.solve(cost_scale=-1.0)
+    with pytest.raises(ProblemError, match="max_wall_time"):
+        s.solve(max_wall_time=-1.0)
+    with pytest.raises(ProblemError, match="max_iter"):
+        s.solve(max_iter=0)

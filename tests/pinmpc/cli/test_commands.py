@@ -147,6 +147,10 @@ def test_every_trajectory_command_takes_json_plot_and_html():
     (["mpc", "rest-to-rest", "--duration", "0.01"], "--duration (0.01 s) must be a whole number of sampling periods"),
     (["mpc", "rest-to-rest", "--duration", "inf"], "--duration: must be a positive finite number"),
     (["solve", "rest-to-rest", "--steps", "100000"], "the NLP would have 600004 decision variables"),
+    (["mpc", "rest-to-rest", "--solver", "rti", "--max-iter", "5"], "--max-iter does not apply"),
+    (["mpc", "rest-to-rest", "--solver", "rti", "--max-wall-time", "0.01"], "--max-wall-time does not apply"),
+    (["solve", "rest-to-rest", "--max-wall-time", "0"], "--max-wall-time: must be a positive finite number"),
+    (["solve", "rest-to-rest", "--max-iter", "0"], "--max-iter: must be >= 1"),
 ])
 def test_options_that_do_not_apply_or_are_out_of_range_exit_2_in_one_line(argv, needle, capsys):
     assert _code(argv) == 2
