@@ -15,6 +15,7 @@ from mpc.codegen.build import (
     compiled_nlpsol,
     compiler_available,
     load_compiled,
+    nlp_source,
 )
 from mpc.codegen.cache import (
     CacheUnwritableError,
@@ -35,4 +36,4 @@ from mpc.codegen.units import (
 __all__ = ["BACKGROUND_MIN_BYTES", "CFLAGS", "MAX_SOURCE_BYTES", "BuildEvent", "CacheUnwritableError",
            "build_logger", "cache_dir", "clean_stale_temporaries", "compile_shared_object", "compiled_function",
            "compiled_nlpsol", "compiler_available", "discard_library", "generated_units", "jacobian_like",
-           "load_compiled", "optimisation_flag", "sidecar_path", "verify_library"]
+           "load_compiled", "nlp_source", "optimisation_flag", "sidecar_path", "verify_library"]

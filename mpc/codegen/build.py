@@ -58,7 +58,7 @@ from mpc.codegen.units import (
 from mpc.exceptions import SolverError
 
 __all__ = ["BACKGROUND_MIN_BYTES", "MAX_SOURCE_BYTES", "compile_shared_object", "compiled_function",
-           "compiled_nlpsol", "compiler_available", "load_compiled"]
+           "compiled_nlpsol", "compiler_available", "load_compiled", "nlp_source"]
 
 logger = logging.getLogger(__name__)
 
@@ -189,25 +189,31 @@ def load_compiled(source: str | Sequence[str], name: str, load: Callable[[str], 
     raise AssertionError("unreachable")
 
 
+def nlp_source(solver: ca.Function, name: str) -> str:
+    """The C of an NLP solver's functions (objective, constraints, their derivatives, the
+    Hessian of the Lagrangian), as ``compiled_nlpsol`` would compile it. Raises OSError when
+    the temporary folder cannot take it."""
+    with tempfile.TemporaryDirectory(prefix=f"{GENERATE_PREFIX}{os.getpid()}_") as tmp:
+        cwd = os.getcwd()
+        os.chdir(tmp)  # generate_dependencies writes into the working directory
+        try:
+            solver.generate_dependencies(f"{name}.c")
+        finally:
+            os.chdir(cwd)
+        return (Path(tmp) / f"{name}.c").read_text()
+
+
 def compiled_nlpsol(name: str, solver: str, nlp: dict[str, Any], options: dict[str, Any]) -> tuple[ca.Function, dict]:
     """``casadi.nlpsol`` whose NLP functions run as compiled C (cached on disk).
 
     Returns the solver and build info {generate_s, compile_s, cached, path, compiled,
     source_bytes[, reason]}: the symbolic solver (compiled False and the reason) when the C
-    is too large or the cache cannot take it.
+    is larger than :data:`MAX_SOURCE_BYTES` (gcc would take minutes) or the cache cannot take it.
     """
     start = time.perf_counter()
     symbolic = ca.nlpsol(name, solver, nlp, options)
-    c_name = f"{name}_nlp.c"
     try:
-        with tempfile.TemporaryDirectory(prefix=f"{GENERATE_PREFIX}{os.getpid()}_") as tmp:
-            cwd = os.getcwd()
-            os.chdir(tmp)  # generate_dependencies writes into the working directory
-            try:
-                symbolic.generate_dependencies(c_name)
-            finally:
-                os.chdir(cwd)
-            source = (Path(tmp) / c_name).read_text()
+        source = nlp_source(symbolic, f"{name}_nlp")
     except OSError as exc:
         reason = f"cannot generate C in {tempfile.gettempdir()} ({exc.strerror or exc})"
         _fallback(reason)
@@ -215,10 +221,11 @@ def compiled_nlpsol(name: str, solver: str, nlp: dict[str, Any], options: dict[s
                           "path": None, "compiled": False, "source_bytes": 0, "reason": reason}
     generated = time.perf_counter()
     if len(source) > MAX_SOURCE_BYTES:
-        logger.info("%s: generated C is %.1f MB, not compiled", name, len(source) / 1e6)
+        reason = (f"generated C too large ({len(source) / 1e6:.1f} MB, above {MAX_SOURCE_BYTES / 1e6:.1f} MB: gcc "
+                  "would take minutes)")
+        logger.info("%s: %s, not compiled: the NLP runs on CasADi's virtual machine", name, reason)
         return symbolic, {"generate_s": generated - start, "compile_s": 0.0, "cached": False, "path": None,
-                          "compiled": False, "source_bytes": len(source),
-                          "reason": f"generated C too large ({len(source) / 1e6:.1f} MB)"}
+                          "compiled": False, "source_bytes": len(source), "reason": reason}
     fast, build = load_compiled(source, f"{name}_nlp", lambda path: ca.nlpsol(name, solver, path, options))
     info = {"generate_s": generated - start, **build, "source_bytes": len(source)}
     if fast is None:

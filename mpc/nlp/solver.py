@@ -42,6 +42,7 @@ from mpc.transcription.guesses import GUESSES, nlp_layout
 from mpc.transcription.hessian import (
     HESSIANS,
     LARGE_DYNAMICS_INSTRUCTIONS,
+    choose_hessian,
     large_dynamics,
     nlp_dynamics,
     resolve_hessian,
@@ -138,7 +139,9 @@ class OCPSolver:
             cost's only, :meth:`~mpc.transcription.multiple_shooting.MultipleShooting.gauss_newton_hessian`:
             the dynamics are then compiled once as one function with its Jacobian and the
             NLP calls it, so the C code does not grow with N), or 'auto' (Gauss-Newton for
-            dynamics above :data:`LARGE_DYNAMICS_INSTRUCTIONS`). Gauss-Newton runs on
+            exact-Hessian NLPs whose C is too large to compile optimised at once, measured:
+            :func:`mpc.transcription.hessian.choose_hessian`; its reason is
+            :attr:`hessian_choice` and the plans' ``extra['hessian_choice']``). Gauss-Newton runs on
             IPOPT or SQP, not FATROP (which computes its own exact Hessian).
         max_variables: refuse to build an NLP with more decision variables than this
             (:data:`MAX_VARIABLES`), with its size and memory estimate in the message.
@@ -174,7 +177,9 @@ class OCPSolver:
                                f"(pinmpc: --max-variables {n_w}) to build it anyway")
         start = time.perf_counter()
         f = problem.model.f
-        self.hessian = hessian = resolve_hessian(hessian, f, solver=solver)
+        can_compile = compile and compiler_available()
+        self.hessian_choice = choose_hessian(problem, hessian, solver=solver, compile=can_compile)
+        self.hessian = hessian = self.hessian_choice.hessian
         if tol is None:  # Gauss-Newton converges linearly: 1e-8 can take it thousands of iterations
             tol = GAUSS_NEWTON_TOL if hessian == "gauss-newton" else EXACT_TOL
         self.auto = solver == "auto"
@@ -191,7 +196,6 @@ class OCPSolver:
         self.problem = problem
         self.solver_name = solver
         self.replay_substeps = replay_substeps
-        can_compile = compile and compiler_available()
         if compile and not can_compile:
             logger.warning("no C compiler found: the NLP runs on CasADi's virtual machine")
         self.dynamics, self.codegen, compile_nlp = nlp_dynamics(problem.model, hessian, can_compile)
@@ -333,7 +337,8 @@ class OCPSolver:
             terminal_error=pb.terminal_error(X[-1], x_target),
             initial_guess="warm start" if warm_start is not None else initial_guess,
             robot=pb.model.name,
-            extra={"codegen": self.codegen, "cost_scale": scale, "hessian": self.hessian},
+            extra={"codegen": self.codegen, "cost_scale": scale, "hessian": self.hessian,
+                   "hessian_choice": self.hessian_choice.as_dict()},
             w=w,
             lam_w=ms.from_nlp(np.array(sol["lam_x"]), multipliers=True),
             lam_g=ms.constraint_multipliers_from_nlp(np.array(sol["lam_g"])),
@@ -347,6 +352,7 @@ class OCPSolver:
                 # 'auto' falls back to IPOPT (general sparse KKT) from the same start.
                 if self._fallback is None:
                     self._fallback = OCPSolver(pb, "ipopt", **self._options)
+                    self._fallback.hessian_choice = self.hessian_choice  # 'auto''s, not the retry's fixed one
                 retry = self._fallback.solve(x_init, initial_guess=initial_guess, warm_start=warm_start,
                                              cost_scale=cost_scale, reference=reference, disturbance=disturbance,
                                              parameters=parameters)

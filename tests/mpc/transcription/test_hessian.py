@@ -154,3 +154,96 @@ def test_external_dynamics_are_called_as_they_are(pgk6):
         RTIController(external.with_(path_constraint=None, terminal="cost"), hessian="exact")
     rti = RTIController(external.with_(terminal="cost", terminal_weight=100.0))
     assert rti.codegen["compiled"] is False and rti.iterate(pb.x0, max_iter=50, tol=1e-10)["converged"]
+
+
+#: A hand-written 3-link arm (yaw, shoulder, elbow; light links under 10-20 N m): f is small
+#: (a few hundred instructions), but its stiffness asks for 3 RK4 substeps, and the exact
+#: Hessian of the unrolled map makes megabytes of C.
+THREE_LINK = """<?xml version="1.0"?>
+<robot name="three_link">
+  <link name="base"/>
+  <joint name="yaw" type="revolute"><parent link="base"/><child link="link1"/>
+    <origin xyz="0 0 0.1"/><axis xyz="0 0 1"/><limit lower="-3.14" upper="3.14" effort="20" velocity="3"/></joint>
+  <link name="link1"><inertial><origin xyz="0 0 0.05"/><mass value="1.0"/>
+    <inertia ixx="0.002" ixy="0" ixz="0" iyy="0.002" iyz="0" izz="0.001"/></inertial></link>
+  <joint name="shoulder" type="revolute"><parent link="link1"/><child link="link2"/>
+    <origin xyz="0 0 0.1"/><axis xyz="0 1 0"/><limit lower="-2.0" upper="2.0" effort="20" velocity="3"/></joint>
+  <link name="link2"><inertial><origin xyz="0.15 0 0"/><mass value="0.8"/>
+    <inertia ixx="0.0005" ixy="0" ixz="0" iyy="0.006" iyz="0" izz="0.006"/></inertial></link>
+  <joint name="elbow" type="revolute"><parent link="link2"/><child link="link3"/>
+    <origin xyz="0.3 0 0"/><axis xyz="0 1 0"/><limit lower="-2.5" upper="2.5" effort="10" velocity="3"/></joint>
+  <link name="link3"><inertial><origin xyz="0.125 0 0"/><mass value="0.5"/>
+    <inertia ixx="0.0003" ixy="0" ixz="0" iyy="0.0026" iyz="0" izz="0.0026"/></inertial></link>
+  <joint name="tool_joint" type="fixed"><parent link="link3"/><child link="tool"/><origin xyz="0.25 0 0"/></joint>
+  <link name="tool"/>
+</robot>
+"""
+
+
+@pytest.fixture(scope="module")
+def three_link(tmp_path_factory):
+    path = tmp_path_factory.mktemp("three_link") / "three_link.urdf"
+    path.write_text(THREE_LINK)
+    return load_robot(path)
+
+
+def test_auto_measures_the_exact_hessian_code_of_a_small_stiff_arm_and_takes_gauss_newton(three_link, caplog):
+    """The 3-link arm's f is below the instruction threshold, but the measured C of its
+    exact-Hessian NLP is too large to compile optimised: 'auto' takes Gauss-Newton, says why
+    in the log and in the plan, and the solve succeeds."""
+    import logging
+
+    from mpc.transcription.hessian import EXACT_MAX_SOURCE_BYTES
+
+    pb = joint_space_problem(three_link)
+    assert pb.model.f.n_instructions() < LARGE_DYNAMICS_INSTRUCTIONS and pb.substeps > 1
+    with caplog.at_level(logging.INFO, logger="mpc.transcription.hessian"):
+        ocp = OCPSolver(pb)
+    choice = ocp.hessian_choice
+    assert choice.hessian == ocp.hessian == "gauss-newton" and ocp.solver_name == "ipopt"
+    measured = choice.source_bytes if choice.source_bytes is not None else choice.estimated_bytes
+    assert measured > EXACT_MAX_SOURCE_BYTES and "MB of C" in choice.reason
+    assert f"Gauss-Newton Hessian: {choice.reason}" in caplog.text
+    plan = ocp.solve()
+    assert plan.success and plan.extra["hessian_choice"] == choice.as_dict()
+    assert plan.extra["codegen"]["dynamics"]["compiled"]  # f compiled once, not the NLP on the VM
+
+
+def test_auto_keeps_the_exact_hessian_where_its_code_compiles_at_once():
+    from mpc.transcription.hessian import EXACT_MAX_SOURCE_BYTES, choose_hessian
+
+    choice = choose_hessian(seed_problem("tracking"))
+    assert choice.hessian == "exact" and 0 < choice.source_bytes <= EXACT_MAX_SOURCE_BYTES
+    again = choose_hessian(seed_problem("tracking"))  # measured once per NLP
+    assert again == choice
+
+
+def test_auto_keeps_the_exact_hessian_for_objectives_that_are_not_sums_of_squares(ur5):
+    """Minimum time: the Gauss-Newton Hessian (the cost's alone, zero for T) lacks the
+    curvature; the exact one is kept even for dynamics whose exact C is large."""
+    from mpc.transcription.hessian import choose_hessian
+
+    for pb in (seed_problem("min-time"), joint_space_problem(ur5, "min-time", steps=5)):
+        choice = choose_hessian(pb)
+        assert choice.hessian == "exact" and "not a sum of squares" in choice.reason
+    assert OCPSolver(joint_space_problem(ur5, "min-time", steps=5), compile=False).hessian == "exact"
+
+
+def test_auto_estimates_code_far_too_large_without_generating_it(ur5):
+    from mpc.transcription.hessian import EXACT_MAX_SOURCE_BYTES, MEASURED_BAND, choose_hessian
+
+    choice = choose_hessian(joint_space_problem(ur5, steps=5))
+    assert choice.hessian == "gauss-newton" and choice.source_bytes is None
+    assert choice.estimated_bytes > MEASURED_BAND * EXACT_MAX_SOURCE_BYTES and "estimated" in choice.reason
+
+
+def test_without_compiling_a_short_trial_on_the_virtual_machine_decides():
+    from mpc.transcription.hessian import GAUSS_NEWTON_ITERATION_FACTOR, choose_hessian
+
+    choice = choose_hessian(seed_problem("tracking", steps=20), compile=False)
+    trial = choice.trial_s
+    assert set(trial) == {"exact", "gauss-newton"} and all(t > 0 for t in trial.values())
+    expected = "exact" if trial["exact"] <= GAUSS_NEWTON_ITERATION_FACTOR * trial["gauss-newton"] else "gauss-newton"
+    assert choice.hessian == expected and "virtual machine" in choice.reason
+    asked = choose_hessian(seed_problem("tracking", steps=20), "exact", compile=False)
+    assert asked.hessian == "exact" and asked.reason == "asked: hessian='exact'" and asked.trial_s is None
