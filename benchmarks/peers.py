@@ -50,7 +50,7 @@ terminal condition, the same initial guess, and solves the same NLP: RK4 per int
               the true states and ‖x_K − x_f‖, computed here alike.
 ``panda_mpc`` the project's real-time target: ``mpc.presets.problems.joint_space_mpc_problem`` on
               panda (7 DoF, fingers locked; ``pinmpc mpc rest-to-rest --robot panda``: N = 20,
-              Δt 0.05 s, one RK4 step per interval, Q = I, Bryson-scaled R on u − g(q_f),
+              Δt 0.05 s, RK4 substeps from its stiffness (2 per interval), Q = I, Bryson-scaled R on u − g(q_f),
               Riccati terminal cost; URDF torque, velocity and joint-position bounds), 5 s
               closed loop from its x0 to its x_f on the same plant. pinmpc: ``RTIController``
               condensed, sparse and (when available) riccati, and ``NMPC`` with its default

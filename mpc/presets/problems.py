@@ -10,6 +10,10 @@ Every MPC preset (:func:`seed_mpc_problem`, :func:`joint_space_mpc_problem`,
 :func:`mpc.presets.pgk6.pgk6_mpc_problem`) takes the keyword arguments ``horizon`` T (s) and
 ``sampling`` Δt (s), with N = T / Δt a whole number of shooting intervals: the problem's
 ``steps`` is N and its ``dt`` is Δt.
+
+Every preset, plan or MPC, takes its RK4 substeps per interval from the stiffness of the
+robot at its start and target (:func:`mpc.analysis.discretisation.stiffness_substeps`: h ρ ≤ 1
+for the step h = Δt / s), unless ``substeps`` is given; seed 001's own settings keep the seed's.
 """
 
 from __future__ import annotations
@@ -180,8 +184,8 @@ def reach_problem(robot: Robot, position: Any, rotation: Any = None, *, frame: s
     settings = dict(horizon=_rest_to_rest_horizon(model, x0, xf), steps=40, integrator="rk4", terminal="task",
                     u_ref="hold")
     settings.update(rest)
-    problem = OptimalControlProblem(model=model, x0=x0, xf=xf, objective=objective, **settings)
-    return problem if problem.terminal != "task" else _with_stiffness_substeps(problem, rest)
+    return _with_stiffness_substeps(OptimalControlProblem(model=model, x0=x0, xf=xf, objective=objective, **settings),
+                                    rest)
 
 
 def mpc_steps(horizon: Any, sampling: Any, overrides: dict[str, Any] | None = None) -> tuple[float, float, int]:
@@ -214,8 +218,9 @@ def seed_mpc_problem(robot: Robot, *, horizon: float = 1.0, sampling: float = 0.
     if seed_settings:
         return OptimalControlProblem(model=model, objective=LQR(), terminal_weight=1e4, **common)
     n = robot.nv
-    pb = OptimalControlProblem(model=model, objective=LQR(Q=np.eye(2 * n), R=np.eye(n) / SEED_U_MAX**2),
-                               terminal_weight=1.0, **common)
+    pb = _with_stiffness_substeps(OptimalControlProblem(model=model, objective=LQR(Q=np.eye(2 * n),
+                                                                                  R=np.eye(n) / SEED_U_MAX**2),
+                                                        terminal_weight=1.0, **common), rest)
     return pb.with_(terminal_weight=riccati_terminal_weight(pb))
 
 
@@ -237,8 +242,9 @@ def joint_space_mpc_problem(robot: Robot, *, horizon: float = 1.0, sampling: flo
         raise ProblemError(f"u_max must be positive and finite for every input, got {u_max}")
     obj = LQR(Q=np.eye(2 * n), R=np.diag(1.0 / np.broadcast_to(u_max, (n,)) ** 2))
     # The torque cost is on u − g(q_f): holding the target against gravity costs nothing.
-    # One substep: the closed loop corrects the prediction, and the RTI's step grows with it.
-    settings = dict(horizon=horizon, steps=steps, integrator="rk4", substeps=1, terminal="cost",
+    # Substeps from the stiffness (joint_space_problem): a prediction whose RK4 step leaves
+    # its stability region diverges, however the closed loop corrects it.
+    settings = dict(horizon=horizon, steps=steps, integrator="rk4", terminal="cost",
                     terminal_weight=1.0, u_ref="hold")
     settings.update(overrides)
     pb = joint_space_problem(robot, obj, **settings)
@@ -287,6 +293,6 @@ def circle_problem(robot: Robot, *, radius: float = 0.1, period: float = 4.0, du
     settings = dict(horizon=horizon, steps=steps, integrator="rk4", terminal="cost", terminal_weight=1.0,
                     u_ref="hold")
     settings.update(rest)
-    problem = OptimalControlProblem(model=model, x0=x0, xf=np.concatenate([x0[:n], np.zeros(n)]),
-                                    objective=objective, **settings)
+    problem = _with_stiffness_substeps(OptimalControlProblem(model=model, x0=x0, xf=np.concatenate([x0[:n], np.zeros(n)]),
+                                                             objective=objective, **settings), rest)
     return problem, circle_trajectory(problem, start, radius, period, period if duration is None else duration)

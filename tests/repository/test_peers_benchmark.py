@@ -147,13 +147,14 @@ def test_problem_specs_carry_pinmpcs_costs_and_bounds(peers, planar):
 
 
 def test_panda_spec_is_pinmpcs_mpc_problem(peers, panda_problem):
-    """The panda case's numbers sent to acados: N = 20 over 1 s, one RK4 step, Q = I,
+    """The panda case's numbers sent to acados: N = 20 over 1 s, the preset's RK4 substeps (2
+    from panda's stiffness), Q = I,
     R = I on the scaled torques about the holding torque of x_f, the Riccati P, the URDF's
     torque, velocity and position bounds; acados' stage cost at a state equals pinmpc's."""
     pb = panda_problem
     spec = peers.problem_spec(pb)
     assert spec["dynamics"] == "panda" and (spec["nx"], spec["nu"], spec["N"]) == (14, 7, 20)
-    assert spec["horizon"] == pytest.approx(1.0) and spec["substeps"] == 1 and spec["terminal"] == "cost"
+    assert spec["horizon"] == pytest.approx(1.0) and spec["substeps"] == pb.substeps == 2 and spec["terminal"] == "cost"
     assert np.allclose(spec["Q"], np.eye(14)) and np.allclose(spec["R"], np.eye(7))
     assert np.allclose(spec["P"], pb.terminal_matrix)
     robot = pb.model.robot
