@@ -30,7 +30,7 @@ from .exceptions import DimensionError, RobotLoadError
 logger = logging.getLogger(__name__)
 
 __all__ = ["CONTINUOUS_JOINT_TYPES", "angle_chart_model", "chart_configuration", "manifold_configuration",
-           "manifold_nq", "non_vector_joints"]
+           "manifold_nq", "non_vector_joints", "short_way"]
 
 #: Unbounded revolute joints about a coordinate axis, and their bounded counterparts.
 _AXIS_JOINTS = {"JointModelRUBX": pin.JointModelRX, "JointModelRUBY": pin.JointModelRY,
@@ -212,6 +212,30 @@ def chart_configuration(chart: pin.Model, continuous: tuple[str, ...], q: Any,
             previous = angle[k]
         out[:, iq] = angle
     return out[0] if single else out
+
+
+def short_way(chart: pin.Model, continuous: tuple[str, ...], target: Any, start: Any
+              ) -> tuple[np.ndarray, list[tuple[str, float, float]]]:
+    """``target`` with each continuous joint's angle moved by whole turns to the lift nearest
+    ``start``'s: θ_f ← θ_0 + wrap(θ_f − θ_0), wrap into [−π, π), the same posture reached
+    the short way (a continuous joint turns either way; its position limits are ±inf).
+
+    Args:
+        target, start: chart configurations (nq,), rad.
+
+    Returns:
+        (the target, [(joint name, angle given, angle taken)] for each joint it moved).
+    """
+    q = np.array(_rows(target, chart.nq, "target")[0][0])
+    q0 = _rows(start, chart.nq, "start")[0][0]
+    moved = []
+    for j in sorted(_continuous_ids(chart, continuous)):
+        i = chart.idx_qs[j]
+        taken = q0[i] + (q[i] - q0[i] + np.pi) % (2.0 * np.pi) - np.pi
+        if abs(taken - q[i]) > np.pi:  # at least one whole turn shorter
+            moved.append((chart.names[j], float(q[i]), float(taken)))
+            q[i] = taken
+    return q, moved
 
 
 def non_vector_joints(model: pin.Model) -> list[str]:

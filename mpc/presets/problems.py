@@ -30,6 +30,7 @@ from mpc.formulation.objectives import LQR, Objective, Tracking, objective_from_
 from mpc.formulation.problem import OptimalControlProblem
 from mpc.formulation.tasks import FrameTask, circle_trajectory
 from mpc.formulation.terminal import riccati_terminal_weight
+from toolkit.continuous_joints import short_way
 from toolkit.dynamics import frame_placement
 from toolkit.inverse_kinematics import frame_inverse_kinematics
 from toolkit.robot import Robot, load_robot
@@ -102,7 +103,9 @@ def joint_space_problem(robot: Robot, objective: str | Objective = "tracking", *
     whose neutral position lies outside its limits or within 10 % of their range from one
     (panda's fourth and sixth) starts from the middle of its range instead. Torque,
     velocity and position bounds: the URDF's; horizon: 2.5 times the travel at full speed
-    (at least 2 s); RK4 substeps: :func:`mpc.analysis.discretisation.stiffness_substeps`.
+    (at least 2 s); RK4 substeps: :func:`mpc.analysis.discretisation.stiffness_substeps`. A
+    continuous joint's target is reached the short way (within π of its start: the same
+    posture, :func:`toolkit.continuous_joints.short_way`), with a warning when that moves it.
     """
     n = _robot(robot).nv
     lo = np.clip(np.asarray(robot.model.lowerPositionLimit, dtype=np.float64), -np.pi, np.pi)
@@ -113,6 +116,7 @@ def joint_space_problem(robot: Robot, objective: str | Objective = "tracking", *
     mid[outside] = 0.5 * (lo + hi)[outside]
     x0 = np.concatenate([mid + 0.3 * (lo - mid), np.zeros(n)]) if x0 is None else x0
     xf = np.concatenate([mid + 0.3 * (hi - mid), np.zeros(n)]) if xf is None else xf
+    xf = _short_way(robot, x0, xf)
     obj = _objective(objective)
     model, rest = _split_limits(robot, _urdf_limits(robot), dict(overrides))
     if obj == Tracking():  # the default tracking objective: its torques regularised
@@ -122,6 +126,26 @@ def joint_space_problem(robot: Robot, objective: str | Objective = "tracking", *
     settings.update(rest)
     return _with_stiffness_substeps(OptimalControlProblem(model=model, x0=x0, xf=xf, objective=obj, **settings),
                                     rest)
+
+
+def _short_way(robot: Robot, x0: np.ndarray, xf: np.ndarray) -> np.ndarray:
+    """xf with each continuous joint's target turned by whole turns to within π of x0's
+    (:func:`toolkit.continuous_joints.short_way`), said in a warning when it moves one."""
+    n, given = robot.nv, xf
+    try:
+        x0, xf = np.asarray(x0, dtype=np.float64), np.asarray(xf, dtype=np.float64)
+    except (TypeError, ValueError):
+        return given  # the problem refuses it with its own message
+    if not robot.continuous_joints or x0.shape != (2 * n,) or xf.shape != (2 * n,) or not (
+            np.all(np.isfinite(x0)) and np.all(np.isfinite(xf))):
+        return given
+    q, moved = short_way(robot.model, robot.continuous_joints, xf[:n], x0[:n])
+    for name, target, taken in moved:
+        start = x0[robot.model.idx_qs[robot.model.getJointId(name)]]
+        logger.warning("%s: continuous joint '%s': target %.4g rad taken as %.4g rad, the same posture %.3g rad from "
+                       "the start the short way (it turns either way)", robot.name, name, target, taken,
+                       abs(taken - start))
+    return np.concatenate([q, xf[n:]])
 
 
 def _with_stiffness_substeps(problem: OptimalControlProblem, overrides: dict[str, Any]) -> OptimalControlProblem:
@@ -180,7 +204,7 @@ def reach_problem(robot: Robot, position: Any, rotation: Any = None, *, frame: s
     if not ik.success:
         raise ProblemError(f"the target {objective.position.tolist()} m is out of reach of {robot.name}'s frame "
                            f"'{objective.frame}' inside its joint limits (closest configuration: {ik.error:.3g} away)")
-    xf = np.concatenate([ik.q, np.zeros(n)])
+    xf = _short_way(robot, x0, np.concatenate([ik.q, np.zeros(n)]))
     settings = dict(horizon=_rest_to_rest_horizon(model, x0, xf), steps=40, integrator="rk4", terminal="task",
                     u_ref="hold")
     settings.update(rest)

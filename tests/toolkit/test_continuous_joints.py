@@ -222,3 +222,25 @@ def test_the_animation_accepts_pinocchios_circle_configurations(kinova):
     np.testing.assert_allclose(configs, theta, atol=1e-10)
     with pytest.raises(DimensionError):
         _trajectory(robot, t, np.zeros((30, robot.manifold_nq + 1)))
+
+
+def test_short_way_turns_continuous_targets_by_whole_turns_to_within_pi_of_the_start(pair):
+    from toolkit.continuous_joints import short_way
+
+    robot, _ = pair
+    continuous = np.isin(robot.joint_names, robot.continuous_joints)
+    start = np.linspace(-0.5, 0.5, robot.nv)
+    turns = np.where(continuous, np.arange(robot.nv) % 3 - 1.0, 0.0)  # -1, 0 or +1 turn on each continuous joint
+    near = start + 0.4
+    target, moved = short_way(robot.model, robot.continuous_joints, near + 2 * np.pi * turns, start)
+    np.testing.assert_allclose(target, near, atol=1e-12)
+    assert [name for name, _, _ in moved] == [n for n, t in zip(robot.joint_names, turns) if t != 0]
+    # 6 rad ahead is 2π - 6 = 0.283 rad behind; a bounded joint keeps any target
+    far = start + 6.0
+    target, moved = short_way(robot.model, robot.continuous_joints, far, start)
+    np.testing.assert_allclose(target[continuous], (start + 6.0 - 2 * np.pi)[continuous], atol=1e-12)
+    np.testing.assert_array_equal(target[~continuous], far[~continuous])
+    assert {name for name, _, _ in moved} == set(robot.continuous_joints)
+    assert all(given - taken == pytest.approx(2 * np.pi) for _, given, taken in moved)
+    with pytest.raises(DimensionError, match="target"):
+        short_way(robot.model, robot.continuous_joints, far[:-1], start)
