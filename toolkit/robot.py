@@ -14,6 +14,7 @@ from __future__ import annotations
 import importlib.metadata
 import logging
 import xml.etree.ElementTree as ET
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
@@ -231,7 +232,11 @@ class Robot:
         """Index of a frame by name (default: the end effector), with a clear error."""
         if frame is None:
             if self.end_effector is None:
-                raise RobotLoadError(f"robot '{self.name}' has no default end-effector frame; name one")
+                side = self.urdf_path.with_suffix(".toml")
+                raise RobotLoadError(
+                    f"robot '{self.name}' has no default end-effector frame: name one (pinmpc: --frame NAME), or "
+                    f"set end_effector = \"NAME\" in {side}{' (beside its URDF)' if not side.exists() else ''}; "
+                    f"frames at the ends of its chains: {', '.join(_chain_end_frames(self.model))}")
             frame = self.end_effector
         if isinstance(frame, (int, np.integer)):
             if not 0 <= int(frame) < self.model.nframes:
@@ -241,6 +246,12 @@ class Robot:
             names = [f.name for f in self.model.frames]
             raise RobotLoadError(f"robot '{self.name}' has no frame '{frame}' (frames: {', '.join(names)})")
         return int(self.model.getFrameId(frame))
+
+
+def _chain_end_frames(model: pin.Model) -> list[str]:
+    """Names of the frames no other frame hangs from (the candidates for an end effector)."""
+    parents = {int(f.parentFrame) for f in model.frames}
+    return [f.name for i, f in enumerate(model.frames) if i > 0 and i not in parents] or ["none"]
 
 
 def available_robots() -> dict[str, list[str]]:
@@ -457,6 +468,36 @@ def check_urdf(path: Path) -> None:
             )
 
 
+def _locked_configuration(model: pin.Model, locked: tuple[str, ...] | Mapping[str, float | None],
+                          path: Path) -> np.ndarray:
+    """The configuration (of Pinocchio's URDF model) that locked joints keep: neutral, with
+    each given position set (a continuous joint's angle θ as (cos θ, sin θ)); RobotLoadError
+    for an unknown joint, a joint of more than one DoF given a position, or a position outside
+    its limits or not finite."""
+    positions = dict(locked) if isinstance(locked, Mapping) else dict.fromkeys(locked)
+    missing = [j for j in positions if not model.existJointName(j)]
+    if missing:
+        movable = [n for j, n in enumerate(model.names) if j > 0 and model.nvs[j] > 0]
+        raise RobotLoadError(f"{path}: cannot lock joint(s) {', '.join(missing)}: no such joint (joints: "
+                             f"{', '.join(movable)})")
+    q = np.asarray(pin.neutral(model), dtype=np.float64).copy()
+    for name, value in positions.items():
+        if value is None:
+            continue
+        j = model.getJointId(name)
+        iq, nq, nv = model.idx_qs[j], model.nqs[j], model.nvs[j]
+        value = float(value)
+        if nv != 1 or nq not in (1, 2):
+            raise RobotLoadError(f"{path}: joint '{name}' ({model.joints[j].shortname()}) has {nv} DoF: it can be "
+                                 "locked at its neutral position only")
+        lo, hi = float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])
+        if not np.isfinite(value) or (nq == 1 and not lo <= value <= hi):
+            raise RobotLoadError(f"{path}: joint '{name}' locked at {value:g}: expected a finite position"
+                                 + (f" within its limits [{lo:g}, {hi:g}]" if nq == 1 else ""))
+        q[iq : iq + nq] = value if nq == 1 else (np.cos(value), np.sin(value))
+    return q
+
+
 def load_urdf(
     path: str | Path,
     *,
@@ -464,10 +505,11 @@ def load_urdf(
     name: str | None = None,
     package_dirs: tuple[Path, ...] = (),
     end_effector: str | None = None,
-    locked_joints: tuple[str, ...] = (),
+    locked_joints: tuple[str, ...] | Mapping[str, float | None] = (),
 ) -> Robot:
     """Load any URDF file (checked first); a ``.toml`` beside it supplies side data.
-    ``locked_joints``: joints fixed at their neutral position (Pinocchio's reduced model)."""
+    ``locked_joints``: joints fixed at their neutral position, or a mapping joint name ->
+    its position (rad or m; None: neutral) (Pinocchio's reduced model)."""
     path = Path(path).expanduser().resolve()
     check_urdf(path)
     side = read_side_data(path)
@@ -479,10 +521,8 @@ def load_urdf(
     except Exception as exc:  # Pinocchio raises ValueError/RuntimeError from C++
         raise InvalidURDFError(f"{path}: Pinocchio could not build a model: {exc}") from None
     if locked_joints:
-        missing = [j for j in locked_joints if not model.existJointName(j)]
-        if missing:
-            raise RobotLoadError(f"{path}: cannot lock joint(s) {', '.join(missing)}: no such joint")
-        model = pin.buildReducedModel(model, [model.getJointId(j) for j in locked_joints], pin.neutral(model))
+        q_locked = _locked_configuration(model, locked_joints, path)
+        model = pin.buildReducedModel(model, [model.getJointId(j) for j in locked_joints], q_locked)
     model, continuous = angle_chart_model(model)
     apply_side_data(model, side, path)
     check_model_physics(model, path)
@@ -503,19 +543,20 @@ def load_urdf(
 
 
 def load_robot(name_or_path: str | Path, *, free_flyer: bool | None = None,
-               locked_joints: tuple[str, ...] | None = None) -> Robot:
+               locked_joints: tuple[str, ...] | Mapping[str, float | None] | None = None) -> Robot:
     """Load a robot by bundled name (``planar_2dof``), example-robot-data name (``ur5``), or path.
 
     Args:
         name_or_path: a name from :func:`available_robots` or a path to a ``.urdf`` file.
         free_flyer: add a free-flyer root joint; default: the robot's own setting (False
             for a path).
-        locked_joints: joints fixed at their neutral position; default: the robot's own
-            (panda's two fingers: a 7-DoF arm), none for a path; ``()`` locks none.
+        locked_joints: joints fixed at their neutral position, or a mapping joint name ->
+            position (rad or m; None: neutral); default: the robot's own (panda's two
+            fingers: a 7-DoF arm), none for a path; ``()`` locks none.
     """
     text = str(name_or_path)
     as_path = Path(text).expanduser()
-    locked = tuple(locked_joints or ())
+    locked = locked_joints if isinstance(locked_joints, Mapping) else tuple(locked_joints or ())
     if text.endswith(".urdf") or as_path.is_file() or "/" in text:
         return load_urdf(as_path, free_flyer=bool(free_flyer), locked_joints=locked)
     bundled = bundled_urdf_dir() / f"{text}.urdf"

@@ -52,7 +52,8 @@ class Setup:
     """How one problem is posed on one kind of system.
 
     Attributes:
-        load: name (or URDF path) -> the system (a Robot, a parallel robot, ...).
+        load: name (or URDF path) -> the system (a Robot, a parallel robot, ...); with
+            ``locked_joints=`` too where :attr:`locks_joints`.
         ocp: (system, objective name, **overrides) -> the optimal-control problem.
         mpc: an MPC preset, (system, *, horizon=T (s), sampling=Δt (s), **overrides) -> the
             MPC's prediction problem, N = T / Δt intervals of Δt (overrides: x0, xf, u_max, a
@@ -72,6 +73,8 @@ class Setup:
         cartesian: whether the problem takes a frame target (position, rotation, frame).
         reference: (MPC problem, duration (s), radius (m), period (s)) -> the reference
             trajectory the controller tracks (None: the problem's set point).
+        locks_joints: whether :attr:`load` takes ``locked_joints`` (joints fixed out of the
+            model, :func:`toolkit.robot.load_robot`).
     """
 
     load: Callable[[str], Any]
@@ -91,6 +94,7 @@ class Setup:
     plot_labels: tuple[tuple[str, str], ...] | None = None
     cartesian: bool = False
     reference: Callable[..., Any] | None = None
+    locks_joints: bool = True
 
     def default_system(self, robot: str) -> tuple[Any, OptimalControlProblem]:
         """The system named ``robot`` and its MPC problem at this setup's defaults (x0, x_f,
@@ -278,7 +282,7 @@ def _pgk6_frames(model: Any, X: np.ndarray) -> tuple[Robot, np.ndarray]:
 PLATFORM = Setup(
     load=load_pgk6, ocp=_pgk6_ocp, mpc=_pgk6_mpc, mismatch=_pgk6_mismatch, plant=_pgk6_plant,
     frames=_pgk6_frames, positions=lambda model: 6, horizon=0.5, sampling=0.05, duration=2.0, simulators=("tree", "reduced"),
-    mismatch_presets=PLATFORM_MISMATCHES, noise=False,
+    mismatch_presets=PLATFORM_MISMATCHES, noise=False, locks_joints=False,
     plot_labels=(("t [s]", "q_p [m, rad]"), ("t [s]", "q̇_p [m/s, rad/s]"), ("t [s]", "τ_a [N]"), ("x [m]", "y [m]")))
 
 

@@ -22,9 +22,10 @@ from toolkit.exceptions import ParameterError
 from toolkit.results import output_path, written_in_place
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "PLOT_SUFFIXES", "BuildProgress", "DeprecatedAlias", "Parser", "add_command", "add_frame_target",
-           "add_mismatch", "add_motion", "add_outputs", "add_problem", "check_outputs", "common_options", "failure",
-           "floats", "frame_target_overrides", "install_build_progress", "mismatch_spec", "motion_overrides",
-           "refuse", "remove_build_progress", "variance_to_std", "wrote"]
+           "add_lock_joints", "add_mismatch", "add_motion", "add_outputs", "add_problem", "check_outputs",
+           "common_options", "failure", "floats", "frame_target_overrides", "install_build_progress", "joint_locks",
+           "load_system", "locked_joints", "mismatch_spec", "motion_overrides", "refuse", "remove_build_progress",
+           "variance_to_std", "wrote"]
 
 
 #: File types of the output options.
@@ -59,12 +60,65 @@ def add_command(sub: argparse._SubParsersAction, name: str, **kwargs: Any) -> ar
 
 
 def add_problem(p: argparse.ArgumentParser) -> None:
-    """The PROBLEM of the catalogue and --robot (default: the problem's own)."""
+    """The PROBLEM of the catalogue, --robot (default: the problem's own) and --lock-joints."""
     from mpc.presets.catalogue import CATALOGUE
 
     p.add_argument("problem", choices=list(CATALOGUE),
                    help="; ".join(f"{e.name}: {e.description}" for e in CATALOGUE.values()))
     p.add_argument("--robot", default=None, help="robot name or URDF path (default: the problem's)")
+    add_lock_joints(p)
+
+
+def joint_locks(text: str) -> dict[str, float | None]:
+    """--lock-joints: joint names separated by spaces or commas, each NAME (at its neutral
+    position) or NAME=POSITION (rad or m)."""
+    out: dict[str, float | None] = {}
+    for item in text.replace(",", " ").split():
+        name, sep, value = item.partition("=")
+        if not name:
+            raise argparse.ArgumentTypeError(f"expected NAME or NAME=POSITION, got '{item}'")
+        if sep:
+            try:
+                position = float(value)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"{name}: expected a position (rad or m), got '{value}'") from None
+            if not np.isfinite(position):
+                raise argparse.ArgumentTypeError(f"{name}: the position must be finite, got {value}")
+            out[name] = position
+        else:
+            out[name] = None
+    if not out:
+        raise argparse.ArgumentTypeError("expected joint names (NAME or NAME=POSITION, separated by spaces or commas)")
+    return out
+
+
+def add_lock_joints(p: argparse.ArgumentParser) -> None:
+    """--lock-joints NAMES: joints fixed where they are, out of the model and the problem."""
+    p.add_argument("--lock-joints", type=joint_locks, default=None, metavar="NAMES",
+                   help="joints fixed out of the model (e.g. a head or grippers): names separated by spaces or "
+                        "commas, each at its neutral position or NAME=POSITION (rad or m); in addition to the "
+                        "robot's own (panda's fingers)")
+
+
+def locked_joints(args: argparse.Namespace, robot: str) -> dict[str, float | None] | None:
+    """The joints to lock for ``robot``: --lock-joints and the robot's own (None: the robot's own only)."""
+    from toolkit.robot import EXAMPLE_ROBOTS
+
+    given = getattr(args, "lock_joints", None)
+    if not given:
+        return None
+    own = EXAMPLE_ROBOTS[robot].locked_joints if robot in EXAMPLE_ROBOTS else ()
+    return {**dict.fromkeys(own), **given}
+
+
+def load_system(args: argparse.Namespace, setup: Any, robot: str) -> Any:
+    """The setup's system named ``robot``, with --lock-joints where its system has joints to lock."""
+    locks = locked_joints(args, robot)
+    if locks is None:
+        return setup.load(robot)
+    if not setup.locks_joints:
+        refuse(args, ["lock_joints"], f"the {robot} model has no joints to lock")
+    return setup.load(robot, locked_joints=locks)
 
 
 def add_motion(p: argparse.ArgumentParser) -> None:
@@ -84,7 +138,9 @@ def add_frame_target(p: argparse.ArgumentParser) -> None:
                    help="reach: the frame's target position in the world frame (m), e.g. \"0.5 0.2 0.4\"")
     p.add_argument("--orientation", type=floats, default=None, metavar="RPY",
                    help="reach: the frame's target orientation as roll, pitch, yaw (rad); default: position only")
-    p.add_argument("--frame", default=None, help="reach: the frame (default: the robot's end effector)")
+    p.add_argument("--frame", default=None,
+                   help="reach, circle: the frame of the task (default: the robot's end effector, which the "
+                        "side file NAME.toml beside its URDF can name: end_effector = \"FRAME\")")
 
 
 def frame_target_overrides(args: argparse.Namespace, cartesian: bool, problem: str) -> dict[str, Any]:

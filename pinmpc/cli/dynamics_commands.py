@@ -13,9 +13,11 @@ from toolkit.validation import as_vector
 
 from .common import (
     add_command,
+    add_lock_joints,
     add_outputs,
     check_outputs,
     floats,
+    locked_joints,
     positive_float,
     wrote,
 )
@@ -42,7 +44,7 @@ def _state(args: argparse.Namespace, robot) -> tuple[np.ndarray, np.ndarray]:
 
 def cmd_dynamics(args: argparse.Namespace) -> int:
     check_outputs(args)
-    robot = load_robot(args.robot)
+    robot = load_robot(args.robot, locked_joints=locked_joints(args, args.robot))
     q, v = _state(args, robot)
     M = dynamics.mass_matrix(robot, q)
     Cv = dynamics.coriolis_matrix(robot, q, v) @ v
@@ -63,7 +65,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from toolkit.integrators import simulate
 
     check_outputs(args)
-    robot = load_robot(args.robot)
+    robot = load_robot(args.robot, locked_joints=locked_joints(args, args.robot))
     q0, v0 = _state(args, robot)
     x0 = np.concatenate([q0, v0])
     tau = np.zeros(robot.nv)
@@ -97,6 +99,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = add_command(sub, "dynamics", help="print M(q), C(q, v) v and G(q)")
     p.add_argument("robot", help="robot name (see `pinmpc robots`) or path to a URDF")
+    add_lock_joints(p)
     p.add_argument("--q", type=floats, help="configuration, e.g. '-5 -4' (default: neutral)")
     p.add_argument("--v", type=floats, help="velocity (default: zero)")
     p.add_argument("--json", metavar="FILE", help="also write the numbers to FILE")
@@ -104,6 +107,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = add_command(sub, "simulate", help="simulate free motion (zero torque) and animate it")
     p.add_argument("robot", help="robot name or URDF path (nq == nv)")
+    add_lock_joints(p)
     p.add_argument("--q", type=floats, help="initial configuration (default: neutral)")
     p.add_argument("--v", type=floats, help="initial velocity (default: zero)")
     p.add_argument("--duration", type=positive_float, default=2.0, help="seconds (default 2)")

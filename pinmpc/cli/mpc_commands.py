@@ -26,6 +26,7 @@ from .common import (
     check_outputs,
     failure,
     frame_target_overrides,
+    load_system,
     motion_overrides,
     nonnegative_float,
     nonnegative_int,
@@ -74,7 +75,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     simulator = args.simulator or setup.simulators[0]
     as_periods(duration, sampling, "--duration")
 
-    system = setup.load(robot_name)
+    system = load_system(args, setup, robot_name)
     model = system if args.mismatch is None else setup.mismatch(system, args.mismatch)
     seed_settings = {"seed_settings": True} if args.seed_settings else {}  # refused above where it does not exist
     problem = setup.mpc(model, horizon=horizon, sampling=sampling, **seed_settings,

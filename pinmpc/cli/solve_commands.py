@@ -23,6 +23,7 @@ from .common import (
     check_outputs,
     failure,
     frame_target_overrides,
+    load_system,
     motion_overrides,
     positive_float,
     positive_int,
@@ -89,7 +90,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
     check_outputs(args)
     entry = problem_entry(args.problem)
     robot_name, setup = entry.setup(args.robot)
-    system = setup.load(robot_name)
+    system = load_system(args, setup, robot_name)
     if setup.cartesian:
         refuse(args, ["objective"], f"{args.problem} has its own objective (a frame task)")
     if not setup.seed_settings:

@@ -16,10 +16,12 @@ from toolkit.validation import as_vector
 from .common import (
     DeprecatedAlias,
     add_command,
+    add_lock_joints,
     add_mismatch,
     add_outputs,
     check_outputs,
     floats,
+    locked_joints,
     nonnegative_float,
     nonnegative_int,
     positive_float,
@@ -84,7 +86,7 @@ def cmd_track(args: argparse.Namespace) -> int:
     )
 
     check_outputs(args)
-    plant = load_robot(args.robot)
+    plant = load_robot(args.robot, locked_joints=locked_joints(args, args.robot))
     model = _controller_model(args, plant)
     scenario = TrackingExperiment(
         plant=plant,
@@ -187,6 +189,7 @@ def cmd_cost_study(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     p = add_command(sub, "track", help="closed-loop tracking with the computed-torque family")
     p.add_argument("robot", help="robot name (see `pinmpc robots`) or path to a URDF (nq == nv)")
+    add_lock_joints(p)
     p.add_argument("--controller", choices=[*CONTROLLERS, "all"], default="ctc",
                    help="control law (default ctc; 'all' compares the four)")
     p.add_argument("--reference", choices=["quintic", "periodic"], default="quintic",

@@ -81,3 +81,50 @@ def test_friction_dissipates_energy(planar):
     E = [dynamics.kinetic_energy(planar, x[:2], x[2:]) + dynamics.potential_energy(planar, x[:2]) for x in traj.x]
     assert E[-1] < E[0] - 1.0
     assert np.all(np.diff(E) < 1e-6)
+
+
+def test_joints_lock_at_their_neutral_or_given_positions(ur5):
+    import pinocchio as pin
+    import pytest
+
+    from toolkit.exceptions import RobotLoadError
+    from toolkit.robot import load_robot
+
+    locked = load_robot("ur5", locked_joints={"shoulder_pan_joint": 0.5, "wrist_3_joint": None})
+    assert locked.nv == 4 and "shoulder_pan_joint" not in locked.joint_names
+    q = np.array([0.1, -0.4, 0.7, 0.2])
+    full = np.concatenate([[0.5], q, [0.0]])
+    ee = dynamics.frame_placement(locked, q, "tool0")[0]
+    np.testing.assert_allclose(ee, dynamics.frame_placement(ur5, full, "tool0")[0], atol=1e-12)
+    assert load_robot("ur5", locked_joints=("elbow_joint",)).nv == 5
+    with pytest.raises(RobotLoadError, match="cannot lock joint.*'?nope.*joints: shoulder_pan_joint"):
+        load_robot("ur5", locked_joints=("nope",))
+    with pytest.raises(RobotLoadError, match=r"joint 'elbow_joint' locked at 9: .*within its limits \[-3.14"):
+        load_robot("ur5", locked_joints={"elbow_joint": 9.0})
+    with pytest.raises(RobotLoadError, match="finite"):
+        load_robot("ur5", locked_joints={"elbow_joint": float("nan")})
+    assert pin.neutral(locked.model).shape == (4,)
+
+
+def test_a_robot_without_an_end_effector_says_how_to_name_one(tmp_path):
+    import pytest
+
+    from toolkit.exceptions import RobotLoadError
+    from toolkit.robot import load_robot
+
+    path = tmp_path / "two.urdf"
+    path.write_text("""<?xml version="1.0"?><robot name="two"><link name="base"/>
+      <joint name="j" type="revolute"><parent link="base"/><child link="arm"/><axis xyz="0 0 1"/>
+        <limit lower="-1" upper="1" effort="5" velocity="2"/></joint>
+      <link name="arm"><inertial><mass value="1"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/>
+      </inertial></link>
+      <joint name="tip_joint" type="fixed"><parent link="arm"/><child link="tip"/><origin xyz="0.3 0 0"/></joint>
+      <link name="tip"/></robot>""")
+    robot = load_robot(path)
+    with pytest.raises(RobotLoadError) as err:
+        robot.frame_id()
+    message = str(err.value)
+    assert "--frame" in message and f'end_effector = "NAME" in {tmp_path / "two.toml"}' in message
+    assert message.endswith("frames at the ends of its chains: tip")
+    (tmp_path / "two.toml").write_text('end_effector = "tip"\n')
+    assert load_robot(path).frame_id() == robot.model.getFrameId("tip")
