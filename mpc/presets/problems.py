@@ -317,6 +317,7 @@ def circle_problem(robot: Robot, *, radius: float = 0.1, period: float = 4.0, du
     settings = dict(horizon=horizon, steps=steps, integrator="rk4", terminal="cost", terminal_weight=1.0,
                     u_ref="hold")
     settings.update(rest)
-    problem = _with_stiffness_substeps(OptimalControlProblem(model=model, x0=x0, xf=np.concatenate([x0[:n], np.zeros(n)]),
-                                                             objective=objective, **settings), rest)
+    at_rest = np.concatenate([x0[:n], np.zeros(n)])
+    problem = _with_stiffness_substeps(OptimalControlProblem(model=model, x0=x0, xf=at_rest, objective=objective,
+                                                             **settings), rest)
     return problem, circle_trajectory(problem, start, radius, period, period if duration is None else duration)

@@ -11,8 +11,8 @@
   Hessian, with f compiled once with its Jacobian
   (:func:`~mpc.codegen.build.compiled_function`) and called at every node, is chosen. The
   size grows with f's instructions and with the substeps (the RK4 map of one interval is
-  unrolled in SX). An estimate from the interval map's instructions skips the measurement where the
-  C is sure to be far larger (:data:`SOURCE_BYTES_PER_INSTRUCTION`);
+  unrolled in SX). An estimate from the interval map's instructions skips the measurement
+  where the C is sure to be far larger (:data:`SOURCE_BYTES_PER_INSTRUCTION`);
 * without a compiler (or ``compile=False``) both run on the virtual machine: a short trial
   evaluates, at the initial guess, the second derivatives each needs per iteration (the
   Lagrangian's Hessian and the constraints' Jacobian, or the cost's Hessian and that
@@ -44,8 +44,8 @@ from mpc.formulation.problem import OptimalControlProblem
 from mpc.transcription.multiple_shooting import MultipleShooting
 
 __all__ = ["EXACT_MAX_SOURCE_BYTES", "GAUSS_NEWTON_ITERATION_FACTOR", "HESSIANS", "LARGE_DYNAMICS_INSTRUCTIONS",
-           "SOURCE_BYTES_PER_INSTRUCTION", "HessianChoice", "choose_hessian", "exact_source_estimate",
-           "large_dynamics", "nlp_dynamics", "resolve_hessian", "rti_dynamics", "state_jacobian"]
+           "MEASURED_BAND", "SOURCE_BYTES_PER_INSTRUCTION", "HessianChoice", "choose_hessian", "large_dynamics",
+           "nlp_dynamics", "resolve_hessian", "rti_dynamics", "state_jacobian"]
 
 logger = logging.getLogger(__name__)
 
@@ -83,7 +83,8 @@ def resolve_hessian(hessian: str, f: ca.Function, *, solver: str | None = None) 
 
 
 #: The exact-Hessian NLP is chosen when its C is at most this size: gcc then builds it
-#: optimised at once (larger sources are built at -O0 first, :data:`~mpc.codegen.build.BACKGROUND_MIN_BYTES`).
+#: optimised at once (larger sources are built at -O0 first,
+#: :data:`~mpc.codegen.build.BACKGROUND_MIN_BYTES`).
 EXACT_MAX_SOURCE_BYTES = BACKGROUND_MIN_BYTES
 #: Bytes of exact-Hessian NLP C per instruction of one interval's map F times its Hessian's
 #: columns nx + nu: a lower estimate (the C also grows with N), for skipping the measurement.
@@ -121,14 +122,10 @@ class HessianChoice:
         return asdict(self)
 
 
-def exact_source_estimate(problem: OptimalControlProblem) -> int:
+def _estimate(ms: MultipleShooting) -> int:
     """A lower estimate of the exact-Hessian NLP's C (bytes): :data:`SOURCE_BYTES_PER_INSTRUCTION`
     times (nx + nu) times the instructions of one interval's map F (``substeps`` integrator
     steps of f, unrolled)."""
-    return _estimate(MultipleShooting(problem))
-
-
-def _estimate(ms: MultipleShooting) -> int:
     return int(SOURCE_BYTES_PER_INSTRUCTION * (ms.problem.nx + ms.problem.nu) * ms.F.n_instructions())
 
 

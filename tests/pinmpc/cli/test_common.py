@@ -84,8 +84,8 @@ def test_a_urdf_without_an_end_effector_names_frame_and_the_side_file(tmp_path, 
         assert err.count("\n") == 1
     plan = tmp_path / "plan.json"
     # the tool at j1 = 0.5, j2 = -0.3 rad
-    assert _code(["solve", "reach", "--robot", str(path), "--frame", "tool", "--position", "0.251515993 0.137403813 0.288656062",
-                  "--no-compile", "--json", str(plan)]) == 0
+    assert _code(["solve", "reach", "--robot", str(path), "--frame", "tool", "--position",
+                  "0.251515993 0.137403813 0.288656062", "--no-compile", "--json", str(plan)]) == 0
     assert json.loads(plan.read_text())["success"]
 
 
