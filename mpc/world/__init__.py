@@ -15,6 +15,8 @@ The flow::
                                     the same formulas on numbers (geometry.py)
     ExactDistances (exact.py)       coal's distances between the URDF's meshes and the
                                     obstacles, along a trajectory: ClosestApproach
+    world_shapes (drawing.py)       the obstacles and the primitives as shapes for MeshCat
+                                    (toolkit.visualization's Viewer and animate)
 
 Example::
 
@@ -38,6 +40,7 @@ from mpc.world.collision_model import (
     find_srdf,
 )
 from mpc.world.distances import DEFAULT_SMOOTHING, CollisionDistances, DistancePair
+from mpc.world.drawing import collision_shapes, scene_shapes, world_shapes
 from mpc.world.exact import ClosestApproach, ExactDistances
 from mpc.world.scene import (
     SHAPES,
@@ -56,5 +59,6 @@ from mpc.world.scene import (
 
 __all__ = ["DEFAULT_SMOOTHING", "SHAPES", "Box", "Capsule", "ClosestApproach", "CollisionDistances", "CollisionModel",
            "ConstantVelocity", "Cylinder", "DistancePair", "ExactDistances", "HalfSpace", "LinkCapsule", "LinkSphere",
-           "Obstacle", "Scene", "Sphere", "Waypoints", "collision_geometry", "enclosing_capsule",
-           "enclosing_sphere", "find_srdf", "load_scene", "parse_scene", "robot_collision_model"]
+           "Obstacle", "Scene", "Sphere", "Waypoints", "collision_geometry", "collision_shapes", "enclosing_capsule",
+           "enclosing_sphere", "find_srdf", "load_scene", "parse_scene", "robot_collision_model", "scene_shapes",
+           "world_shapes"]

@@ -304,3 +304,86 @@ def test_live_viewer(planar):
             viewer.display([0.0])
     finally:
         viewer.close()
+
+
+# --- shapes beside the robot -----------------------------------------------------------
+
+
+def _shapes():
+    from toolkit.visualization import Shape
+
+    lifted = np.eye(4)
+    lifted[:3, 3] = [0.5, 0.0, 0.0]
+    return [
+        Shape("table", "obstacles", "plane", [2.0], color=(0.5, 0.5, 0.5), opacity=0.5),
+        Shape("crate", "obstacles", "box", [0.2, 0.3, 0.4], placement=lifted),
+        Shape("ball", "obstacles", "sphere", [0.1], path=lambda t: np.column_stack([t, 0 * t, 0 * t + 1.0])),
+        Shape("link2", "collision", "capsule", [0.05, 1.0], placement=lifted, frame="link2", opacity=0.3),
+    ]
+
+
+@pytest.fixture(scope="module")
+def shapes_html(planar, tmp_path_factory):
+    t, q = swing(planar)
+    return animate(planar, t, q, tmp_path_factory.mktemp("anim") / "shapes.html", shapes=_shapes(),
+                   hidden=["collision"])
+
+
+def test_shapes_are_drawn_in_their_groups_and_hidden_ones_start_hidden(shapes_html):
+    cmds = commands(shapes_html)
+    objects = {c["path"]: c["object"] for c in cmds if c["type"] == "set_object"}
+    drawn = sorted(p.removeprefix("/meshcat/") for p in objects if "/pinmpc/" in p)
+    assert drawn == ["pinmpc/collision/link2/a", "pinmpc/collision/link2/b", "pinmpc/collision/link2/body",
+                     "pinmpc/obstacles/ball/solid", "pinmpc/obstacles/crate/solid", "pinmpc/obstacles/table/solid"]
+    crate = objects["/meshcat/pinmpc/obstacles/crate/solid"]["geometries"][0]
+    assert crate["type"] == "BoxGeometry" and [crate["width"], crate["height"], crate["depth"]] == \
+        pytest.approx([0.2, 0.3, 0.4])
+    capsule = objects["/meshcat/pinmpc/collision/link2/body"]
+    assert capsule["geometries"][0]["type"] == "CylinderGeometry"
+    assert capsule["materials"][0]["transparent"] and capsule["materials"][0]["opacity"] == pytest.approx(0.3)
+    hidden = [c for c in cmds if c["type"] == "set_property" and c["property"] == "visible" and "/pinmpc" in c["path"]]
+    assert [(c["path"], c["value"]) for c in hidden] == [("/meshcat/pinmpc/collision", False)]
+
+
+def test_moving_shapes_are_animated_where_their_frame_or_path_puts_them(planar, shapes_html):
+    """The carried capsule's keys are its frame's placement times its own; the ball's its
+    path; the fixed shapes have no track."""
+    t, q = swing(planar)
+    (anim,) = [c for c in commands(shapes_html) if c["type"] == "set_animation"]
+    clips = {a["path"].removeprefix("/meshcat/"): a["clip"] for a in anim["animations"]}
+    assert "pinmpc/obstacles/crate" not in clips and "pinmpc/obstacles/table" not in clips
+
+    def key(path, k):
+        return next(tr for tr in clips[path]["tracks"] if tr["name"] == ".position")["keys"][k]["value"]
+
+    data = planar.model.createData()
+    pin.framesForwardKinematics(planar.model, data, q[11])
+    oMf = data.oMf[planar.model.getFrameId("link2")]
+    np.testing.assert_allclose(key("pinmpc/collision/link2", 11), oMf.act(np.array([0.5, 0.0, 0.0])), atol=1e-9)
+    np.testing.assert_allclose(key("pinmpc/obstacles/ball", 11), [t[11], 0.0, 1.0], atol=1e-9)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(kind="cone", size=[1.0]), "kind must be one of sphere, box, capsule, cylinder, plane"),
+    (dict(kind="box", size=[1.0, 2.0]), r"shape 's': size \(m\) must have shape \(3,\)"),
+    (dict(kind="sphere", size=[-0.1]), "size must be > 0 m"),
+    (dict(kind="sphere", size=[0.1], opacity=0.0), r"opacity must be in \(0, 1\]"),
+    (dict(kind="sphere", size=[0.1], color=(2, 0, 0)), r"color must be RGB in \[0, 1\]"),
+    (dict(kind="sphere", size=[0.1], frame="link2", path=lambda t: t), "not both"),
+])
+def test_bad_shapes_are_refused_naming_the_field(kwargs, match):
+    from toolkit.visualization import Shape
+
+    with pytest.raises((ParameterError, DimensionError), match=match):
+        Shape("s", "g", **kwargs)
+
+
+def test_shapes_of_another_robot_or_an_unknown_hidden_group_are_refused(planar, tmp_path):
+    from toolkit.visualization import Shape
+
+    t, q = swing(planar, n=3)
+    with pytest.raises(ParameterError, match="'tool0' is not a frame of planar_2dof"):
+        animate(planar, t, q, tmp_path / "a.html", shapes=[Shape("s", "g", "sphere", [0.1], frame="tool0")])
+    with pytest.raises(ParameterError, match="hidden: no shape is in group 'collision'"):
+        animate(planar, t, q, tmp_path / "a.html", shapes=_shapes()[:1], hidden="collision")
+    assert not (tmp_path / "a.html").exists()
