@@ -15,6 +15,8 @@ The flow::
                                     the same formulas on numbers (geometry.py)
     ExactDistances (exact.py)       coal's distances between the URDF's meshes and the
                                     obstacles, along a trajectory: ClosestApproach
+    MujocoPlant (mujoco_plant.py)   the robot and the scene in MuJoCo, a plant of the closed
+                                    loop that counts its contacts (plant.contacts)
 
 Example::
 
@@ -39,6 +41,7 @@ from mpc.world.collision_model import (
 )
 from mpc.world.distances import DEFAULT_SMOOTHING, CollisionDistances, DistancePair
 from mpc.world.exact import ClosestApproach, ExactDistances
+from mpc.world.mujoco_plant import Contact, MujocoPlant
 from mpc.world.scene import (
     SHAPES,
     Box,
@@ -55,6 +58,6 @@ from mpc.world.scene import (
 )
 
 __all__ = ["DEFAULT_SMOOTHING", "SHAPES", "Box", "Capsule", "ClosestApproach", "CollisionDistances", "CollisionModel",
-           "ConstantVelocity", "Cylinder", "DistancePair", "ExactDistances", "HalfSpace", "LinkCapsule", "LinkSphere",
-           "Obstacle", "Scene", "Sphere", "Waypoints", "collision_geometry", "enclosing_capsule",
-           "enclosing_sphere", "find_srdf", "load_scene", "parse_scene", "robot_collision_model"]
+           "ConstantVelocity", "Contact", "Cylinder", "DistancePair", "ExactDistances", "HalfSpace", "LinkCapsule",
+           "LinkSphere", "MujocoPlant", "Obstacle", "Scene", "Sphere", "Waypoints", "collision_geometry",
+           "enclosing_capsule", "enclosing_sphere", "find_srdf", "load_scene", "parse_scene", "robot_collision_model"]
