@@ -36,15 +36,18 @@ from toolkit.plant import Plant
 from toolkit.robot import Robot, load_robot
 from toolkit.simulation import mismatched_robot
 
-__all__ = ["CATALOGUE", "CIRCLE", "JOINT_SPACE", "PGK6_MASS_FACTOR", "PLANT_SUBSTEPS", "PLATFORM",
-           "PLATFORM_MISMATCHES", "REACH", "ROBUST_ARM_SETTINGS", "SEED_ARM", "TREE_MAX_STEP", "ProblemEntry",
-           "Setup", "platform_mass_factor", "problem_entry"]
+__all__ = ["CATALOGUE", "CIRCLE", "JOINT_SPACE", "JOINT_SPACE_SIMULATORS", "PGK6_MASS_FACTOR", "PLANT_SUBSTEPS",
+           "PLATFORM", "PLATFORM_MISMATCHES", "REACH", "ROBUST_ARM_SETTINGS", "SEED_ARM", "TREE_MAX_STEP",
+           "ProblemEntry", "Setup", "platform_mass_factor", "problem_entry"]
 
 #: A controller-model error: a named preset of the system, or a relative factor F.
 Mismatch = str | float
 
 #: Closed-loop plants of a joint-space robot: fine RK4 of Pinocchio's ABA.
 PLANT_SUBSTEPS = 20
+#: The plants of a joint-space robot: fine RK4 of Pinocchio's ABA (the default), or MuJoCo
+#: with the scene's obstacles and its contacts counted (:mod:`mpc.world.mujoco_plant`).
+JOINT_SPACE_SIMULATORS = ("rk4", "mujoco")
 
 
 @dataclass(frozen=True)
@@ -60,7 +63,8 @@ class Setup:
         positions: system -> its number of positions (the length of a configuration).
         mismatch: (system, spec) -> the controller's (wrong) model of the system; spec is a
             preset name of :attr:`mismatch_presets` or a relative factor F.
-        plant: (system, dt (s), simulator, noise_std (rad) or None, seed) -> a plant.
+        plant: (system, dt (s), simulator, noise_std (rad) or None, seed) -> a plant; a
+            joint-space robot's also takes ``scene=`` (the MuJoCo plant's obstacles).
         frames: (system, states X (K, nx)) -> (robot to animate, its configurations (K, nq)).
         horizon, sampling, duration: MPC defaults (s).
         simulators: plant choices, the first the default.
@@ -134,9 +138,14 @@ def _seed_arm_mismatch(robot: Robot) -> Robot:
     return mismatched_arm(robot=robot)
 
 
-def _joint_space_plant(robot: Robot, dt: float, simulator: str, noise_std: float | None, seed: int | None) -> Plant:
+def _joint_space_plant(robot: Robot, dt: float, simulator: str, noise_std: float | None, seed: int | None,
+                       scene: Any = None) -> Any:
     n = robot.nv
     std = None if not noise_std else [float(noise_std)] * n + [0.0] * n
+    if simulator == "mujoco":
+        from mpc.world.mujoco_plant import MujocoPlant  # imports mujoco: only when asked for
+
+        return MujocoPlant(robot, dt, scene=scene, noise_std=std, seed=seed)
     return Plant(robot, dt, substeps=PLANT_SUBSTEPS, noise_std=std, seed=seed)
 
 
@@ -176,20 +185,20 @@ SEED_ARM = Setup(
     mismatch=lambda robot, spec: _scaled_robot(robot, spec, _ARM_PRESETS),
     plant=_joint_space_plant, frames=_joint_frames, positions=_robot_positions, horizon=1.0, sampling=0.1,
     duration=10.0, mismatch_presets={"seed": "seed 001's controller model, b1 = 180, b2 = 45 (plant: 200, 50)"},
-    seed_settings=True)
+    seed_settings=True, simulators=JOINT_SPACE_SIMULATORS)
 
 JOINT_SPACE = Setup(
     load=load_robot, ocp=joint_space_problem, mpc=joint_space_mpc_problem,
     mismatch=lambda robot, spec: _scaled_robot(robot, spec, {}),
     plant=_joint_space_plant, frames=_joint_frames, positions=_robot_positions, horizon=1.0, sampling=0.05,
-    duration=10.0)
+    duration=10.0, simulators=JOINT_SPACE_SIMULATORS)
 
 
 REACH = Setup(
     load=load_robot, ocp=_reach_ocp, mpc=reach_mpc_problem,
     mismatch=lambda robot, spec: _scaled_robot(robot, spec, {}),
     plant=_joint_space_plant, frames=_joint_frames, positions=_robot_positions, horizon=0.5, sampling=0.05,
-    duration=5.0, cartesian=True)
+    duration=5.0, cartesian=True, simulators=JOINT_SPACE_SIMULATORS)
 
 
 # Real work: refuses; the circle exists as an MPC problem only.
@@ -213,7 +222,7 @@ CIRCLE = Setup(
     load=load_robot, ocp=_circle_ocp, mpc=_circle_mpc,
     mismatch=lambda robot, spec: _scaled_robot(robot, spec, {}),
     plant=_joint_space_plant, frames=_joint_frames, positions=_robot_positions, horizon=0.5, sampling=0.05,
-    duration=4.0, cartesian=True, reference=_circle_reference)
+    duration=4.0, cartesian=True, reference=_circle_reference, simulators=JOINT_SPACE_SIMULATORS)
 
 
 # -- the 6-PGK platform -------------------------------------------------------------

@@ -228,7 +228,7 @@ class MujocoPlant:
         self.contacts: list[Contact] = []
         self.t = 0.0
         self._step = 0
-        self.reset(np.zeros(nx))
+        self._set_state(np.zeros(nx))  # no measurement: the noise sequence starts at the first reset
 
     # -- building ------------------------------------------------------------------------------
     def _build(self) -> Any:
@@ -403,8 +403,11 @@ class MujocoPlant:
     def reset(self, x0: Any) -> np.ndarray:
         """Set the true state, time 0 and no contacts; returns the (noisy) measurement. The
         contacts of the initial state are recorded as step 0."""
+        self._set_state(as_vector(x0, 2 * self.robot.nv, "x0"))
+        return self.measure()
+
+    def _set_state(self, x0: np.ndarray) -> None:
         n = self.robot.nv
-        x0 = as_vector(x0, 2 * n, "x0")
         mj, data = self._mj, self.data
         mj.mj_resetData(self.model, data)
         data.qpos[self._qidx], data.qvel[self._vidx] = x0[:n], x0[n:]
@@ -414,7 +417,6 @@ class MujocoPlant:
         deepest: dict[tuple[str, str, str], tuple[float, float]] = {}
         self._record(deepest, 0.0)
         self._flush(deepest)
-        return self.measure()
 
     def make_step(self, u: Any) -> np.ndarray:
         """Apply ``u`` (N m) for one period; returns the measurement of the new state. A

@@ -98,6 +98,9 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     residual = getattr(plant, "loop_residual", None)
     if residual is not None:
         result.settings["loop_residual_m"] = residual
+    contacts = plant.contact_summary() if hasattr(plant, "contact_summary") else None
+    if contacts is not None:
+        result.settings["contacts"] = contacts
     print(f"{args.problem} on {robot_name}: {solver}" + (" offset-free" if args.offset_free else "")
           + f", {simulator} plant"
           + (", seed settings" if args.seed_settings else "")
@@ -112,6 +115,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     if residual is not None:
         line += f", loop residual {residual:.1e} m"
     print(line)
+    if contacts is not None:
+        print(f"  {_contact_text(contacts)}")
     failed = int((~result.step_success).sum())
     verdict = f"FAILED ({failed} steps): " if failed else ""
     if args.json:
@@ -128,7 +133,19 @@ def cmd_mpc(args: argparse.Namespace) -> int:
                                                            f"{solver}: final error {result.final_error:.2e}"))
     if failed:
         return failure(f"{failed} MPC steps failed to converge")
+    if contacts and contacts["contacts"]:
+        return failure(f"the robot touched {_contact_text(contacts).removeprefix('contacts: ')}")
     return EXIT_OK
+
+
+def _contact_text(summary: dict[str, Any]) -> str:
+    """The simulator's contacts in one line: counts, the first pair and when, the deepest."""
+    if not summary["contacts"]:
+        return "contacts: none (robot-obstacle and self)"
+    first, deepest = summary["first"], summary["deepest"]
+    return (f"contacts: {summary['contacts']} (obstacle {summary['obstacle']}, self {summary['self']}); first "
+            f"{first['first']}-{first['second']} at t = {first['time']:.3f} s, deepest {1e3 * deepest['depth']:.1f} mm "
+            f"({deepest['first']}-{deepest['second']})")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -156,8 +173,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="sampling period (s); default 0.1 (seed arm), 0.05 (other robots, pgk6)")
     p.add_argument("--simulator", choices=sorted({s for e in CATALOGUE.values() for st in e.setups.values()
                                                    for s in st.simulators}), default=None,
-                   help="plant: rk4 (a robot's ABA, fine RK4); pgk6: tree (24-DoF constraint dynamics, default) "
-                        "or reduced")
+                   help="plant: rk4 (a robot's ABA, fine RK4) or mujoco (MuJoCo, contacts counted: any is a "
+                        "failure); pgk6: tree (24-DoF constraint dynamics, default) or reduced")
     p.add_argument("--solver", choices=[*SOLVERS, "rti"], default="auto",
                    help="NLP solver re-solved every step, or 'rti': one SQP real-time iteration on proxqp")
     p.add_argument("--qp", choices=QP_FORMS, default=None,

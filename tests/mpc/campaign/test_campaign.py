@@ -335,3 +335,25 @@ def test_the_worker_builds_its_mpc_controllers_through_the_factory(tmp_path, mon
                                                                        ("rti", "auto", "sparse")]
     for _, problem, _ in calls:
         assert problem.steps == 3 and problem.dt == pytest.approx(0.1)
+
+
+def test_a_campaign_runs_on_the_mujoco_plant_as_on_the_rk4_one(tmp_path, capsys):
+    """``simulator = "mujoco"``: the arm's computed-torque scenarios on MuJoCo end where they
+    end on toolkit's RK4 plant (the same rigid bodies, integration errors apart); a simulator
+    the robot does not offer is refused naming the field."""
+    pytest.importorskip("mujoco")
+    from mpc.campaign.worker import clear_cache, run_scenario
+
+    base = CTC_SPEC.replace("mismatch = [0, 0.2]", "mismatch = [0.2]").replace("count = 2", "count = 1")
+    rows = {}
+    for simulator in ("rk4", "mujoco"):
+        text = base.replace('name = "ctc-test"', f'name = "ctc-test"\nsimulator = "{simulator}"')
+        clear_cache()
+        rows[simulator] = [run_scenario(sc)[0] for sc in expand(load_spec(_spec(tmp_path, text)))]
+    clear_cache()
+    for ours, theirs in zip(rows["mujoco"], rows["rk4"]):
+        assert ours["status"] == theirs["status"] == "ok"
+        assert ours["final_error"] == pytest.approx(theirs["final_error"], rel=1e-5, abs=1e-8)
+    spec = _spec(tmp_path, base.replace('name = "ctc-test"', 'name = "ctc-test"\nsimulator = "tree"'))
+    assert main(["campaign", "run", str(spec), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    assert "spec.toml: simulator: 'tree' is not a plant of planar_2dof (choose rk4, mujoco)" in capsys.readouterr().err

@@ -140,3 +140,20 @@ def test_the_adapters_that_remain_do_their_work():
     _, reach = problem_entry("reach").setup("ur5")
     with pytest.raises(ProblemError, match="the reach problem needs a target position"):
         reach.mpc(ur5, horizon=0.2, sampling=0.05, position=None)
+
+
+def test_joint_space_robots_offer_the_mujoco_plant_with_a_scene():
+    pytest.importorskip("mujoco")
+    from mpc.presets.catalogue import JOINT_SPACE_SIMULATORS
+    from mpc.world.mujoco_plant import MujocoPlant
+    from mpc.world.scene import Scene, Sphere
+
+    for entry in ("rest-to-rest", "reach", "circle"):
+        assert problem_entry(entry).setup("ur5")[1].simulators == JOINT_SPACE_SIMULATORS == ("rk4", "mujoco")
+    name, setup = problem_entry("reach").setup("ur5")
+    robot = setup.load(name)
+    scene = Scene((Sphere("ball", radius=0.1, position=[0.4, 0.0, 0.3]),))
+    plant = setup.plant(robot, 0.05, "mujoco", 0.01, 3, scene=scene)
+    assert isinstance(plant, MujocoPlant) and plant.scene is scene and plant.dt == 0.05
+    y = plant.reset(np.zeros(12))
+    assert np.all(y[:6] != 0) and np.all(y[6:] == 0)  # noise on q only, as the rk4 plant's

@@ -237,3 +237,28 @@ def test_a_target_beyond_anything_physical_is_refused_at_once():
     r = run_cli("solve", "rest-to-rest", "--qf", "1e308 0")
     assert r.returncode == 2 and "xf[0] = 1e+308 is beyond any physical state" in r.stderr
     assert "CasADi" not in r.stderr  # never handed to a solver
+
+
+def test_mpc_on_the_mujoco_plant_reports_its_contacts_and_fails_on_any(monkeypatch, tmp_path, capsys):
+    """``--simulator mujoco``: the contacts in the output and the JSON; one contact is a failure (exit 1)."""
+    pytest.importorskip("mujoco")
+    from mpc.presets import controllers
+    from mpc.world.mujoco_plant import MujocoPlant
+    from pinmpc.cli import mpc_commands
+
+    monkeypatch.setattr(mpc_commands, "make_mpc_controller",
+                        lambda kind, problem, **kw: controllers.make_mpc_controller(kind, problem, compile=False, **kw))
+    out = tmp_path / "loop.json"
+    argv = ["mpc", "rest-to-rest", "--horizon", "0.3", "--sampling", "0.1", "--duration", "0.2", "--solver", "rti",
+            "--simulator", "mujoco", "--no-progress", "--json", str(out)]
+    assert _code(argv) == 0
+    assert "mujoco plant" in capsys.readouterr().out
+    data = json.loads(out.read_text())
+    assert data["settings"]["simulator"] == "mujoco" and data["settings"]["contacts"]["contacts"] == 0
+    touch = {"step": 1, "time": 0.05, "first": "link2", "second": "box", "depth": 0.002, "kind": "obstacle"}
+    monkeypatch.setattr(MujocoPlant, "contact_summary", lambda self: {"contacts": 1, "self": 0, "obstacle": 1,
+                                                                      "first": touch, "deepest": touch})
+    assert _code(argv) == 1
+    captured = capsys.readouterr()
+    assert "contacts: 1 (obstacle 1, self 0); first link2-box at t = 0.050 s, deepest 2.0 mm" in captured.out
+    assert "the robot touched" in captured.err
