@@ -1,5 +1,5 @@
 r"""The world as a viewer draws it: a scene's obstacles and a robot's collision primitives as
-:class:`toolkit.visualization.Shape` solids, for :class:`toolkit.visualization.Viewer` and
+:class:`toolkit.shapes.Shape` solids, for :class:`toolkit.visualization.Viewer` and
 :func:`toolkit.visualization.animate`.
 
 Obstacles go to the group ``"obstacles"`` (a moving one follows its motion in time), the
@@ -23,7 +23,7 @@ import numpy as np
 
 from mpc.world.collision_model import CollisionModel, LinkCapsule
 from mpc.world.scene import Box, Capsule, Cylinder, HalfSpace, Obstacle, Scene, Sphere
-from toolkit.visualization import Shape
+from toolkit.shapes import Shape
 
 __all__ = ["COLLISION_COLOR", "OBSTACLE_COLOR", "PLANE_SIDE", "collision_shapes", "scene_shapes", "world_shapes"]
 

@@ -310,7 +310,7 @@ def test_live_viewer(planar):
 
 
 def _shapes():
-    from toolkit.visualization import Shape
+    from toolkit.shapes import Shape
 
     lifted = np.eye(4)
     lifted[:3, 3] = [0.5, 0.0, 0.0]
@@ -363,23 +363,8 @@ def test_moving_shapes_are_animated_where_their_frame_or_path_puts_them(planar, 
     np.testing.assert_allclose(key("pinmpc/obstacles/ball", 11), [t[11], 0.0, 1.0], atol=1e-9)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(kind="cone", size=[1.0]), "kind must be one of sphere, box, capsule, cylinder, plane"),
-    (dict(kind="box", size=[1.0, 2.0]), r"shape 's': size \(m\) must have shape \(3,\)"),
-    (dict(kind="sphere", size=[-0.1]), "size must be > 0 m"),
-    (dict(kind="sphere", size=[0.1], opacity=0.0), r"opacity must be in \(0, 1\]"),
-    (dict(kind="sphere", size=[0.1], color=(2, 0, 0)), r"color must be RGB in \[0, 1\]"),
-    (dict(kind="sphere", size=[0.1], frame="link2", path=lambda t: t), "not both"),
-])
-def test_bad_shapes_are_refused_naming_the_field(kwargs, match):
-    from toolkit.visualization import Shape
-
-    with pytest.raises((ParameterError, DimensionError), match=match):
-        Shape("s", "g", **kwargs)
-
-
 def test_shapes_of_another_robot_or_an_unknown_hidden_group_are_refused(planar, tmp_path):
-    from toolkit.visualization import Shape
+    from toolkit.shapes import Shape
 
     t, q = swing(planar, n=3)
     with pytest.raises(ParameterError, match="'tool0' is not a frame of planar_2dof"):
