@@ -65,3 +65,32 @@ def test_plan_analysis_benchmark_quick_writes_every_row(tmp_path):
         assert set(case["rows"]) == {"now (solve)", "solve + analysis asked", "analysis alone"}
         assert case["same_optimum"] and case["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
     assert "x now" in proc.stdout
+
+
+@pytest.mark.slow
+def test_robustness_benchmark_quick_classifies_and_times_every_case(tmp_path):
+    """benchmarks/robustness.py --quick (the arm: four tasks, the default and one random start,
+    each a ``pinmpc`` subprocess): every case has a class, a wall time and its command line;
+    a success has its independent check; no time is asserted."""
+    out = tmp_path / "robustness.json"
+    script = ROOT / "benchmarks" / "robustness.py"
+    proc = subprocess.run([sys.executable, str(script), "--quick", "--json", str(out)],
+                          capture_output=True, text=True, env=dict(os.environ), timeout=1200)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads(out.read_text())
+    meta, cases = report["meta"], report["cases"]
+    assert meta["complete"] and meta["robots"] == ["planar_2dof"] and len(meta["loadavg_before"]) == 3
+    assert {(c["task"], c["start"]) for c in cases} == {
+        (task, start) for task in ("rest-to-rest", "reach", "set-point-rti", "circle-rti")
+        for start in ("default", "random 1")}
+    for case in cases:
+        assert case["class"] in ("succeeded", "refused", "failed", "timeout", "crashed"), case
+        assert case["wall_s"] > 0 and case["compile_s"] >= 0
+        assert case["argv"][:1] == ["pinmpc"] and "--robot" in case["argv"]
+        assert (case["reason"] is None) == (case["class"] == "succeeded")
+        if case["class"] == "succeeded":
+            assert "failed" in case["check"] or "skipped" in case["check"], case["check"]
+    assert report["summary"]["planar_2dof"]["cases"] == len(cases)
+    assert set(report["robots"]["planar_2dof"]["starts"]) == {"default", "random 1"}
+    assert "| planar_2dof |" in proc.stdout and "## Reasons" in proc.stdout
+    assert out.with_suffix(".md").read_text().startswith("# Robustness benchmark")
