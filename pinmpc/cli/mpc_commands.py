@@ -23,9 +23,11 @@ from .common import (
     add_motion,
     add_outputs,
     add_problem,
+    add_solver_limits,
     check_outputs,
     failure,
     frame_target_overrides,
+    load_system,
     motion_overrides,
     nonnegative_float,
     nonnegative_int,
@@ -43,7 +45,9 @@ def _controller(args: argparse.Namespace, problem: Any, reference: Any = None) -
     if args.solver == "rti":
         return make_mpc_controller("rti", problem, qp=args.qp or "auto", offset_free=args.offset_free,
                                    reference=reference)
-    return make_mpc_controller("nmpc", problem, solver=args.solver, offset_free=args.offset_free, reference=reference)
+    limits = {"max_iter": args.max_iter, "time_budget": args.max_wall_time}
+    return make_mpc_controller("nmpc", problem, solver=args.solver, offset_free=args.offset_free, reference=reference,
+                               **{k: v for k, v in limits.items() if v is not None})
 
 
 def _mismatch_text(setup: Any, spec: str | float) -> str:
@@ -54,13 +58,16 @@ def _mismatch_text(setup: Any, spec: str | float) -> str:
 
 def cmd_mpc(args: argparse.Namespace) -> int:
     from mpc.control.closed_loop import run_closed_loop
-    from mpc.control.plotting import plot_trajectory
+    from mpc.control.plotting import plot_closed_loop
 
     check_outputs(args)
     entry = problem_entry(args.problem)
     robot_name, setup = entry.setup(args.robot)
     if args.solver != "rti":
         refuse(args, ["qp"], "it is the QP form of --solver rti")
+    else:
+        refuse(args, ["max_iter", "max_wall_time"], "they are the NLP solver's limits (--solver auto, ipopt, fatrop "
+                                                    "or sqp)")
     if not setup.seed_settings:
         refuse(args, ["seed_settings"], f"the seed's MPC settings exist for seed 001's arm, not for {robot_name}")
     if not setup.noise:
@@ -74,7 +81,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     simulator = args.simulator or setup.simulators[0]
     as_periods(duration, sampling, "--duration")
 
-    system = setup.load(robot_name)
+    system = load_system(args, setup, robot_name)
     model = system if args.mismatch is None else setup.mismatch(system, args.mismatch)
     seed_settings = {"seed_settings": True} if args.seed_settings else {}  # refused above where it does not exist
     problem = setup.mpc(model, horizon=horizon, sampling=sampling, **seed_settings,
@@ -98,6 +105,9 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     residual = getattr(plant, "loop_residual", None)
     if residual is not None:
         result.settings["loop_residual_m"] = residual
+    contacts = plant.contact_summary() if hasattr(plant, "contact_summary") else None
+    if contacts is not None:
+        result.settings["contacts"] = contacts
     print(f"{args.problem} on {robot_name}: {solver}" + (" offset-free" if args.offset_free else "")
           + f", {simulator} plant"
           + (", seed settings" if args.seed_settings else "")
@@ -112,14 +122,17 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     if residual is not None:
         line += f", loop residual {residual:.1e} m"
     print(line)
+    if contacts is not None:
+        print(f"  {_contact_text(contacts)}")
     failed = int((~result.step_success).sum())
     verdict = f"FAILED ({failed} steps): " if failed else ""
     if args.json:
         wrote(result.save_json(args.json))
     if args.plot:
-        wrote(plot_trajectory(result.t, result.x, result.u, args.plot, xf=problem.xf, u_max=problem.u_max,
-                              v_max=problem.v_max, labels=list(setup.plot_labels) if setup.plot_labels else None,
-                              title=f"{verdict}closed-loop {solver}: final error {result.final_error:.2e}"))
+        wrote(plot_closed_loop(result, args.plot, problem=problem, reference=reference,
+                               labels=list(setup.plot_labels) if setup.plot_labels else None,
+                               heading=f"{'FAILED: ' if failed else ''}{args.problem} on {robot_name}, "
+                                       f"closed-loop {solver}"))
     if args.html:
         from toolkit.visualization import animate
 
@@ -128,7 +141,19 @@ def cmd_mpc(args: argparse.Namespace) -> int:
                                                            f"{solver}: final error {result.final_error:.2e}"))
     if failed:
         return failure(f"{failed} MPC steps failed to converge")
+    if contacts and contacts["contacts"]:
+        return failure(f"the robot touched {_contact_text(contacts).removeprefix('contacts: ')}")
     return EXIT_OK
+
+
+def _contact_text(summary: dict[str, Any]) -> str:
+    """The simulator's contacts in one line: counts, the first pair and when, the deepest."""
+    if not summary["contacts"]:
+        return "contacts: none (robot-obstacle and self)"
+    first, deepest = summary["first"], summary["deepest"]
+    return (f"contacts: {summary['contacts']} (obstacle {summary['obstacle']}, self {summary['self']}); first "
+            f"{first['first']}-{first['second']} at t = {first['time']:.3f} s, deepest {1e3 * deepest['depth']:.1f} mm "
+            f"({deepest['first']}-{deepest['second']})")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -156,13 +181,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="sampling period (s); default 0.1 (seed arm), 0.05 (other robots, pgk6)")
     p.add_argument("--simulator", choices=sorted({s for e in CATALOGUE.values() for st in e.setups.values()
                                                    for s in st.simulators}), default=None,
-                   help="plant: rk4 (a robot's ABA, fine RK4); pgk6: tree (24-DoF constraint dynamics, default) "
-                        "or reduced")
+                   help="plant: rk4 (a robot's ABA, fine RK4) or mujoco (MuJoCo, contacts counted: any is a "
+                        "failure); pgk6: tree (24-DoF constraint dynamics, default) or reduced")
     p.add_argument("--solver", choices=[*SOLVERS, "rti"], default="auto",
                    help="NLP solver re-solved every step, or 'rti': one SQP real-time iteration on proxqp")
     p.add_argument("--qp", choices=QP_FORMS, default=None,
                    help=f"QP form of --solver rti (default auto: condensed for N nu <= {CONDENSED_MAX_CONTROLS}, "
                         "else riccati)")
+    add_solver_limits(p, "wall-time budget of each NMPC solve after the first (s; default: the sampling period); a "
+                         "solve stopped by it applies the previous plan")
     add_outputs(p, "the closed loop")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_mpc)
