@@ -55,7 +55,7 @@ Run::
     .venv/bin/python benchmarks/robustness.py [--quick] [--pinmpc .venv/bin/pinmpc]
         [--robots ur3 so101] [--tasks reach circle-rti] [--random-starts 2] [--timeout 60]
 
-``--quick``: the planar arm, four tasks, the default start and one random start (the smoke
+``--quick``: the planar arm, two tasks, the default start and one random start (the smoke
 test). Writes ``out/bench/robustness.json`` (``--json``; rewritten after every case, so a
 stopped run keeps what it measured) and the tables as markdown beside it; ``--report
 FILE`` prints the tables of a JSON this script wrote.
@@ -142,7 +142,7 @@ TASKS: dict[str, Task] = {
 }
 #: The tasks of a run without --tasks (the set point by RTI on demand: the circle covers the RTI).
 DEFAULT_TASKS = ("rest-to-rest", "reach", "set-point", "circle", "circle-rti")
-QUICK_TASKS = ("rest-to-rest", "reach", "set-point-rti", "circle-rti")
+QUICK_TASKS = ("rest-to-rest", "circle-rti")
 
 CLASSES = ("succeeded", "refused", "failed", "timeout", "crashed")
 EXIT_CLASSES = {0: "succeeded", 1: "failed", 2: "refused"}

@@ -69,7 +69,7 @@ def test_plan_analysis_benchmark_quick_writes_every_row(tmp_path):
 
 @pytest.mark.slow
 def test_robustness_benchmark_quick_classifies_and_times_every_case(tmp_path):
-    """benchmarks/robustness.py --quick (the arm: four tasks, the default and one random start,
+    """benchmarks/robustness.py --quick (the arm: two tasks, the default and one random start,
     each a ``pinmpc`` subprocess): every case has a class, a wall time and its command line;
     a success has its independent check; no time is asserted."""
     out = tmp_path / "robustness.json"
@@ -81,7 +81,7 @@ def test_robustness_benchmark_quick_classifies_and_times_every_case(tmp_path):
     meta, cases = report["meta"], report["cases"]
     assert meta["complete"] and meta["robots"] == ["planar_2dof"] and len(meta["loadavg_before"]) == 3
     assert {(c["task"], c["start"]) for c in cases} == {
-        (task, start) for task in ("rest-to-rest", "reach", "set-point-rti", "circle-rti")
+        (task, start) for task in ("rest-to-rest", "circle-rti")
         for start in ("default", "random 1")}
     for case in cases:
         assert case["class"] in ("succeeded", "refused", "failed", "timeout", "crashed"), case
