@@ -41,7 +41,7 @@ from mpc.control import (
     plot_trajectory,
     run_closed_loop,
 )
-from mpc.exceptions import AnalysisUnavailableError, ProblemError, SolverError
+from mpc.exceptions import AnalysisUnavailableError, InfeasibleError, ProblemError, SolverError
 from mpc.formulation import (
     LQR,
     DynamicModel,
@@ -54,6 +54,7 @@ from mpc.formulation import (
     PathConstraint,
     ReferenceTrajectory,
     Tracking,
+    check_problem,
     circle_trajectory,
     riccati_terminal_weight,
     robot_model,
@@ -78,9 +79,9 @@ from mpc.transcription import MultipleShooting
 
 __all__ = ["CATALOGUE", "LQR", "NMPC", "AnalysisUnavailableError", "ClosedLoopResult", "DisturbanceEstimator",
            "DynamicModel", "FrameTask",
-           "HorizonReference", "MinTime", "MinTimeEnergy", "MultipleShooting", "OCPSolver", "Objective",
+           "HorizonReference", "InfeasibleError", "MinTime", "MinTimeEnergy", "MultipleShooting", "OCPSolver", "Objective",
            "OptimalControlProblem", "PathConstraint", "Plan", "ProblemError", "RTIController", "ReferenceTrajectory",
-           "SolverError", "Tracking", "circle_problem", "circle_trajectory", "joint_space_mpc_problem",
+           "SolverError", "Tracking", "check_problem", "circle_problem", "circle_trajectory", "joint_space_mpc_problem",
            "joint_space_problem", "load_spec", "make_mpc_controller", "pgk6_mpc_problem", "pgk6_problem", "plot_plan",
            "plot_trajectory", "problem_entry", "reach_mpc_problem", "reach_problem", "riccati_terminal_weight",
            "robot_model", "run_campaign", "run_closed_loop", "seed_mpc_problem", "seed_problem", "solve",

@@ -4,11 +4,17 @@ from __future__ import annotations
 
 from toolkit.exceptions import ParameterError, PinmpcError
 
-__all__ = ["AnalysisUnavailableError", "ProblemError", "SolverError"]
+__all__ = ["AnalysisUnavailableError", "InfeasibleError", "ProblemError", "SolverError"]
 
 
 class ProblemError(ParameterError):
     """An optimal-control problem is ill-posed: bad bounds, horizon, steps, states."""
+
+
+class InfeasibleError(ProblemError):
+    """A problem its robot cannot carry out, found before anything is solved or run: a
+    reference out of reach, beyond the joint, velocity or torque limits, or a start whose
+    gravity torques exceed them (:mod:`mpc.formulation.feasibility`)."""
 
 
 class SolverError(PinmpcError):

@@ -10,6 +10,13 @@ orientation target the rotation error log₃(R*ᵀ R(q)) in the frame) and its J
 restarted from random configurations inside the limits when it stalls. A target that no
 configuration inside the limits reaches is reported as such (:class:`IKResult`), not
 returned as a solution.
+
+:func:`frame_reach` bounds where and how fast a frame can go from the kinematic chain
+alone: no configuration puts it farther than R = Σ_j ‖ᵖ⁽ʲ⁾t_j‖ (+ the prismatic strokes)
+from the origin o₁ of the chain's first joint, ᵖ⁽ʲ⁾t_j the fixed offsets along the chain
+(triangle inequality), and no joint velocity inside the limits moves it faster than
+Σ_j v_max,j ρ_j, ρ_j the reach beyond joint j (a revolute joint moves the frame at |q̇_j|
+times its distance to the axis; a prismatic one at |q̇_j|).
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ from .exceptions import ParameterError
 from .robot import Robot
 from .validation import as_vector
 
-__all__ = ["IKResult", "frame_inverse_kinematics"]
+__all__ = ["FrameReach", "IKResult", "frame_inverse_kinematics", "frame_reach"]
 
 
 @dataclass
@@ -85,3 +92,52 @@ def frame_inverse_kinematics(robot: Robot, position: np.ndarray, rotation: np.nd
     assert best is not None
     best.iterations, best.restarts = total, restarts
     return best
+
+
+@dataclass(frozen=True)
+class FrameReach:
+    """Bounds on where and how fast a frame can go, from the kinematic chain alone.
+
+    Attributes:
+        origin: o₁, the origin of the first joint that moves the frame (m, world frame).
+        radius: R, the largest distance from o₁ the frame reaches (m).
+        first_joint: that joint's name.
+        joints: the velocity indices of the joints that move the frame.
+        lever: ρ_j per joint of ``joints`` (m; 1 for a prismatic joint: its velocity is the
+            frame's).
+    """
+
+    origin: np.ndarray
+    radius: float
+    first_joint: str
+    joints: np.ndarray
+    lever: np.ndarray
+
+    def max_speed(self, v_max: np.ndarray | None) -> float:
+        """The largest frame speed Σ_j v_max,j ρ_j (m/s) the velocity limits allow (inf if unbounded)."""
+        if v_max is None:
+            return float("inf")
+        return float(np.sum(np.asarray(v_max, dtype=np.float64)[self.joints] * self.lever))
+
+
+def frame_reach(robot: Robot, frame: str | int | None = None) -> FrameReach:
+    """The :class:`FrameReach` of a robot's frame (default: its end effector)."""
+    model = robot.model
+    fid = robot.frame_id(frame)
+    jid = int(model.frames[fid].parentJoint)
+    chain = [int(j) for j in model.supports[jid]][1:]  # the universe excluded
+    if not chain:
+        raise ParameterError(f"frame '{model.frames[fid].name}' of {robot.name} is fixed to the world: nothing moves it")
+    # Offsets after joint j: the next joint's placement in j's frame, ..., the frame's in its joint's.
+    offsets = [float(np.linalg.norm(model.jointPlacements[j].translation)) for j in chain[1:]]
+    offsets.append(float(np.linalg.norm(model.frames[fid].placement.translation)))
+    lo, hi = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
+    prismatic = [bool(robot.prismatic[model.idx_vs[j]]) for j in chain]
+    stroke = [float(max(abs(lo[model.idx_qs[j]]), abs(hi[model.idx_qs[j]]))) if p else 0.0
+              for j, p in zip(chain, prismatic)]
+    # ρ_j: everything beyond joint j (its own stroke too, for a prismatic joint).
+    beyond = np.cumsum((np.array(offsets) + np.array(stroke))[::-1])[::-1]
+    lever = np.array([1.0 if p else beyond[i] - stroke[i] for i, p in enumerate(prismatic)])
+    return FrameReach(origin=np.array(model.jointPlacements[chain[0]].translation, dtype=np.float64),
+                      radius=float(beyond[0]), first_joint=str(model.names[chain[0]]),
+                      joints=np.array([model.idx_vs[j] for j in chain], dtype=np.int64), lever=lever)

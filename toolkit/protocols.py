@@ -15,6 +15,8 @@ Shaped like do-mpc's simulator and controller: a closed loop reads as its block 
   its own clock (t += dt per step). Implemented by the computed-torque family
   (:mod:`toolkit.controllers`) and the MPC controllers (``mpc.nlp.nmpc.NMPC``,
   ``mpc.rti.RTIController``).
+* :class:`GuardProtocol`: what stops a failing closed loop and the safe input after
+  (:class:`toolkit.guard.DivergenceGuard`).
 * :class:`DynamicsProtocol`: the model a computed-torque law evaluates,
   M(q) q̈ + h(q, q̇) = τ with h = C(q, q̇) q̇ + G(q) in generalised coordinates, and the
   actuation map τ ↦ u from generalised forces to actuator commands. Implemented by
@@ -31,7 +33,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["ControllerProtocol", "DynamicsProtocol", "PlantProtocol"]
+__all__ = ["ControllerProtocol", "DynamicsProtocol", "GuardProtocol", "PlantProtocol"]
 
 
 @runtime_checkable
@@ -80,6 +82,31 @@ class ControllerProtocol(Protocol):
     def make_step(self, y: Any) -> np.ndarray:
         """The input u to hold for the next ``dt`` seconds, given the measured state
         y = (q, q̇)."""
+        ...
+
+
+@runtime_checkable
+class GuardProtocol(Protocol):
+    """What stops a closed loop that is failing, and what it applies after.
+
+    Implemented by :class:`toolkit.guard.DivergenceGuard`.
+
+    Attributes:
+        settle_steps: how many periods the safe input runs after a stop.
+    """
+
+    settle_steps: int
+
+    def reset(self) -> None:
+        """Forget the loop so far (a new loop starts)."""
+        ...
+
+    def check(self, k: int, t: float, y: np.ndarray) -> str | None:
+        """After step k (the measurement y at time t, s): why to stop the loop, or None."""
+        ...
+
+    def safe_input(self, y: np.ndarray) -> np.ndarray:
+        """The input to hold for the next period after a stop, given the measurement y."""
         ...
 
 

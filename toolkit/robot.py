@@ -172,6 +172,17 @@ class Robot:
         """Names of the joints, universe excluded."""
         return list(self.model.names)[1:]
 
+    @property
+    def prismatic(self) -> np.ndarray:
+        """Per velocity component (nv,): whether its joint is prismatic (m, m/s, N) rather
+        than revolute (rad, rad/s, N m)."""
+        out = np.zeros(self.nv, dtype=bool)
+        for j in range(1, self.model.njoints):
+            kind = self.model.joints[j].shortname()
+            if "Prismatic" in kind or kind in ("JointModelPX", "JointModelPY", "JointModelPZ"):
+                out[self.model.idx_vs[j]: self.model.idx_vs[j] + self.model.nvs[j]] = True
+        return out
+
     def create_data(self) -> pin.Data:
         """A fresh Pinocchio Data for this model."""
         return self.model.createData()

@@ -160,7 +160,7 @@ def run_scenario(sc: Scenario, keep_trajectory: bool = False) -> tuple[dict[str,
                    constraint_violation=_violation(problem, result.x, result.u),
                    step_time_median_s=float(np.median(st)), step_time_p99_s=float(np.percentile(st, 99)),
                    steps=int(st.size), failed_steps=result.failed_steps, cost=result.cost)
-        row["success"] = bool(result.failed_steps == 0 and np.isfinite(result.final_error)
+        row["success"] = bool(result.failed_steps == 0 and not result.stopped and np.isfinite(result.final_error)
                               and result.final_error <= sc.success_tolerance)
         if keep_trajectory:
             trajectory = {"t": result.t, "x": result.x, "u": result.u}

@@ -6,6 +6,7 @@ Nothing here builds an NLP or runs a solver: :mod:`mpc.transcription` reads thes
 descriptions, :mod:`mpc.nlp` and :mod:`mpc.rti` solve them.
 """
 
+from mpc.formulation.feasibility import check_problem
 from mpc.formulation.model import DynamicModel, continuous_dynamics, robot_model
 from mpc.formulation.objectives import (
     LQR,
@@ -30,5 +31,5 @@ from mpc.formulation.terminal import riccati_terminal_weight
 
 __all__ = ["LQR", "OBJECTIVES", "TERMINALS", "DynamicModel", "FrameTask", "HorizonReference", "MinTime",
            "MinTimeEnergy", "Objective", "OptimalControlProblem", "PathConstraint", "ReferenceLayout",
-           "ReferenceSchedule", "ReferenceTrajectory", "ScheduledReferences", "Tracking", "circle_trajectory",
+           "ReferenceSchedule", "ReferenceTrajectory", "ScheduledReferences", "Tracking", "check_problem", "circle_trajectory",
            "continuous_dynamics", "objective_from_name", "reference_inputs", "riccati_terminal_weight", "robot_model"]

@@ -179,13 +179,21 @@ class DynamicModel:
 
     def holding_control(self, q: np.ndarray) -> np.ndarray:
         """The input that holds the system at rest at q: u with f((q, 0), u) = 0 (gravity
-        compensation for a robot). The acceleration is affine in u: one linear solve
-        (least squares when n_u != n)."""
+        compensation for a robot), :meth:`input_for_acceleration` at rest."""
         n = self.nq
         x = np.concatenate([as_vector(q, n, "q", error=ProblemError), np.zeros(n)])
+        return self.input_for_acceleration(x, np.zeros(n))
+
+    def input_for_acceleration(self, x: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """The input u that gives the acceleration ``a`` (n,) at the state x: f(x, u)[n:] = a
+        (the inverse dynamics through f, M(q) a + h(q, q̇) for a robot). The acceleration is
+        affine in u: one linear solve (least squares when n_u != n)."""
+        n = self.nq
+        x = as_vector(x, self.nx, "x", error=ProblemError)
+        a = as_vector(a, n, "a", error=ProblemError)
         a0 = np.array(self.f(x, np.zeros(self.nu))).reshape(-1)[n:]
         B = np.column_stack([np.array(self.f(x, e)).reshape(-1)[n:] - a0 for e in np.eye(self.nu)])
-        return np.linalg.lstsq(B, -a0, rcond=None)[0]
+        return np.linalg.lstsq(B, a - a0, rcond=None)[0]
 
     def replay(self, x0: np.ndarray, u: np.ndarray, dt: float | np.ndarray, substeps: int = 50) -> np.ndarray:
         """States (N+1, nx) reached by piecewise-constant inputs u (N, nu), each held dt

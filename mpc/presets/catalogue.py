@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from mpc.exceptions import ProblemError
+from mpc.formulation.feasibility import check_problem
 from mpc.formulation.problem import OptimalControlProblem
 from mpc.formulation.tasks import circle_trajectory
 from mpc.presets.pgk6 import pgk6_mpc_problem, pgk6_problem
@@ -71,7 +72,8 @@ class Setup:
             arm's, rad and N m).
         cartesian: whether the problem takes a frame target (position, rotation, frame).
         reference: (MPC problem, duration (s), radius (m), period (s)) -> the reference
-            trajectory the controller tracks (None: the problem's set point).
+            trajectory the controller tracks, checked against the robot
+            (:func:`mpc.formulation.feasibility.check_problem`; None: the problem's set point).
     """
 
     load: Callable[[str], Any]
@@ -197,16 +199,20 @@ def _circle_ocp(robot: Robot, objective: str, **overrides: Any) -> OptimalContro
     raise ProblemError("the circle is a tracking MPC problem: run it with 'pinmpc mpc circle'")
 
 
-# Real work: refuses a frame target (the CLI's --position / --orientation) and keeps the problem, not the circle.
+# Real work: refuses a frame target (the CLI's --position / --orientation) and keeps the problem, not the circle
+# (the circle is built and checked by _circle_reference).
 def _circle_mpc(robot: Robot, **overrides: Any) -> OptimalControlProblem:
     for key in ("position", "rotation"):
         if overrides.pop(key, None) is not None:
             raise ProblemError(f"the circle starts where the frame is at x0: it takes no target {key}")
-    return circle_problem(robot, **overrides)[0]
+    return circle_problem(robot, check=False, **overrides)[0]
 
 
+# Real work: the circle checked against the robot (reach, limits) before any loop runs.
 def _circle_reference(problem: OptimalControlProblem, duration: float, radius: float, period: float) -> Any:
-    return circle_trajectory(problem, problem.objective.position, radius, period, duration)
+    reference = circle_trajectory(problem, problem.objective.position, radius, period, duration)
+    check_problem(problem, reference, "the circle")
+    return reference
 
 
 CIRCLE = Setup(

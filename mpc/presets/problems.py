@@ -21,6 +21,7 @@ import numpy as np
 
 from mpc.analysis.discretisation import stiffness_substeps
 from mpc.exceptions import ProblemError
+from mpc.formulation.feasibility import check_problem
 from mpc.formulation.model import robot_model
 from mpc.formulation.objectives import LQR, Objective, Tracking, objective_from_name
 from mpc.formulation.problem import OptimalControlProblem
@@ -264,7 +265,8 @@ def reach_mpc_problem(robot: Robot, position: Any, rotation: Any = None, *, fram
 
 def circle_problem(robot: Robot, *, radius: float = 0.1, period: float = 4.0, duration: float | None = None,
                    horizon: float = 0.5, sampling: float = 0.05, frame: str | None = None,
-                   x0: np.ndarray | None = None, **overrides: Any) -> tuple[OptimalControlProblem, Any]:
+                   x0: np.ndarray | None = None, check: bool = True,
+                   **overrides: Any) -> tuple[OptimalControlProblem, Any]:
     """An MPC that makes a frame (default: the end effector) follow a horizontal circle of
     ``radius`` (m) in ``period`` (s), starting where the frame is at x0 (default:
     :func:`joint_space_problem`'s start, at rest): (the prediction problem, the reference
@@ -289,4 +291,7 @@ def circle_problem(robot: Robot, *, radius: float = 0.1, period: float = 4.0, du
     settings.update(rest)
     problem = OptimalControlProblem(model=model, x0=x0, xf=np.concatenate([x0[:n], np.zeros(n)]),
                                     objective=objective, **settings)
-    return problem, circle_trajectory(problem, start, radius, period, period if duration is None else duration)
+    reference = circle_trajectory(problem, start, radius, period, period if duration is None else duration)
+    if check:
+        check_problem(problem, reference, "the circle")
+    return problem, reference

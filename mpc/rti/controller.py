@@ -13,7 +13,17 @@ Per call of :meth:`RTIController.make_step`:
 state jump or a wild measurement, or proxqp's iteration limit), the iterate is
 re-initialised at the measurement (the plan's torques simulated from y), the QP is
 linearised there and solved with its state rows softened by an exact L1 penalty; the
-step's record says so (``fallback``, ``status``). See :meth:`RTIController._recover`.
+step's record says so (``fallback``, ``status``). See :mod:`mpc.rti.recovery`.
+
+**Time budget** (``step_budget_s``, default the sampling period Δt; the first step's
+initial SQP: ``init_budget_s``, default the prediction horizon T): each QP solve of a step
+is capped at the proxqp iterations the rest of the budget allows at the controller's
+measured time per iteration (:meth:`~mpc.rti.qp.RTIQP.budget`); a feedback QP that fails
+once the budget is spent is not recovered (the shifted previous plan's torque is applied),
+the preparation's prediction solve is skipped when nothing is left, and the initial SQP
+stops between iterations. The step's record says so (``over_budget``). An initial SQP
+whose QP failed applies the torque that holds the measured posture (gravity compensation,
+clipped to the torque limits), not its untried iterate.
 
 The QP form (condensed, sparse or riccati) is the :class:`~mpc.rti.qp.RTIQP` object's
 business; the controller only drives its protocol.
@@ -39,9 +49,11 @@ from mpc.formulation.references import (
     ReferenceTrajectory,
     ScheduledReferences,
 )
+from mpc.rti.budget import StepBudget, time_budget
 from mpc.rti.condensed import CondensedQP
 from mpc.rti.functions import BufferedFunction, compiled_rti_functions
 from mpc.rti.qp import RTIQP
+from mpc.rti.recovery import Recovery
 from mpc.rti.riccati import RiccatiQP
 from mpc.rti.sparse import SparseQP
 from mpc.transcription import guesses
@@ -76,8 +88,6 @@ def resolve_qp_form(qp: str, steps: int, nu: int) -> str:
 
 #: What :class:`RTIController` does when the QP fails (``recovery=``).
 RECOVERIES = ("relinearise", "none")
-
-
 @dataclass
 class RTIStepRecord(StepRecord):
     """A :class:`~mpc.nlp.nmpc.StepRecord` plus the RTI's phase times.
@@ -97,16 +107,18 @@ class RTIStepRecord(StepRecord):
     feasible set; applied the soft-constrained QP (largest violation v)'), both with
     ``success`` True, or one sample of the shifted previous plan (``success`` False).
     Its ``feedback_time_s`` includes the recovery (u₀ waits for it), ``iterations`` the
-    recovery's proxqp iterations.
+    recovery's proxqp iterations. ``over_budget``: the step's time budget ran out (a
+    recovery or a prediction skipped, an initial SQP stopped; the status says which).
     """
 
     preparation_time_s: float = 0.0
     feedback_time_s: float = 0.0
     sqp_iterations: int = 1
     qp_status: str = ""
+    over_budget: bool = False
 
 
-class RTIController(ScheduledReferences):
+class RTIController(Recovery, ScheduledReferences):
     """Real-time iteration NMPC with ``make_step(y) -> u`` (drop-in for :class:`~mpc.nlp.nmpc.NMPC`).
 
     Args:
@@ -159,6 +171,10 @@ class RTIController(ScheduledReferences):
             (the disturbance estimate and the references are parameters of the compiled
             functions: a new target or reference never recompiles). The estimate updated
             at a measurement enters the QP prepared after it (one sample later).
+        step_budget_s: the time budget of a step (s; see the module's docstring); None: the
+            sampling period Δt; ``math.inf``: none.
+        init_budget_s: the time budget of the first step's initial SQP (s); None: the
+            prediction horizon T; ``math.inf``: none.
         blas_threads: BLAS/OpenMP threads inside :meth:`make_step` (default 1, or the
             ``PINMPC_BLAS_THREADS`` environment variable; None leaves them alone): see
             :mod:`toolkit.threads`. Calls of :meth:`preparation`, :meth:`feedback` or
@@ -169,7 +185,7 @@ class RTIController(ScheduledReferences):
         layout (:class:`~mpc.transcription.layout.NLPLayout` of the iterate), codegen (build info),
         w (current iterate, stage-wise), Y (dynamics multipliers, exact Hessian),
         t (time of the next step), qp (the :class:`~mpc.rti.qp.RTIQP`), recovery,
-        soft_penalty.
+        soft_penalty, step_budget_s, init_budget_s (s).
     """
 
     def __init__(
@@ -192,6 +208,8 @@ class RTIController(ScheduledReferences):
         offset_free: bool = False,
         disturbance_gain: float = 0.5,
         reference: ReferenceTrajectory | None = None,
+        step_budget_s: float | None = None,
+        init_budget_s: float | None = None,
         blas_threads: Any = threads.DEFAULT,
     ):
         start = time.perf_counter()
@@ -221,6 +239,9 @@ class RTIController(ScheduledReferences):
                                     else (0.0 if hessian == "gauss-newton" else 1e-6))
         self.init_max_iter, self.init_tol = int(init_max_iter), float(init_tol)
         self.dt = float(pb.horizon) / pb.steps
+        self.step_budget_s = time_budget(step_budget_s, self.dt, "step_budget_s")
+        self.init_budget_s = time_budget(init_budget_s, float(pb.horizon), "init_budget_s")
+        self.budget = StepBudget()
         self.layout = nlp_layout(pb)
         nx, nu, N = pb.nx, pb.nu, pb.steps
         self.nx, self.nu, self.N = nx, nu, N
@@ -248,6 +269,7 @@ class RTIController(ScheduledReferences):
         self._rollout = BufferedFunction(funs["rti_rollout"], [self.w, self.p])
         nz = nx + nu
         self._w_x1N = np.concatenate([k * nz + np.arange(nx) for k in range(1, N + 1)])
+        self._w_u = np.concatenate([k * nz + nx + np.arange(nu) for k in range(N)])  # the scaled torques ũ_k
         self._w_saved, self._Y_saved = np.zeros_like(self.w), np.zeros_like(self.Y)
         self._feas_tol = max(1e-6, 100.0 * qp_eps_abs)  # a soft solution with |t| below it is feasible
         self.reset()
@@ -307,44 +329,76 @@ class RTIController(ScheduledReferences):
     def _make_step(self, y: np.ndarray) -> np.ndarray:
         t0 = time.perf_counter()
         y = self._check_state(y)
-        if not self._initialised:
-            info = self.iterate(y, self.init_max_iter, self.init_tol)
-            u = np.clip(self.w[self.nx: self.nx + self.nu], -1.0, 1.0) * self.problem.u_max
-            t1 = time.perf_counter()
-            status = (f"initialised by {info['iterations']} SQP iterations" if info["converged"]
-                      else f"initial SQP not converged after {info['iterations']} iterations "
-                           f"(|dw| = {info['step_norm']:.1e})")
-            success, fallback, qp_iters, sqp_iters = info["converged"], False, info["qp_iterations"], info["iterations"]
-            self._initialised = True
-        else:
-            qp_iters = self._prep_iterations
-            u, ok = self.feedback(y)
-            qp_iters += self.last_qp_iterations
-            success, fallback, sqp_iters = ok, not ok, 1
-            status = "solved"
-            if ok:
-                self._infeasible_samples = 0
-            else:  # the recovery is on the feedback's path: u waits for it
-                failed_status = self._last_status
-                u, success, status, extra = self._recover(y, u)
-                qp_iters += extra
-                self._last_status = failed_status
-            t1 = time.perf_counter()
-        qp_status = self.last_qp_status  # the feedback's (the preparation below solves the next QP)
-        d = None
-        if self.estimator is not None:  # after the feedback: its estimate enters the next QP only
-            d = self.estimator.update(y)
-            self.estimator.record(y, u)
-        self.commit()
-        self._shift()
-        self.schedule.parameters(self.t + self.dt, d)
-        self.preparation()
+        try:
+            if not self._initialised:
+                self.budget.start(self.init_budget_s, t0)
+                u, success, fallback, status, qp_iters, sqp_iters = self._initialise(y)
+                t1 = time.perf_counter()
+            else:
+                self.budget.start(self.step_budget_s, t0)
+                qp_iters = self._prep_iterations
+                u, ok = self.feedback(y)
+                qp_iters += self.last_qp_iterations
+                success, fallback, sqp_iters = ok, not ok, 1
+                status = "solved"
+                if ok:
+                    self._infeasible_samples = 0
+                elif self.budget.spent():  # no time left to recover: the shifted plan's torque
+                    self.budget.over = True
+                    status = (f"QP failed ({self.last_qp_status}); the step's time budget of "
+                              f"{self.step_budget_s:.3g} s is spent: applied the shifted previous plan")
+                    logger.warning("t = %.2f s: %s", self.t, status)
+                    success = False
+                else:  # the recovery is on the feedback's path: u waits for it
+                    failed_status = self._last_status
+                    u, success, status, extra = self._recover(y, u)
+                    qp_iters += extra
+                    self._last_status = failed_status
+                t1 = time.perf_counter()
+            qp_status = self.last_qp_status  # the feedback's (the preparation below solves the next QP)
+            d = None
+            if self.estimator is not None:  # after the feedback: its estimate enters the next QP only
+                d = self.estimator.update(y)
+                self.estimator.record(y, u)
+            self.commit()
+            self._shift()
+            self.schedule.parameters(self.t + self.dt, d)
+            self.preparation()
+        finally:
+            self.budget.stop()
         t2 = time.perf_counter()
         self.records.append(RTIStepRecord(self.t, bool(success), status, int(qp_iters), t2 - t0, bool(fallback),
                                           preparation_time_s=t2 - t1, feedback_time_s=t1 - t0,
-                                          sqp_iterations=int(sqp_iters), qp_status=qp_status))
+                                          sqp_iterations=int(sqp_iters), qp_status=qp_status,
+                                          over_budget=self.budget.over))
         self.t += self.dt
         return u
+
+    def _initialise(self, y: np.ndarray) -> tuple[np.ndarray, bool, bool, str, int, int]:
+        """The first step: SQP iterations from the interpolation guess within the initial
+        budget. (u, success, fallback, status, QP iterations, SQP iterations); a first QP
+        that failed leaves the untried guess: its torques are replaced by the one that holds
+        the measured posture, which is applied (fallback)."""
+        info = self.iterate(y, self.init_max_iter, self.init_tol, budget=True)
+        self._initialised = True
+        fallback = info["qp_failed"] and info["iterations"] == 1  # no step taken from the guess
+        if fallback:  # the hold is the plan a failed next step falls back on, too
+            hold = self.problem.model.holding_control(y[: self.problem.nq]) / self._u_max
+            self.w[self._w_u] = np.tile(np.clip(hold, -1.0, 1.0), self.N)
+            u = self._torque(self.w[self.nx: self.nx + self.nu])
+        else:
+            u = np.clip(self.w[self.nx: self.nx + self.nu], -1.0, 1.0) * self.problem.u_max
+        if info["converged"]:
+            status = f"initialised by {info['iterations']} SQP iterations"
+        else:
+            status = (f"initial SQP not converged after {info['iterations']} iterations "
+                      f"(|dw| = {info['step_norm']:.1e})")
+            if info["over_budget"]:
+                self.budget.over = True
+                status += f"; its time budget of {self.init_budget_s:.3g} s is spent"
+            if fallback:
+                status += ": applied the torque that holds the measured posture"
+        return u, bool(info["converged"]), fallback, status, info["qp_iterations"], info["iterations"]
 
     def preparation(self) -> None:
         """Everything that does not need the new state: fold the last QP step into the
@@ -368,7 +422,9 @@ class RTIController(ScheduledReferences):
             if self._affine_ready:
                 return
         self._load()
-        if self.predictor:
+        if self.predictor and self.budget.spent():  # no time left in this step: the feedback solves it
+            self.budget.over = True
+        elif self.predictor:
             self._predicted = self._solve(False)
             self._prep_iterations = self.last_qp_iterations
             if self._predicted and self.affine_feedback:
@@ -414,12 +470,14 @@ class RTIController(ScheduledReferences):
         self.qp.commit(self._d0, self._pending_affine)
 
     def iterate(self, y: np.ndarray, max_iter: int = 100, tol: float = 1e-9,
-                initial_guess: str | np.ndarray | None = "interpolation") -> dict[str, Any]:
+                initial_guess: str | np.ndarray | None = "interpolation", budget: bool = False) -> dict[str, Any]:
         """Full SQP on a fixed state: preparation + feedback until ‖Δw‖∞ ≤ tol.
 
         ``initial_guess``: a MultipleShooting strategy name, a decision vector, or None
-        (continue from the current iterate). Returns {converged, iterations,
-        qp_iterations, step_norm}.
+        (continue from the current iterate). ``budget``: stop between iterations when the
+        current step's time budget is spent (the first step's, from :meth:`make_step`).
+        Returns {converged, iterations, qp_iterations, step_norm, over_budget (stopped by the
+        budget), qp_failed (stopped by a QP that failed, soft one included)}.
         """
         y = self._check_state(y)
         self._pending = False
@@ -433,6 +491,9 @@ class RTIController(ScheduledReferences):
             self.qp.clear_warm_start()
         qp_iters, step = 0, np.inf
         for it in range(1, int(max_iter) + 1):
+            if budget and it > 1 and self.budget.spent():
+                return {"converged": False, "iterations": it - 1, "qp_iterations": qp_iters, "step_norm": step,
+                        "over_budget": True, "qp_failed": False}
             w_old = self.w.copy()
             self.preparation()
             qp_iters += self._prep_iterations
@@ -443,115 +504,18 @@ class RTIController(ScheduledReferences):
                 qp_iters += self.qp.iterations
             self.commit()
             if not ok:
-                return {"converged": False, "iterations": it, "qp_iterations": qp_iters, "step_norm": step}
+                return {"converged": False, "iterations": it, "qp_iterations": qp_iters, "step_norm": step,
+                        "over_budget": False, "qp_failed": True}
             step = float(np.max(np.abs(self.w - w_old)))
             if step <= tol:
-                return {"converged": True, "iterations": it, "qp_iterations": qp_iters, "step_norm": step}
-        return {"converged": False, "iterations": int(max_iter), "qp_iterations": qp_iters, "step_norm": step}
+                return {"converged": True, "iterations": it, "qp_iterations": qp_iters, "step_norm": step,
+                        "over_budget": False, "qp_failed": False}
+        return {"converged": False, "iterations": int(max_iter), "qp_iterations": qp_iters, "step_norm": step,
+                "over_budget": False, "qp_failed": False}
 
     def set_qp_options(self, **settings: Any) -> None:
         """Change proxqp settings (e.g. ``max_iter=1``, ``eps_abs=1e-6``) of the live solver."""
         self.qp.set_options(**settings)
-
-    # -- recovery ----------------------------------------------------------------------
-    def _recover(self, y: np.ndarray, u_plan: np.ndarray) -> tuple[np.ndarray, bool, str, int]:
-        r"""A failed feedback QP: re-linearise at the measured state, solve the softened QP.
-
-        The QP was linearised along the previous plan, whose states start at the predicted
-        x̄₀; after a jump (or a wild measurement) δ0 = y − x̄₀ is far outside the region where
-        that linearisation holds, and its constraints are infeasible although the NLP at y
-        is not. So the iterate is re-initialised at the measurement: x̄₀ = y and
-        x̄_{k+1} = F(x̄_k, ū_k) (the plan's torques simulated from y, zero defects), the QP is
-        linearised there (δ0 = 0) and solved with its state rows softened by the exact L1
-        penalty (:meth:`~mpc.rti.qp.RTIQP.solve_soft`): that is the re-linearised QP's own
-        solution when it is feasible, and the least-violating torques when not.
-
-        If even the re-linearised QP is infeasible (no admissible torque keeps the predicted
-        states inside their bounds: the measured state is outside the feasible set), the
-        first such sample is treated as a possible measurement outlier: the shifted
-        previous plan's torque is applied and the iterate is kept. A second consecutive one
-        is a real state: the soft QP's torque is applied. So at most one sample of the
-        previous plan is applied in a row, and no torque is held while the QPs fail. The
-        one exception: proxqp fails on the soft QP (always feasible; only its iteration
-        limit, or a linearisation outside the model's domain, i.e. non-finite data,
-        stops it); then the shifted previous plan is applied and the iterate is kept.
-
-        Returns (torque (N m), success, status, QP iterations); success is False only when
-        the shifted previous plan was applied.
-        """
-        base = f"QP failed ({self.last_qp_status})"
-        if self.recovery == "none":
-            logger.warning("t = %.2f s: %s; applying the shifted previous plan", self.t, base)
-            return u_plan, False, base + ": applied the shifted previous plan", 0
-        np.copyto(self._w_saved, self.w)
-        np.copyto(self._Y_saved, self.Y)
-        self._reinitialise(y)
-        self._d0[:] = 0.0  # the QP's δ0 = y − x̄₀ is now zero
-        self.qp.linearise()
-        self.qp.load()
-        self.qp.embed(self._d0)
-        self._prepared = self._predicted = self._affine_ready = False
-        self._loaded = True
-        solved = self.qp.solve_soft(self.soft_penalty)
-        iters = self.qp.iterations
-        viol = self.qp.soft_violation
-        feasible = solved and viol <= self._feas_tol
-        if solved and (feasible or self._infeasible_samples >= 1):
-            self._infeasible_samples = 0 if feasible else self._infeasible_samples + 1
-            u = np.add(self._w_u0, self.qp.results.x[self.qp.u0_step], out=self._u_new)
-            self._pending, self._pending_affine = True, False
-            if feasible:  # the recovery worked as designed: the record says so, the log only informs
-                status = f"{base}: recovered by the QP re-linearised at the measured state"
-                logger.info("t = %.2f s: %s", self.t, status)
-            else:
-                status = (f"{base}: the measured state is outside the re-linearised QP's feasible set; "
-                          f"applied the soft-constrained QP (largest violation {viol:.2g})")
-                logger.warning("t = %.2f s: %s", self.t, status)
-            return self._torque(u), True, status, iters
-        # The first infeasible sample in a row: one sample of the previous plan, and the
-        # previous iterate back (an outlier must not move it). Later ones get here only if
-        # the soft QP failed (it is always feasible: only proxqp's iteration limit or a
-        # linearisation outside the model's domain, i.e. non-finite data, stop it): the
-        # previous iterate back too, a non-finite one must not reach the next QP.
-        np.copyto(self.w, self._w_saved)
-        np.copyto(self.Y, self._Y_saved)
-        self._infeasible_samples += 1
-        self._pending = False
-        self._loaded = False
-        why = (f"the measured state is outside the re-linearised QP's feasible set (largest violation {viol:.2g})"
-               if solved else f"the soft-constrained QP failed too ({self.qp.status})")
-        status = f"{base}: applied the shifted previous plan; {why}"
-        logger.warning("t = %.2f s: %s", self.t, status)
-        return u_plan, False, status, iters
-
-    def _soft_step(self) -> bool:
-        """The loaded QP solved with its state rows softened (:meth:`~mpc.rti.qp.RTIQP.solve_soft`),
-        as the step of an SQP iteration whose hard QP failed; True if proxqp solved it."""
-        self.qp.load()
-        self.qp.embed(self._d0)
-        self._loaded = True
-        if not self.qp.solve_soft(self.soft_penalty):
-            return False
-        self._pending, self._pending_affine = True, False
-        return True
-
-    def _reinitialise(self, y: np.ndarray) -> None:
-        """The iterate's states replaced by its torques simulated from the measured state y
-        (x̄₀ = y, x̄_{k+1} = F(x̄_k, ū_k)); the warm start is dropped. If that simulation
-        leaves the model's domain (non-finite states, e.g. a parallel robot driven out of
-        its workspace), the states are the problem's interpolation guess from y instead."""
-        self._pending = False
-        self.w[: self.nx] = y
-        self._rollout()
-        X = self._rollout.outputs[0]
-        if math.isfinite(X.sum()):
-            self.w[self._w_x1N] = X
-        else:
-            logger.info("t = %.2f s: the plan's torques from the measured state leave the model's domain; "
-                        "re-initialising the states by interpolation", self.t)
-            guess = guesses.initial_guess(self.problem, "interpolation", y)
-            self.w[self._w_x1N] = guess[self._w_x1N]
-        self.qp.clear_warm_start()
 
     # -- helpers -----------------------------------------------------------------------
     def _check_state(self, y: np.ndarray) -> np.ndarray:
@@ -576,8 +540,8 @@ class RTIController(ScheduledReferences):
         self._loaded = True
 
     def _solve(self, predicted: bool) -> bool:
-        """proxqp solve of the loaded QP (records its iterations and status)."""
-        ok = self.qp.solve(predicted)
+        """proxqp solve of the loaded QP (records its iterations and status), within the budget."""
+        ok = self.budget.solve(self.qp, lambda: self.qp.solve(predicted))
         self.last_qp_iterations, self._last_status = self.qp.iterations, self.qp.status
         return ok
 

@@ -37,6 +37,7 @@ dense solver) and :class:`~mpc.rti.sparse.SparseQP` (stage-wise, proxqp's sparse
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from types import SimpleNamespace
 from typing import Any
@@ -48,8 +49,8 @@ import scipy.sparse as sp
 from mpc.exceptions import ProblemError
 from mpc.formulation.problem import OptimalControlProblem
 
-__all__ = ["QP_MAX_INNER_ITERATIONS", "RTIQP", "SOFT_QP_MAX_INNER_ITERATIONS", "SOFT_QP_MAX_ITERATIONS",
-           "stage_shift"]
+__all__ = ["BUDGET_MIN_INNER_ITERATIONS", "BUDGET_MIN_ITERATIONS", "QP_MAX_INNER_ITERATIONS", "RTIQP",
+           "SOFT_QP_MAX_INNER_ITERATIONS", "SOFT_QP_MAX_ITERATIONS", "stage_shift"]
 
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 _FROM_PREVIOUS = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
@@ -69,6 +70,10 @@ QP_MAX_INNER_ITERATIONS = 200
 #: for minutes and still not converge).
 SOFT_QP_MAX_ITERATIONS = 100
 SOFT_QP_MAX_INNER_ITERATIONS = 30
+#: The least a step's time budget leaves a solve (:meth:`RTIQP.budget`): outer and inner
+#: proxqp iterations. A QP of a healthy step takes a few outer iterations of a few inner ones.
+BUDGET_MIN_ITERATIONS = 25
+BUDGET_MIN_INNER_ITERATIONS = 10
 
 
 class RTIQP(ABC):
@@ -101,6 +106,7 @@ class RTIQP(ABC):
         self.w, self.Y, self.p = w, Y, p
         self.hessian, self.warm_start = hessian, bool(warm_start)
         self.eps_abs, self.max_iter = float(eps_abs), int(max_iter)
+        self.max_iter_in = QP_MAX_INNER_ITERATIONS
         self.terminal_eq = problem.terminal == "equality"
         self.u0_step = slice(0, self.nu)
         self.iterations, self.status = 0, None
@@ -213,8 +219,9 @@ class RTIQP(ABC):
         else:
             qp = proxsuite.proxqp.sparse.QP(n_var, n_eq, n_rows)
         self._configure(qp)
-        qp.settings.max_iter = min(self._qp.settings.max_iter, SOFT_QP_MAX_ITERATIONS)  # follows set_options
-        qp.settings.max_iter_in = SOFT_QP_MAX_INNER_ITERATIONS
+        # Its own limits, within the live solver's (set_options, a step's budget).
+        qp.settings.max_iter = min(self._qp.settings.max_iter, SOFT_QP_MAX_ITERATIONS)
+        qp.settings.max_iter_in = min(self._qp.settings.max_iter_in, SOFT_QP_MAX_INNER_ITERATIONS)
         qp.settings.initial_guess = _COLD
         qp.init(Hs, gs, As, None if A is None else b, Cs, ls, us)
         qp.solve()
@@ -267,6 +274,22 @@ class RTIQP(ABC):
             if not hasattr(self._qp.settings, key):
                 raise ProblemError(f"proxqp has no setting '{key}'")
             setattr(self._qp.settings, key, value)
+            if key in ("max_iter", "max_iter_in"):  # the limits a budget caps
+                setattr(self, key, int(value))
+
+    def budget(self, iterations: float | None) -> None:
+        """Cap the next solves (hard and soft) at about ``iterations`` proxqp inner iterations
+        (what the rest of a step's time budget allows), or lift the cap (None): outer and
+        inner limits of about √iterations each, at least :data:`BUDGET_MIN_ITERATIONS` and
+        :data:`BUDGET_MIN_INNER_ITERATIONS`, at most the configured ``max_iter`` and
+        ``max_iter_in``. The worst case of a solve is their product: about ``iterations``."""
+        if iterations is None:
+            outer, inner = self.max_iter, self.max_iter_in
+        else:
+            inner = int(min(self.max_iter_in, max(BUDGET_MIN_INNER_ITERATIONS, math.sqrt(max(iterations, 0.0)))))
+            outer = int(min(self.max_iter, max(BUDGET_MIN_ITERATIONS, iterations / inner)))
+        settings = self._qp.settings
+        settings.max_iter, settings.max_iter_in = outer, inner
 
     # -- for the implementations ---------------------------------------------------------
     def _configure(self, qp: Any) -> Any:
@@ -277,7 +300,7 @@ class RTIQP(ABC):
         s.eps_abs = self.eps_abs
         s.eps_rel = 0.0
         s.max_iter = self.max_iter
-        s.max_iter_in = QP_MAX_INNER_ITERATIONS
+        s.max_iter_in = self.max_iter_in
         s.verbose = False
         s.compute_timings = False
         return qp

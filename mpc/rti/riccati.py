@@ -307,6 +307,10 @@ class RiccatiQP(RTIQP):
         """The next solve starts cold."""
         self._has_warm = False
 
+    def budget(self, iterations: float | None) -> None:
+        """Nothing: HPIPM's own iteration limit (at most 100 interior-point iterations of one
+        Riccati recursion each) bounds its solves."""
+
     def set_options(self, **settings: Any) -> None:
         """HPIPM's options of both solvers (:data:`~mpc.rti.hpipm.INT_OPTIONS`,
         :data:`~mpc.rti.hpipm.FLOAT_OPTIONS`), ``mode`` (one of :data:`~mpc.rti.hpipm.MODES`),

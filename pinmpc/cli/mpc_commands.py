@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from mpc.formulation.feasibility import check_problem
 from mpc.nlp.solver import SOLVERS
 from mpc.presets.catalogue import CATALOGUE, problem_entry
 from mpc.presets.controllers import make_mpc_controller
@@ -83,6 +84,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     if setup.reference is None:
         refuse(args, ["radius", "period"], f"{args.problem} follows no reference trajectory")
         reference = None
+        check_problem(problem)  # the start and the set point (a reference is checked where it is built)
     else:
         reference = setup.reference(problem, duration, args.radius or 0.1, args.period or 4.0)
     controller, solver = _controller(args, problem, reference)
@@ -126,6 +128,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         robot, q = setup.frames(system, result.x)
         wrote(animate(robot, result.t, q, args.html, title=f"{verdict}{args.problem} on {robot_name}, closed-loop "
                                                            f"{solver}: final error {result.final_error:.2e}"))
+    if result.stopped:
+        return failure(result.stop_line())
     if failed:
         return failure(f"{failed} MPC steps failed to converge")
     return EXIT_OK

@@ -6,10 +6,13 @@ error the distance to the target, the arrays of the documented shapes; a control
 a problem gets a NaN cost; a duration that is not a whole number of periods is refused.
 """
 
+import json
+
 import numpy as np
 import pytest
 
-from mpc.control.closed_loop import ClosedLoopResult, run_closed_loop
+from mpc.control.closed_loop import ClosedLoopResult, loop_guard, run_closed_loop
+from mpc.control.records import StepRecord
 from mpc.exceptions import ProblemError
 from mpc.presets.problems import seed_mpc_problem
 from toolkit.dynamics import gravity
@@ -64,3 +67,71 @@ def test_a_controller_without_a_problem_gets_no_cost(planar):
 def test_a_duration_that_is_not_a_whole_number_of_periods_is_refused(planar):
     with pytest.raises(ProblemError, match="duration"):
         run_closed_loop(HoldAtStart(planar), Plant(planar, 0.1), np.zeros(4), 0.55)
+
+
+# -- the loop's guard: planted divergences ------------------------------------------------------
+class Planted:
+    """An MPC-shaped controller (problem, dt, step records) with a planted fault: from step
+    ``at`` on it either drives every joint at its torque limit (``runaway``) or reports
+    failed steps while holding the arm (``failing``)."""
+
+    def __init__(self, robot, problem, fault, at=5):
+        self.robot, self.problem, self.fault, self.at = robot, problem, fault, at
+        self.dt = problem.dt
+        self.reset()
+
+    def reset(self):
+        self.t, self.k, self.records = 0.0, 0, []
+
+    def target_at(self, t):
+        return self.problem.xf
+
+    def make_step(self, y):
+        n = self.robot.nv
+        faulty = self.k >= self.at
+        u = gravity(self.robot, y[:n]) - 5.0 * y[n:]
+        if faulty and self.fault == "runaway":
+            u = np.asarray(self.problem.u_max, dtype=np.float64).copy()
+        self.records.append(StepRecord(self.t, not (faulty and self.fault == "failing"), "planted", 1, 1e-4))
+        self.t += self.dt
+        self.k += 1
+        return np.clip(u, -self.problem.u_max, self.problem.u_max)
+
+
+def test_a_runaway_controller_is_stopped_beyond_its_bounds_braked_and_recorded(planar, problem, tmp_path):
+    ctrl = Planted(planar, problem, "runaway")
+    result = run_closed_loop(ctrl, Plant(planar, problem.dt, substeps=10), problem.x0, 10.0)
+    assert result.stopped and "beyond its bound" in result.stop_reason and "joint '" in result.stop_reason
+    k = result.stopped_at_step
+    assert k >= ctrl.at and len(result.u) < 100
+    # Checked on the plant's states: the state after step k is beyond a bound by more than
+    # the margin (10 % of a range, 25 % of a velocity limit), none before it is.
+    lo, hi = problem.model.state_bounds()
+    n = planar.nv
+    margin = np.where(np.arange(2 * n) < n, 0.1 * (hi - lo), 0.25 * np.maximum(np.abs(lo), np.abs(hi)))
+    over = np.maximum(lo - result.x, result.x - hi) > np.where(np.isfinite(margin), margin, np.inf)
+    assert over[k + 1].any() and not over[: k + 1].any()
+    # The brake: within the torque limits, and it slows the arm (the final speed below the stop's).
+    brake_u = result.u[k + 1:]
+    assert len(brake_u) == round(problem.horizon / problem.dt)
+    assert np.all(np.abs(brake_u) <= problem.u_max + 1e-9)
+    assert np.linalg.norm(result.x[-1, n:]) < np.linalg.norm(result.x[k + 1, n:])
+    # The per-step reports cover the controller's steps; the record says why it stopped.
+    assert len(result.step_success) == k + 1
+    assert result.stop_line().startswith(f"closed loop stopped at t = {(k + 1) * problem.dt:.3g} s")
+    data = json.loads(result.save_json(tmp_path / "loop.json").read_text())
+    assert data["stopped_at_step"] == k and data["stop_reason"] == result.stop_reason
+
+
+def test_consecutive_failed_steps_stop_the_loop_and_the_guard_can_be_turned_off(planar, problem):
+    ctrl = Planted(planar, problem, "failing")
+    plant = Plant(planar, problem.dt, substeps=10)
+    result = run_closed_loop(ctrl, plant, problem.x0, 5.0)
+    assert result.stopped and result.stop_reason == f"{problem.steps} controller steps failed in a row"
+    assert result.stopped_at_step == ctrl.at + problem.steps - 1
+    unguarded = run_closed_loop(ctrl, plant, problem.x0, 5.0, guard=False)
+    assert not unguarded.stopped and len(unguarded.u) == 50 and unguarded.failed_steps == 45
+
+
+def test_a_guard_of_a_controller_without_a_problem_is_none(planar):
+    assert loop_guard(HoldAtStart(planar)) is None

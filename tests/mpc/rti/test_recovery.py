@@ -78,8 +78,9 @@ def nmpc(problem):
     return NMPC(problem)
 
 
-def _jump_loop(controller, arm, problem, jump):
-    return run_closed_loop(controller, JumpPlant(arm, controller.dt, jump=jump, at=JUMP_STEP), problem.x0, 10.0)
+def _jump_loop(controller, arm, problem, jump, guard=True):
+    return run_closed_loop(controller, JumpPlant(arm, controller.dt, jump=jump, at=JUMP_STEP), problem.x0, 10.0,
+                           guard=guard)
 
 
 def _no_held_torque(result, records) -> None:
@@ -135,7 +136,9 @@ def test_state_outside_the_feasible_set_brakes_with_the_soft_qp(arm, problem, rt
     # q̇1 = 2 v_max: no torque within 1000 N m brings the next node inside |q̇| <= v_max,
     # so even the re-linearised QP is infeasible (the NLP too: the NMPC ends 11 rad away).
     jump = np.array([0.0, 0.0, 2.0 * problem.v_max[0] - 0.4, 0.0])
-    result = _jump_loop(rti, arm, problem, jump)
+    # The RTI's own recovery is the subject: the loop's guard would stop a state this far
+    # beyond its bound (mpc/control's test of the guard), so it is off here.
+    result = _jump_loop(rti, arm, problem, jump, guard=False)
     first, second = rti.records[JUMP_STEP], rti.records[JUMP_STEP + 1]
     assert first.fallback and not first.success and "shifted previous plan" in first.status  # one sample
     assert second.fallback and second.success and "soft-constrained QP" in second.status

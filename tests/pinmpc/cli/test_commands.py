@@ -237,3 +237,58 @@ def test_a_target_beyond_anything_physical_is_refused_at_once():
     r = run_cli("solve", "rest-to-rest", "--qf", "1e308 0")
     assert r.returncode == 2 and "xf[0] = 1e+308 is beyond any physical state" in r.stderr
     assert "CasADi" not in r.stderr  # never handed to a solver
+
+
+class _Runaway:
+    """The factory's controller with a planted divergence: from its 4th step on, every joint
+    at its torque limit (everything else, e.g. its problem and records, is the controller's)."""
+
+    def __init__(self, inner):
+        self.inner, self.k = inner, 0
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def reset(self):
+        self.inner.reset()
+        self.k = 0
+
+    def make_step(self, y):
+        u = self.inner.make_step(y)
+        self.k += 1
+        return u if self.k <= 3 else np.asarray(self.inner.problem.u_max, dtype=np.float64).copy()
+
+
+def test_mpc_stops_a_planted_divergence_with_exit_1_and_records_why(monkeypatch, tmp_path, capsys):
+    from mpc.presets import controllers
+    from pinmpc.cli import mpc_commands
+
+    def runaway(kind_, problem, **kw):
+        controller, label = controllers.make_mpc_controller(kind_, problem, compile=False, **kw)
+        return _Runaway(controller), label
+
+    monkeypatch.setattr(mpc_commands, "make_mpc_controller", runaway)
+    out = tmp_path / "loop.json"
+    assert _code(["mpc", "rest-to-rest", "--solver", "rti", "--duration", "10", "--no-progress",
+                  "--json", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("pinmpc: error: closed loop stopped at t = ") and "beyond its bound" in err[0]
+    data = json.loads(out.read_text())
+    k = data["stopped_at_step"]
+    assert k >= 3 and data["stop_reason"] in err[0] and len(data["u"]) < 100
+    # Independently, from the record's own numbers: the state after step k is beyond a bound.
+    x, numbers = np.array(data["x"]), data["settings"]["problem_numbers"]
+    inf = np.inf
+    q_min = np.array([-inf if b is None else b for b in (numbers["q_min"] or [None] * 2)], dtype=float)
+    q_max = np.array([inf if b is None else b for b in (numbers["q_max"] or [None] * 2)], dtype=float)
+    v_max = np.array(numbers["v_max"], dtype=float)
+    beyond = np.concatenate([np.maximum(q_min - x[k + 1, :2], x[k + 1, :2] - q_max), np.abs(x[k + 1, 2:]) - v_max])
+    assert np.any(beyond > 0)
+
+
+def test_mpc_refuses_a_circle_out_of_reach_before_it_starts():
+    r = run_cli("mpc", "circle", "--robot", "ur3", "--radius", "2", "--solver", "rti", "--no-progress")
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "leaves the reach of ur3's frame" in lines[0] and "m too far" in lines[0]
+    assert "closed loop" not in r.stdout  # refused before the loop
