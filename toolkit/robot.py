@@ -240,7 +240,8 @@ class Robot:
         return q
 
     def frame_id(self, frame: str | int | None = None) -> int:
-        """Index of a frame by name (default: the end effector), with a clear error."""
+        """Index of a frame by name (default: the end effector), with a clear error; of a name
+        that several frames share (a joint and a link), the link's body frame."""
         if frame is None:
             if self.end_effector is None:
                 side = self.urdf_path.with_suffix(".toml")
@@ -256,7 +257,11 @@ class Robot:
         if not self.model.existFrame(frame):
             names = [f.name for f in self.model.frames]
             raise RobotLoadError(f"robot '{self.name}' has no frame '{frame}' (frames: {', '.join(names)})")
-        return int(self.model.getFrameId(frame))
+        matches = [i for i, f in enumerate(self.model.frames) if f.name == frame]
+        if len(matches) > 1:  # a joint and its link of one name (URDFs allow it): the link's body frame
+            bodies = [i for i in matches if self.model.frames[i].type == pin.FrameType.BODY]
+            return int((bodies or matches)[0])
+        return int(matches[0])
 
 
 def _chain_end_frames(model: pin.Model) -> list[str]:

@@ -128,3 +128,20 @@ def test_a_robot_without_an_end_effector_says_how_to_name_one(tmp_path):
     assert message.endswith("frames at the ends of its chains: tip")
     (tmp_path / "two.toml").write_text('end_effector = "tip"\n')
     assert load_robot(path).frame_id() == robot.model.getFrameId("tip")
+
+
+def test_a_name_a_joint_and_a_link_share_is_the_links_frame(tmp_path):
+    import pinocchio as pin
+
+    from toolkit.robot import load_robot
+
+    path = tmp_path / "same.urdf"
+    path.write_text("""<?xml version="1.0"?><robot name="same"><link name="base"/>
+      <joint name="arm" type="revolute"><parent link="base"/><child link="arm"/><axis xyz="0 0 1"/>
+        <origin xyz="0 0 0.1"/><limit lower="-1" upper="1" effort="5" velocity="2"/></joint>
+      <link name="arm"><inertial><mass value="1"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/>
+      </inertial></link></robot>""")
+    robot = load_robot(path)
+    assert sum(f.name == "arm" for f in robot.model.frames) == 2  # Pinocchio's getFrameId refuses the name
+    frame = robot.model.frames[robot.frame_id("arm")]
+    assert frame.name == "arm" and frame.type == pin.FrameType.BODY
