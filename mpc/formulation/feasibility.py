@@ -23,7 +23,9 @@ instant, the limit and by how much it is missed:
     refused), and some acceleration gives its acceleration within the torque limits,
     s_τ = min s s.t. J q̈ = p̈_k − J̇ q̇, |M(q_k) q̈ + h(q_k, q̇_k)|_i ≤ s u_max,i (RNEA's
     terms; q̇_k the path's velocity). A redundant arm has other paths than this one, which
-    stays near the start's posture as the MPC's posture cost does; the refusal says so;
+    stays near the start's posture as the MPC's posture cost does; the refusal says so.
+    A point reached only within the tolerance (at the edge of the workspace the joint limits
+    leave, where J loses rank) is followed at that distance and its rates are not asked;
 * **a joint-space reference** q(t) (q̇, q̈ given or by finite differences): positions and
   velocities inside their bounds and the inverse-dynamics torques (RNEA)
   τ = M(q) q̈ + h(q, q̇) within the torque limits, at every sample.
@@ -45,18 +47,24 @@ from mpc.formulation.tasks import FrameTask
 from toolkit.dynamics import inverse_dynamics, mass_matrix, nonlinear_effects
 from toolkit.inverse_kinematics import frame_inverse_kinematics, frame_reach
 
-__all__ = ["RATE_TOLERANCE", "REACH_TOLERANCE", "TOLERANCE", "check_joint_reference", "check_problem",
-           "check_rest_state", "check_task_reference"]
+__all__ = ["EXACT_TOLERANCE", "RATE_TOLERANCE", "REACH_TOLERANCE", "TOLERANCE", "check_joint_reference",
+           "check_problem", "check_rest_state", "check_task_reference"]
 
 #: Relative tolerance of every limit (a sample at 1 + TOLERANCE times a bound passes).
 TOLERANCE = 1e-6
 #: A point is reached when inverse kinematics puts the frame within this fraction of the
-#: frame's reach radius R of it (1 mm for a 1 m arm: far below any tracking error).
-REACH_TOLERANCE = 1e-3
+#: frame's reach radius R of it (1 cm for a 1 m arm): a circle that grazes the edge of the
+#: workspace the joint limits leave is followed with an error of that size, not refused.
+REACH_TOLERANCE = 1e-2
 #: The frame's velocity and acceleration along a Cartesian reference need only be met up to
 #: this fraction of their magnitudes: a path that grazes a singularity or the edge of the
 #: workspace is followed with a small error (as an MPC does), not refused.
 RATE_TOLERANCE = 0.1
+#: A point inverse kinematics reaches within this fraction of the reach tolerance is reached
+#: exactly; one farther (but within the tolerance) is on the edge of the workspace, where the
+#: Jacobian loses rank and no finite joint velocity moves the frame outwards: its velocity
+#: and torque programmes are not asked.
+EXACT_TOLERANCE = 1e-3
 
 
 def _names(model: DynamicModel) -> list[str]:
@@ -198,8 +206,9 @@ def check_task_reference(model: DynamicModel, objective: FrameTask, reference: R
     q = np.asarray(q_start, dtype=np.float64).reshape(-1)[: model.nq]
     out = []
     for k in range(len(P)):
-        q = path.reach(P[k], q, t[k])
-        path.rates(q, Pd[k], Pdd[k], t[k])
+        q, exact = path.reach(P[k], q, t[k])
+        if exact:  # a point only grazed lies on the workspace's edge, where J loses rank: followed, not checked
+            path.rates(q, Pd[k], Pdd[k], t[k])
         out.append(q)
     return np.array(out)
 
@@ -219,9 +228,11 @@ class _TaskPath:
         self.v_max = np.full(n, np.inf) if model.v_max is None else np.asarray(model.v_max, dtype=np.float64)
         self.u_max = np.asarray(model.u_max, dtype=np.float64)
 
-    def reach(self, p: np.ndarray, q: np.ndarray, t: float) -> np.ndarray:
+    def reach(self, p: np.ndarray, q: np.ndarray, t: float) -> tuple[np.ndarray, bool]:
         """The configuration inside the limits that puts the frame at p, from q (restarts
-        only where that fails); refused if none comes within the tolerance."""
+        only where that fails), and whether it puts it there exactly (within
+        :data:`EXACT_TOLERANCE` of the tolerance) rather than at the edge of the workspace;
+        refused if none comes within the tolerance."""
         model, obj = self.model, self.objective
         ik = frame_inverse_kinematics(self.robot, p, obj.rotation, frame=obj.frame, q_init=q, q_min=model.q_min,
                                       q_max=model.q_max, restarts=0)
@@ -232,7 +243,7 @@ class _TaskPath:
             raise InfeasibleError(f"{self.what}'s point {_point(p)} at t = {t:.3g} s is out of reach of "
                                   f"{self.robot.name}'s frame '{obj.frame}' inside its joint limits (closest "
                                   f"configuration {ik.error:.3g} away)")
-        return ik.q
+        return ik.q, ik.error <= EXACT_TOLERANCE * self.tolerance
 
     def rates(self, q: np.ndarray, pd: np.ndarray, pdd: np.ndarray, t: float) -> None:
         """Refuse q if no joint velocity inside the limits gives the frame's velocity pd, or
