@@ -135,3 +135,31 @@ def test_consecutive_failed_steps_stop_the_loop_and_the_guard_can_be_turned_off(
 
 def test_a_guard_of_a_controller_without_a_problem_is_none(planar):
     assert loop_guard(HoldAtStart(planar)) is None
+
+
+def test_a_solve_the_user_stopped_ends_the_loop_and_is_not_a_failed_step(planar, problem, monkeypatch):
+    """CasADi's solvers turn Ctrl-C into the status 'User_Requested_Stop': the loop must end
+    there (KeyboardInterrupt), not record a failed step and go on with the previous plan."""
+    from mpc.nlp.nmpc import NMPC
+
+    nmpc = NMPC(problem, solver="ipopt", compile=False)
+    variant, solves = nmpc.ocp._variant, []
+
+    class StoppedAtTheThird:
+        def __init__(self, solver):
+            self.solver = solver
+
+        def __call__(self, **args):
+            solves.append(1)
+            return self.solver(**args)
+
+        def stats(self):
+            stats = dict(self.solver.stats())
+            if len(solves) >= 3:
+                stats.update(return_status="User_Requested_Stop", success=False)
+            return stats
+
+    monkeypatch.setattr(nmpc.ocp, "_variant", lambda max_iter: StoppedAtTheThird(variant(max_iter)))
+    with pytest.raises(KeyboardInterrupt):
+        run_closed_loop(nmpc, Plant(planar, problem.dt, substeps=10), problem.x0, 5.0)
+    assert len(solves) == 3 and len(nmpc.records) == 2 and all(r.success for r in nmpc.records)
