@@ -44,8 +44,9 @@ __all__ = ["cmd_mpc", "register"]
 def _controller(args: argparse.Namespace, problem: Any, reference: Any = None) -> tuple[Any, str]:
     """(controller, label) of --solver: 'rti' or an NLP solver re-solved every step (NMPC)."""
     if args.solver == "rti":
+        budget = {} if args.max_wall_time is None else {"step_budget_s": args.max_wall_time}
         return make_mpc_controller("rti", problem, qp=args.qp or "auto", offset_free=args.offset_free,
-                                   reference=reference)
+                                   reference=reference, **budget)
     limits = {"max_iter": args.max_iter, "time_budget": args.max_wall_time}
     return make_mpc_controller("nmpc", problem, solver=args.solver, offset_free=args.offset_free, reference=reference,
                                **{k: v for k, v in limits.items() if v is not None})
@@ -67,8 +68,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     if args.solver != "rti":
         refuse(args, ["qp"], "it is the QP form of --solver rti")
     else:
-        refuse(args, ["max_iter", "max_wall_time"], "they are the NLP solver's limits (--solver auto, ipopt, fatrop "
-                                                    "or sqp)")
+        refuse(args, ["max_iter"], "it is the NLP solver's limit (--solver auto, ipopt, fatrop or sqp)")
     if not setup.seed_settings:
         refuse(args, ["seed_settings"], f"the seed's MPC settings exist for seed 001's arm, not for {robot_name}")
     if not setup.noise:
@@ -192,8 +192,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--qp", choices=QP_FORMS, default=None,
                    help=f"QP form of --solver rti (default auto: condensed for N nu <= {CONDENSED_MAX_CONTROLS}, "
                         "else riccati)")
-    add_solver_limits(p, "wall-time budget of each NMPC solve after the first (s; default: the sampling period); a "
-                         "solve stopped by it applies the previous plan")
+    add_solver_limits(p, "wall-time budget of each MPC step after the first (s; default: the sampling period): an "
+                         "NMPC solve stopped by it applies the previous plan; an RTI step caps its QP iterations to "
+                         "it and applies the previous plan if its QP fails once it is spent")
     add_outputs(p, "the closed loop")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_mpc)

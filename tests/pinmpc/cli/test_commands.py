@@ -148,7 +148,7 @@ def test_every_trajectory_command_takes_json_plot_and_html():
     (["mpc", "rest-to-rest", "--duration", "inf"], "--duration: must be a positive finite number"),
     (["solve", "rest-to-rest", "--steps", "100000"], "the NLP would have 600004 decision variables"),
     (["mpc", "rest-to-rest", "--solver", "rti", "--max-iter", "5"], "--max-iter does not apply"),
-    (["mpc", "rest-to-rest", "--solver", "rti", "--max-wall-time", "0.01"], "--max-wall-time does not apply"),
+    (["mpc", "rest-to-rest", "--solver", "rti", "--max-iter", "10"], "--max-iter does not apply"),
     (["solve", "rest-to-rest", "--max-wall-time", "0"], "--max-wall-time: must be a positive finite number"),
     (["solve", "rest-to-rest", "--max-iter", "0"], "--max-iter: must be >= 1"),
 ])
@@ -212,6 +212,8 @@ def test_mpc_circle_plots_the_frame_path_against_the_circle(tmp_path, monkeypatc
     ([], "nmpc", {"solver": "auto"}),
     (["--solver", "ipopt"], "nmpc", {"solver": "ipopt"}),
     (["--solver", "rti", "--qp", "sparse", "--offset-free"], "rti", {"qp": "sparse", "offset_free": True}),
+    (["--solver", "rti", "--max-wall-time", "0.02"], "rti", {"step_budget_s": 0.02}),
+    (["--max-wall-time", "0.02"], "nmpc", {"time_budget": 0.02}),
 ])
 def test_mpc_command_builds_its_controller_through_the_factory(monkeypatch, tmp_path, argv, kind, settings):
     """``pinmpc mpc`` builds its controller with mpc.presets.make_mpc_controller and runs
