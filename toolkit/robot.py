@@ -86,7 +86,8 @@ EXAMPLE_ROBOTS: dict[str, _ExampleRobot] = {
     "xarm7": _ExampleRobot("xarm_description/urdf/xarm7.urdf"),
     "z1": _ExampleRobot("z1_description/urdf/z1.urdf"),
     "kinova": _ExampleRobot("kinova_description/robots/kinova.urdf", end_effector="j2s6s200_end_effector"),
-    "so100": _ExampleRobot("so_arm_description/urdf/so100.urdf"),
+    # The wrist's link (its jaw joint is named 'gripper' too: the name means the link).
+    "so100": _ExampleRobot("so_arm_description/urdf/so100.urdf", end_effector="gripper"),
     "finger_edu": _ExampleRobot("finger_edu_description/robots/finger_edu.urdf"),
     "solo12": _ExampleRobot("solo_description/robots/solo12.urdf", free_flyer=True),
     "anymal": _ExampleRobot("anymal_b_simple_description/robots/anymal.urdf", free_flyer=True),

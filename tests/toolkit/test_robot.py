@@ -145,3 +145,6 @@ def test_a_name_a_joint_and_a_link_share_is_the_links_frame(tmp_path):
     assert sum(f.name == "arm" for f in robot.model.frames) == 2  # Pinocchio's getFrameId refuses the name
     frame = robot.model.frames[robot.frame_id("arm")]
     assert frame.name == "arm" and frame.type == pin.FrameType.BODY
+    so100 = load_robot("so100")  # its wrist link and its jaw joint are both 'gripper'
+    frame = so100.model.frames[so100.frame_id()]
+    assert frame.name == "gripper" and frame.type == pin.FrameType.BODY
