@@ -80,11 +80,11 @@ from mpc.transcription import MultipleShooting
 
 __all__ = ["CATALOGUE", "LQR", "NMPC", "AnalysisUnavailableError", "ClosedLoopResult", "DisturbanceEstimator",
            "DynamicModel", "FrameTask",
-           "HorizonReference", "InfeasibleError", "MinTime", "MinTimeEnergy", "MultipleShooting", "OCPSolver", "Objective",
-           "OptimalControlProblem", "PathConstraint", "Plan", "ProblemError", "RTIController", "ReferenceTrajectory",
-           "SolverError", "Tracking", "check_problem", "circle_problem", "circle_trajectory", "joint_space_mpc_problem",
-           "joint_space_problem", "load_spec", "make_mpc_controller", "pgk6_mpc_problem", "pgk6_problem", "plot_closed_loop",
-           "plot_plan",
+           "HorizonReference", "InfeasibleError", "MinTime", "MinTimeEnergy", "MultipleShooting", "OCPSolver",
+           "Objective", "OptimalControlProblem", "PathConstraint", "Plan", "ProblemError", "RTIController",
+           "ReferenceTrajectory", "SolverError", "Tracking", "check_problem", "circle_problem", "circle_trajectory",
+           "joint_space_mpc_problem", "joint_space_problem", "load_spec", "make_mpc_controller", "pgk6_mpc_problem",
+           "pgk6_problem", "plot_closed_loop", "plot_plan",
            "plot_trajectory", "problem_entry", "reach_mpc_problem", "reach_problem", "riccati_terminal_weight",
            "robot_model", "run_campaign", "run_closed_loop", "seed_mpc_problem", "seed_problem", "solve",
            "write_report"]

@@ -31,5 +31,5 @@ from mpc.formulation.terminal import riccati_terminal_weight
 
 __all__ = ["LQR", "OBJECTIVES", "TERMINALS", "DynamicModel", "FrameTask", "HorizonReference", "MinTime",
            "MinTimeEnergy", "Objective", "OptimalControlProblem", "PathConstraint", "ReferenceLayout",
-           "ReferenceSchedule", "ReferenceTrajectory", "ScheduledReferences", "Tracking", "check_problem", "circle_trajectory",
-           "continuous_dynamics", "objective_from_name", "reference_inputs", "riccati_terminal_weight", "robot_model"]
+           "ReferenceSchedule", "ReferenceTrajectory", "ScheduledReferences", "Tracking", "check_problem",
+           "circle_trajectory", "continuous_dynamics", "objective_from_name", "reference_inputs", "riccati_terminal_weight", "robot_model"]

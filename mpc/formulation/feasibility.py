@@ -260,7 +260,8 @@ class _TaskPath:
             if s > 1.0 + TOLERANCE:
                 i = _worst(np.where(np.isfinite(self.v_max), np.abs(qd) / self.v_max, 0.0))
                 unit = _units(self.model, "velocity")[i]
-                raise InfeasibleError(f"{self.what} needs {s:.2f}x {robot.name}'s joint velocity limits at t = {t:.3g} s "
+                raise InfeasibleError(f"{self.what} needs {s:.2f}x {robot.name}'s joint velocity limits at "
+                                      f"t = {t:.3g} s "
                                       f"(joint '{self.names[i]}': {abs(qd[i]):.3g}{unit} for a limit of "
                                       f"{self.v_max[i]:.3g}{unit}), at the configurations inverse kinematics finds "
                                       "from the start")
@@ -277,7 +278,8 @@ class _TaskPath:
             i = _worst(np.abs(tau) / self.u_max)
             unit = _units(self.model, "input")[i]
             raise InfeasibleError(f"{self.what} needs {s:.2f}x {robot.name}'s torque limits at t = {t:.3g} s (joint "
-                                  f"'{self.names[i]}': {abs(tau[i]):.4g}{unit} for a limit of {self.u_max[i]:.4g}{unit}, "
+                                  f"'{self.names[i]}': {abs(tau[i]):.4g}{unit} for a limit of "
+                                  f"{self.u_max[i]:.4g}{unit}, "
                                   "inverse dynamics), at the configurations inverse kinematics finds from the start")
 
 

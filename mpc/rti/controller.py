@@ -88,6 +88,8 @@ def resolve_qp_form(qp: str, steps: int, nu: int) -> str:
 
 #: What :class:`RTIController` does when the QP fails (``recovery=``).
 RECOVERIES = ("relinearise", "none")
+
+
 @dataclass
 class RTIStepRecord(StepRecord):
     """A :class:`~mpc.nlp.nmpc.StepRecord` plus the RTI's phase times.

@@ -302,7 +302,8 @@ def test_mpc_stops_a_planted_divergence_with_exit_1_and_records_why(monkeypatch,
     assert _code(["mpc", "rest-to-rest", "--solver", "rti", "--duration", "10", "--no-progress",
                   "--json", str(out)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("pinmpc: error: closed loop stopped at t = ") and "beyond its bound" in err[0]
+    assert len(err) == 1 and err[0].startswith("pinmpc: error: closed loop stopped at t = ")
+    assert "beyond its bound" in err[0]
     data = json.loads(out.read_text())
     k = data["stopped_at_step"]
     assert k >= 3 and data["stop_reason"] in err[0] and len(data["u"]) < 100
