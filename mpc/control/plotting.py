@@ -237,7 +237,7 @@ def plot_trajectory(t: np.ndarray, x: np.ndarray, u: np.ndarray, path: str | Pat
                     xf: np.ndarray | None = None, t_u: np.ndarray | None = None, replay_x: np.ndarray | None = None,
                     u_max: np.ndarray | None = None, v_max: np.ndarray | None = None,
                     labels: list[tuple[str, str]] | None = None, feedback_x: np.ndarray | None = None,
-                    frame: FramePath | None = None) -> Path:
+                    frame: FramePath | None = None, marks: tuple[float, ...] = ()) -> Path:
     """q(t), q̇(t), u(t) (steps) and the q1-q2 plane (two coordinates) or the distance to
     ``xf`` (more); with ``frame`` (a :class:`FramePath`), also the frame's position against
     its reference, the task error (m) and the frame's path. Returns the path written.
@@ -246,7 +246,9 @@ def plot_trajectory(t: np.ndarray, x: np.ndarray, u: np.ndarray, path: str | Pat
     state (dotted, in each coordinate's colour); ``u_max``, ``v_max``: limits (drawn where
     near the trajectory); ``replay_x``: an open-loop replay (grey dashes); ``feedback_x``:
     the replay with the plan's feedback (black dots), both inside the trajectory's limits.
-    ``labels``: the four (x, y) axis labels, units in brackets (default :data:`JOINT_LABELS`)."""
+    ``labels``: the four (x, y) axis labels, units in brackets (default :data:`JOINT_LABELS`).
+    ``marks``: instants (s) drawn as dashed vertical lines on the time panels (e.g. where a
+    closed loop's guard stopped it)."""
     t = np.asarray(t, dtype=np.float64).reshape(-1)
     x = np.asarray(x, dtype=np.float64).reshape(len(t), -1)
     t_u = t[:-1] if t_u is None else np.asarray(t_u, dtype=np.float64).reshape(-1)
@@ -271,6 +273,8 @@ def plot_trajectory(t: np.ndarray, x: np.ndarray, u: np.ndarray, path: str | Pat
     if t[-1] > t[0]:
         ax[1, 0].set_xlim(t[0], t[-1])
     for a, word, (xl, yl) in zip((ax[0, 0], ax[0, 1], ax[1, 0]), words, labels[:3]):
+        for mark in marks:
+            a.axvline(mark, color="k", ls="--", lw=0.8)
         _finish(a, f"{word} {yl}" + (", held over each interval" if a is ax[1, 0] else ""), xl, yl)
     if frame is None:
         _state_plane(ax[1, 1], t, x, n, targets, labels[3], custom)
@@ -396,7 +400,8 @@ def plot_closed_loop(result: Any, path: str | Path, *, problem: Any, reference: 
     """The figure of a closed loop (a :class:`~mpc.control.closed_loop.ClosedLoopResult`) of
     a controller of ``problem``: its target and limits and, for a frame task, the frame's
     path against ``reference`` (the controller's reference trajectory; None: the task's
-    target). The title is ``heading``, the final error (with its units) and the failed steps."""
+    target). The title is ``heading``, the final error (with its units), the failed steps and
+    when the loop's guard stopped it; a dashed vertical line marks that instant."""
     task = problem.objective if is_frame_task(problem.objective) else None
     frame = None if task is None else frame_path(task, result.t, result.x, reference)
     if frame is None:
@@ -408,8 +413,13 @@ def plot_closed_loop(result: Any, path: str | Path, *, problem: Any, reference: 
             error += f", RMS {np.sqrt(np.mean(e**2)):.2e} m, max {e.max():.2e} m"
     failed = int(np.sum(~np.asarray(result.step_success, dtype=bool)))
     title = f"{heading}: {error}" + (f", {failed} failed steps" if failed else "")
+    stopped = getattr(result, "stopped_at_step", None)
+    stop_time = None if stopped is None else float(result.t[stopped + 1])
+    if stop_time is not None:
+        title += f"; stopped by its guard at t = {stop_time:.3g} s, then braked"
     return plot_trajectory(result.t, result.x, result.u, path, title=title, xf=problem.xf if task is None else None,
-                           u_max=problem.u_max, v_max=problem.v_max, labels=labels, frame=frame)
+                           u_max=problem.u_max, v_max=problem.v_max, labels=labels, frame=frame,
+                           marks=() if stop_time is None else (stop_time,))
 
 
 def plot_free_motion(t: np.ndarray, x: np.ndarray, energy: np.ndarray, path: str | Path, *, title: str = "") -> Path:

@@ -208,3 +208,15 @@ def test_free_motion_plots_the_energy_drift_in_joules(figures, tmp_path):
     energy = _by_title(fig, "energy drift")
     np.testing.assert_allclose(energy.get_lines()[0].get_ydata(), 1e-6 * t, atol=1e-15)
     _assert_titles_have_units(fig)
+
+
+def test_a_closed_loop_its_guard_stopped_says_when_in_its_title_and_marks_it(ur5, figures, tmp_path):
+    t, x, u = _ur5_motion(ur5)
+    result = _result(t, x, u)
+    result.stopped_at_step, result.stop_reason = 9, "planted"
+    plotting.plot_closed_loop(result, tmp_path / "stopped.png", problem=_problem(None, ur5, x[-1]), heading="rest")
+    fig = figures[-1]
+    assert f"stopped by its guard at t = {t[10]:.3g} s, then braked" in fig.get_suptitle()
+    ax = _by_title(fig, "joint velocities")
+    marks = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--" and len(set(ln.get_xdata())) == 1]
+    assert marks and marks[0].get_xdata()[0] == pytest.approx(t[10])
