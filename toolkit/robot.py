@@ -86,8 +86,7 @@ EXAMPLE_ROBOTS: dict[str, _ExampleRobot] = {
     "xarm7": _ExampleRobot("xarm_description/urdf/xarm7.urdf"),
     "z1": _ExampleRobot("z1_description/urdf/z1.urdf"),
     "kinova": _ExampleRobot("kinova_description/robots/kinova.urdf", end_effector="j2s6s200_end_effector"),
-    # The wrist's link (its jaw joint is named 'gripper' too: the name means the link).
-    "so100": _ExampleRobot("so_arm_description/urdf/so100.urdf", end_effector="gripper"),
+    "so100": _ExampleRobot("so_arm_description/urdf/so100.urdf", end_effector="gripper"),  # the link, not the jaw
     "finger_edu": _ExampleRobot("finger_edu_description/robots/finger_edu.urdf"),
     "solo12": _ExampleRobot("solo_description/robots/solo12.urdf", free_flyer=True),
     "anymal": _ExampleRobot("anymal_b_simple_description/robots/anymal.urdf", free_flyer=True),
@@ -258,11 +257,9 @@ class Robot:
         if not self.model.existFrame(frame):
             names = [f.name for f in self.model.frames]
             raise RobotLoadError(f"robot '{self.name}' has no frame '{frame}' (frames: {', '.join(names)})")
-        matches = [i for i, f in enumerate(self.model.frames) if f.name == frame]
-        if len(matches) > 1:  # a joint and its link of one name (URDFs allow it): the link's body frame
-            bodies = [i for i in matches if self.model.frames[i].type == pin.FrameType.BODY]
-            return int((bodies or matches)[0])
-        return int(matches[0])
+        matches = [i for i, f in enumerate(self.model.frames) if f.name == frame]  # a joint and a link may share it
+        bodies = [i for i in matches if self.model.frames[i].type == pin.FrameType.BODY]
+        return int((bodies or matches)[0])
 
 
 def _chain_end_frames(model: pin.Model) -> list[str]:
