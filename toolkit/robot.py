@@ -86,7 +86,7 @@ EXAMPLE_ROBOTS: dict[str, _ExampleRobot] = {
     "xarm7": _ExampleRobot("xarm_description/urdf/xarm7.urdf"),
     "z1": _ExampleRobot("z1_description/urdf/z1.urdf"),
     "kinova": _ExampleRobot("kinova_description/robots/kinova.urdf", end_effector="j2s6s200_end_effector"),
-    "so100": _ExampleRobot("so_arm_description/urdf/so100.urdf"),
+    "so100": _ExampleRobot("so_arm_description/urdf/so100.urdf", end_effector="gripper"),  # the link, not the jaw
     "finger_edu": _ExampleRobot("finger_edu_description/robots/finger_edu.urdf"),
     "solo12": _ExampleRobot("solo_description/robots/solo12.urdf", free_flyer=True),
     "anymal": _ExampleRobot("anymal_b_simple_description/robots/anymal.urdf", free_flyer=True),
@@ -173,6 +173,17 @@ class Robot:
         """Names of the joints, universe excluded."""
         return list(self.model.names)[1:]
 
+    @property
+    def prismatic(self) -> np.ndarray:
+        """Per velocity component (nv,): whether its joint is prismatic (m, m/s, N) rather
+        than revolute (rad, rad/s, N m)."""
+        out = np.zeros(self.nv, dtype=bool)
+        for j in range(1, self.model.njoints):
+            kind = self.model.joints[j].shortname()
+            if "Prismatic" in kind or kind in ("JointModelPX", "JointModelPY", "JointModelPZ"):
+                out[self.model.idx_vs[j]: self.model.idx_vs[j] + self.model.nvs[j]] = True
+        return out
+
     def create_data(self) -> pin.Data:
         """A fresh Pinocchio Data for this model."""
         return self.model.createData()
@@ -229,7 +240,8 @@ class Robot:
         return q
 
     def frame_id(self, frame: str | int | None = None) -> int:
-        """Index of a frame by name (default: the end effector), with a clear error."""
+        """Index of a frame by name (default: the end effector), with a clear error; of a name
+        that several frames share (a joint and a link), the link's body frame."""
         if frame is None:
             if self.end_effector is None:
                 side = self.urdf_path.with_suffix(".toml")
@@ -245,7 +257,9 @@ class Robot:
         if not self.model.existFrame(frame):
             names = [f.name for f in self.model.frames]
             raise RobotLoadError(f"robot '{self.name}' has no frame '{frame}' (frames: {', '.join(names)})")
-        return int(self.model.getFrameId(frame))
+        matches = [i for i, f in enumerate(self.model.frames) if f.name == frame]  # a joint and a link may share it
+        bodies = [i for i in matches if self.model.frames[i].type == pin.FrameType.BODY]
+        return int((bodies or matches)[0])
 
 
 def _chain_end_frames(model: pin.Model) -> list[str]:
