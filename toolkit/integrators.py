@@ -15,9 +15,24 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .exceptions import ParameterError, PinmpcError
+from .validation import as_int, check_count
 
-__all__ = ["INTEGRATORS", "SimulatedTrajectory", "discrete_dynamics", "euler_step", "integrator_step", "rk4_step",
-           "simulate"]
+__all__ = ["BYTES_PER_INSTRUCTION", "INTEGRATORS", "MAX_GRAPH_INSTRUCTIONS", "MAX_SUBSTEPS", "SimulatedTrajectory",
+           "discrete_dynamics", "euler_step", "integrator_step", "rk4_step", "simulate"]
+
+#: Most integrator steps per interval or sampling period: steps of a ten-thousandth of the
+#: period resolve far more than a rigid robot's fastest motion at any period a controller
+#: samples; beyond it the count is a typo, and the steps' cost grows without a gain.
+MAX_SUBSTEPS = 10_000
+#: Largest expression graph :func:`discrete_dynamics` unrolls (the instructions of f times
+#: its evaluations, ``substeps`` times the integrator's stages): beyond it the graph takes
+#: gigabytes and minutes to build, and its generated C more to compile.
+MAX_GRAPH_INSTRUCTIONS = 5_000_000
+#: Memory of one instruction of a CasADi expression graph (bytes), for the estimate in the
+#: refusal's message.
+BYTES_PER_INSTRUCTION = 100.0
+#: Evaluations of f per step of each integrator.
+_STAGES = {"euler": 1, "rk4": 4}
 
 Dynamics = Callable[[Any, Any], Any]
 
@@ -57,6 +72,12 @@ def discrete_dynamics(f: ca.Function, integrator: str, substeps: int) -> ca.Func
     loaded with ``casadi.external``, which SX cannot call).
     """
     step = integrator_step(integrator)
+    substeps = as_int(substeps, "substeps", minimum=1)
+    check_count(substeps, MAX_SUBSTEPS, f"{integrator} substeps per interval", advice="more intervals instead")
+    size = max(1, f.n_instructions()) * _STAGES[integrator] * substeps
+    check_count(size, MAX_GRAPH_INSTRUCTIONS, f"the graph of {substeps} {integrator} substeps of "
+                f"'{f.name()}' ({f.n_instructions()} instructions each evaluation) in instructions",
+                bytes_each=BYTES_PER_INSTRUCTION, advice="fewer substeps, with more intervals (pinmpc: --steps)")
     sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
     x = sym("x", f.size1_in(0))
     u = sym("u", f.size1_in(1))

@@ -17,12 +17,26 @@ import numpy as np
 
 from . import dynamics
 from .exceptions import ParameterError
-from .integrators import rk4_step, simulate
+from .integrators import MAX_SUBSTEPS, rk4_step, simulate
 from .loop import replay as replay_on
 from .robot import Robot
-from .validation import as_int, as_per_component, as_positive, as_vector
+from .validation import as_int, as_per_component, as_positive, as_vector, check_count
 
-__all__ = ["Plant", "replay_on_robot"]
+__all__ = ["MAX_NOISE_STD", "Plant", "check_noise_std", "replay_on_robot"]
+
+#: Largest standard deviation of a measurement noise (rad, m, rad/s or m/s): three orders
+#: of magnitude beyond any sensor's, where the measurement says nothing about the state; its
+#: samples stay far below the state magnitudes the controllers refuse.
+MAX_NOISE_STD = 1e3
+
+
+def check_noise_std(std: np.ndarray, name: str) -> np.ndarray:
+    """``std`` (finite) if every entry is in [0, :data:`MAX_NOISE_STD`], else ParameterError
+    naming ``name``."""
+    if np.any(std < 0) or np.any(std > MAX_NOISE_STD):
+        raise ParameterError(f"{name} must be a standard deviation in [0, {MAX_NOISE_STD:g}] (rad or m, rad/s or "
+                             f"m/s), got {np.max(np.abs(std)):g}")
+    return std
 
 
 @dataclass
@@ -58,6 +72,7 @@ class Plant:
         self.dt = as_positive(self.dt, "Plant.dt (s)")
         # A fractional substeps would silently integrate int(substeps) * dt / substeps per period.
         self.substeps = as_int(self.substeps, "Plant.substeps", minimum=1)
+        check_count(self.substeps, MAX_SUBSTEPS, "Plant.substeps (RK4 steps per period)", advice="fewer substeps")
         if self.seed is not None:
             self.seed = as_int(self.seed, "Plant.seed", minimum=0)
         if self.integrator not in ("rk4", "adaptive"):
@@ -66,10 +81,8 @@ class Plant:
         self.atol = as_positive(self.atol, "Plant.atol")
         nx = 2 * self.robot.nv
         if self.noise_std is not None:
-            std = as_per_component(self.noise_std, nx, "Plant.noise_std (rad, rad/s)")
-            if np.any(std < 0):
-                raise ParameterError(f"Plant.noise_std must be finite and >= 0, got {self.noise_std}")
-            self._std = std
+            self._std = check_noise_std(as_per_component(self.noise_std, nx, "Plant.noise_std (rad, rad/s)"),
+                                        "Plant.noise_std")
         else:
             self._std = None
         if self.friction is not None or self.wrench is not None:

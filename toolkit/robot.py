@@ -29,11 +29,12 @@ from .continuous_joints import (
     manifold_nq,
     non_vector_joints,
 )
-from .exceptions import InvalidURDFError, RobotLoadError, UnknownRobotError
+from .exceptions import InvalidURDFError, ParameterError, PinmpcError, RobotLoadError, UnknownRobotError
 from .side_data import apply_side_data, read_side_data
+from .urdf_structure import check_structure
 
 __all__ = ["EXAMPLE_ROBOTS", "INERTIA_TOLERANCE", "NEGLIGIBLE_INERTIA", "Robot", "available_robots",
-           "bundled_urdf_dir", "check_model_physics", "check_urdf", "example_robot_data_dir", "inertia_fault",
+           "bundled_urdf_dir", "check_model_physics", "check_position_limits", "check_urdf", "example_robot_data_dir", "inertia_fault",
            "load_robot", "load_urdf"]
 
 if TYPE_CHECKING:
@@ -243,6 +244,21 @@ class Robot:
         return int(self.model.getFrameId(frame))
 
 
+def check_position_limits(robot: Robot, q: np.ndarray, name: str, *,
+                          error: type[PinmpcError] = ParameterError) -> np.ndarray:
+    """``q`` (nq,) if every coordinate is within the robot's position limits (the URDF's,
+    rad or m), else ``error`` naming ``name``, the joint and its limits."""
+    m = robot.model
+    lo, hi = np.asarray(m.lowerPositionLimit), np.asarray(m.upperPositionLimit)
+    outside = np.flatnonzero((q < lo - 1e-12) | (q > hi + 1e-12))
+    if outside.size:
+        i = int(outside[0])
+        joint = next(m.names[j] for j in range(1, m.njoints) if m.idx_qs[j] <= i < m.idx_qs[j] + m.nqs[j])
+        raise error(f"{name}[{i}] = {q[i]:.6g} is outside the limits [{lo[i]:.6g}, {hi[i]:.6g}] of joint '{joint}' "
+                    f"in {robot.name}'s URDF")
+    return q
+
+
 def available_robots() -> dict[str, list[str]]:
     """Names of the loadable robots: ``{"bundled": [...], "example-robot-data": [...]}``."""
     bundled = sorted(p.stem for p in bundled_urdf_dir().glob("*.urdf"))
@@ -423,6 +439,7 @@ def check_urdf(path: Path) -> None:
         raise InvalidURDFError(f"{path}: malformed XML: {exc}") from None
     if root.tag != "robot":
         raise InvalidURDFError(f"{path}: root element is <{root.tag}>, expected <robot>")
+    check_structure(path, root)
     _check_link_numbers(path, root)
     import yourdfpy
 
@@ -432,8 +449,9 @@ def check_urdf(path: Path) -> None:
         )
     except Exception as exc:  # yourdfpy raises assorted types on bad content
         raise InvalidURDFError(f"{path}: {exc}") from None
-    if not urdf.validate():
-        raise InvalidURDFError(f"{path}: yourdfpy validation failed (see the log for the element)")
+    faults: list[Any] = []  # yourdfpy's own errors, for the message
+    if not urdf.validate(lambda errors: not faults.extend(errors) and not errors):
+        raise InvalidURDFError(f"{path}: {'; '.join(dict.fromkeys(str(e) for e in faults))}")
 
     # A link "carries" something when it has mass or rotational inertia.
     carries = {}
@@ -483,6 +501,9 @@ def load_urdf(
         if missing:
             raise RobotLoadError(f"{path}: cannot lock joint(s) {', '.join(missing)}: no such joint")
         model = pin.buildReducedModel(model, [model.getJointId(j) for j in locked_joints], pin.neutral(model))
+    if model.nv == 0:
+        locked = f" once {', '.join(locked_joints)} are locked" if locked_joints else ""
+        raise InvalidURDFError(f"{path}: no moving joint{locked}: nothing to simulate or control")
     model, continuous = angle_chart_model(model)
     apply_side_data(model, side, path)
     check_model_physics(model, path)

@@ -33,16 +33,17 @@ from . import dynamics
 from .controllers import Controller
 from .dynamics import ExternalWrench, JointFriction
 from .exceptions import DimensionError, ParameterError
-from .integrators import rk4_step, simulate
+from .integrators import MAX_SUBSTEPS, rk4_step, simulate
 from .loop import LoopTrace, run_loop
-from .plant import Plant
+from .plant import Plant, check_noise_std
 from .results import save_figure
 from .robot import Robot
-from .validation import as_vector
+from .validation import as_periods, as_vector, check_count
 
 logger = logging.getLogger(__name__)
 
 __all__ = [
+    "MAX_PLANT_STEPS",
     "TrackingExperiment",
     "SimulationResult",
     "mismatched_robot",
@@ -52,6 +53,11 @@ __all__ = [
     "simulate_closed_loop",
     "summary_table",
 ]
+
+
+#: Most RK4 steps of the plant in one controller's run (periods times substeps): ten million
+#: are a long experiment's; more are a typo.
+MAX_PLANT_STEPS = 10_000_000
 
 
 def mismatched_robot(robot: Robot, scale: float, *, rng: np.random.Generator | None = None,
@@ -78,7 +84,12 @@ def mismatched_robot(robot: Robot, scale: float, *, rng: np.random.Generator | N
     for j in range(1, model.njoints):
         f = 1.0 + scale if rng is None else rng.uniform(1.0 - abs(scale), 1.0 + abs(scale))
         body = model.inertias[j]
-        model.inertias[j] = pin.Inertia(body.mass * f, np.asarray(body.lever), np.asarray(body.inertia) * f)
+        with np.errstate(over="ignore"):
+            mass, inertia = body.mass * f, np.asarray(body.inertia) * f
+        if not (np.isfinite(mass) and np.all(np.isfinite(inertia))):
+            raise ParameterError(f"mismatch scale {scale:g} overflows the mass or inertia of the body of joint "
+                                 f"'{model.names[j]}' of {robot.name}")
+        model.inertias[j] = pin.Inertia(mass, np.asarray(body.lever), inertia)
     if armature:
         arm = np.asarray(model.armature, dtype=np.float64)
         factors = np.full(model.nv, 1.0 + scale) if rng is None else rng.uniform(1 - abs(scale), 1 + abs(scale), model.nv)
@@ -93,7 +104,7 @@ class TrackingExperiment:
 
     Attributes:
         plant: the simulated robot (nq == nv).
-        duration: simulated time (s).
+        duration: simulated time (s), a whole number of periods ``dt``.
         dt: control period (s) with zero-order hold, else the output grid.
         zero_order_hold: False evaluates the controller inside the ODE (continuous).
         substeps: RK4 steps per ``dt``.
@@ -141,12 +152,20 @@ class TrackingExperiment:
             raise ParameterError(f"TrackingExperiment.dt = {self.dt} s exceeds the duration {self.duration} s")
         if not isinstance(self.substeps, (int, np.integer)) or self.substeps < 1:
             raise ParameterError(f"TrackingExperiment.substeps must be a positive integer, got {self.substeps!r}")
+        check_count(self.substeps, MAX_SUBSTEPS, "TrackingExperiment.substeps (RK4 steps per period)",
+                    advice="fewer substeps")
+        # Each controller's record holds t, q, q̇, τ, q_ref, q̇_ref, e and the clipped joints per period.
+        periods = as_periods(self.duration, self.dt, "TrackingExperiment.duration",
+                             bytes_each=8.0 * (1 + 7 * self.plant.nv))
+        check_count(periods * self.substeps, MAX_PLANT_STEPS, f"the plant's RK4 steps ({periods} periods x "
+                    f"{self.substeps} substeps)", advice="fewer substeps or a shorter duration")
         if self.integrator not in ("rk4", "adaptive"):
             raise ParameterError(f"TrackingExperiment.integrator must be 'rk4' or 'adaptive', got '{self.integrator}'")
         for name in ("noise_std_q", "noise_std_v"):
             value = getattr(self, name)
             if not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) or value < 0:
                 raise ParameterError(f"TrackingExperiment.{name} must be a non-negative standard deviation, got {value!r}")
+            check_noise_std(np.array([value]), f"TrackingExperiment.{name}")
         if not self.zero_order_hold and (self.noise_std_q > 0 or self.noise_std_v > 0):
             raise ParameterError("measurement noise needs a sampled controller (zero_order_hold=True)")
         if np.ndim(self.initial_error) == 0:
@@ -161,7 +180,7 @@ class TrackingExperiment:
 
     @property
     def steps(self) -> int:
-        """Number of control periods."""
+        """Number of control periods (``duration`` holds a whole number of them)."""
         return int(round(self.duration / self.dt))
 
     def initial_state(self, controller: Controller) -> tuple[np.ndarray, np.ndarray]:

@@ -23,11 +23,39 @@ import numpy as np
 import pinocchio as pin
 
 from .exceptions import BridgeError, ParameterError
+from .validation import check_count
 
-__all__ = ["REFERENCE_FRAMES", "PointConstraint", "SymbolicDynamics", "casadi_name", "jit_compiled",
-           "symbolic_dynamics"]
+__all__ = ["C_BYTES_PER_INSTRUCTION", "INSTRUCTIONS_PER_COUPLED_PAIR", "MAX_DERIVATIVE_INSTRUCTIONS", "REFERENCE_FRAMES",
+           "PointConstraint", "SymbolicDynamics", "casadi_name", "coupled_pairs", "jit_compiled", "symbolic_dynamics"]
 
 logger = logging.getLogger(__name__)
+
+#: The analytic derivatives of ABA and RNEA grow with the pairs of joints that move each
+#: other (:func:`coupled_pairs`): about this many instructions per pair (a chain of links
+#: is the worst case, a branching robot the best).
+INSTRUCTIONS_PER_COUPLED_PAIR = 500
+#: Largest analytic derivatives generated (estimated instructions; talos' 38 joints, free
+#: flyer included: two thirds of it): beyond it the graph, its C (tens of megabytes, minutes
+#: of gcc) and every NLP iteration, which evaluates it at every interval and substep, are
+#: out of proportion.
+MAX_DERIVATIVE_INSTRUCTIONS = 300_000
+#: Generated C per instruction (bytes), for the estimates in messages.
+C_BYTES_PER_INSTRUCTION = 24.0
+#: The algorithms whose graph grows with the coupled pairs.
+_DERIVATIVES = ("aba_derivatives", "rnea_derivatives")
+
+
+def coupled_pairs(model: pin.Model) -> int:
+    """The pairs (i, j), i <= j, of velocity coordinates one of which moves the other's body:
+    the nonzeros of the lower triangle of M(q), n (n + 1) / 2 for a chain of n joints."""
+    total = 0
+    for j in range(1, model.njoints):
+        depth, k = 0, j
+        while k > 0:
+            depth += model.nvs[k]
+            k = model.parents[k]
+        total += model.nvs[j] * depth
+    return total
 
 REFERENCE_FRAMES = {
     "world": 0,
@@ -83,6 +111,7 @@ class SymbolicDynamics:
         self.nq = model.nq
         self.nv = model.nv
         self.njoints = model.njoints
+        self.coupled_pairs = coupled_pairs(model)
         self._frames = [f.name for f in model.frames]
         self._serialized = serialized
         self.key = key
@@ -110,6 +139,13 @@ class SymbolicDynamics:
         if generate is None:
             raise BridgeError(f"the compiled bridge (toolkit._bridge) has no '{algorithm}': it is older than this "
                               "pinmpc; rebuild it (`make install`, or `pip install .`)")
+        if algorithm in _DERIVATIVES and (algorithm,) not in self._functions:
+            size = INSTRUCTIONS_PER_COUPLED_PAIR * self.coupled_pairs
+            check_count(size, MAX_DERIVATIVE_INSTRUCTIONS, f"{algorithm} of this {self.nv}-joint model "
+                        f"({self.coupled_pairs} coupled joint pairs in M(q)) in instructions of C",
+                        bytes_each=C_BYTES_PER_INSTRUCTION, advice="fewer moving joints (lock some: "
+                        "load_robot(..., locked_joints=...)); a long chain's derivatives grow with its square")
+            logger.info("generating %s of a %d-joint model (about %.2g instructions)", algorithm, self.nv, size)
         return self._get((algorithm,), lambda: generate(self._serialized))
 
     def rnea(self) -> ca.Function:

@@ -3,7 +3,9 @@
 One helper per kind of check: a vector or matrix of a given shape (:func:`as_vector`,
 :func:`as_matrix`, :func:`as_per_component`, :func:`as_rows`), a scalar that is finite, positive or
 non-negative (:func:`as_finite`, :func:`as_positive`, :func:`as_nonnegative`), an integer
-(:func:`as_int`), and the size of a CasADi argument (:func:`check_symbolic_size`).
+(:func:`as_int`), a whole number of periods (:func:`as_periods`), a count of samples, steps
+or instructions below what memory and time allow (:func:`check_count`), and the size of a
+CasADi argument (:func:`check_symbolic_size`).
 Each raises a :class:`~toolkit.exceptions.PinmpcError` (``error``: which one, e.g. the mpc
 package's ProblemError) whose message names the parameter and what was expected.
 """
@@ -17,10 +19,14 @@ import numpy as np
 
 from .exceptions import DimensionError, ParameterError, PinmpcError
 
-__all__ = ["as_finite", "as_int", "as_matrix", "as_nonnegative", "as_per_component", "as_periods", "as_positive",
-           "as_rows", "as_vector", "check_symbolic_size"]
+__all__ = ["MAX_PERIODS", "as_finite", "as_int", "as_matrix", "as_nonnegative", "as_per_component", "as_periods",
+           "as_positive", "as_rows", "as_vector", "check_count", "check_symbolic_size"]
 
 ErrorType = type[PinmpcError]
+
+#: Most sampling periods in one run (a closed loop's record, a trajectory's samples): ten
+#: million periods of a state, an input and a measurement are gigabytes, and hours of steps.
+MAX_PERIODS = 10_000_000
 
 
 def as_vector(value: Any, size: int, name: str, *, error: ErrorType = DimensionError) -> np.ndarray:
@@ -39,8 +45,13 @@ def as_vector(value: Any, size: int, name: str, *, error: ErrorType = DimensionE
     if arr.shape != (size,):
         raise error(f"{name} must have shape ({size},), got {arr.shape if arr.ndim else 'a scalar'}")
     if not np.all(np.isfinite(arr)):
-        raise error(f"{name} contains NaN or infinite values: {arr}")
+        raise error(f"{name} contains NaN or infinite values: {_one_line(arr)}")
     return arr
+
+
+def _one_line(arr: np.ndarray) -> str:
+    """An array in a message: one line, long ones summarised."""
+    return np.array2string(arr, max_line_width=10**6, threshold=12, precision=6)
 
 
 def as_per_component(value: Any, size: int, name: str, *, allow_inf: bool = False,
@@ -60,9 +71,9 @@ def as_per_component(value: Any, size: int, name: str, *, allow_inf: bool = Fals
     if arr.shape != (size,):
         raise error(f"{name} must be a scalar or have shape ({size},), got {arr.shape}")
     if np.any(np.isnan(arr)):
-        raise error(f"{name} must not contain NaN, got {arr}")
+        raise error(f"{name} must not contain NaN, got {_one_line(arr)}")
     if not allow_inf and not np.all(np.isfinite(arr)):
-        raise error(f"{name} must be finite, got {arr}")
+        raise error(f"{name} must be finite, got {_one_line(arr)}")
     return arr
 
 
@@ -121,13 +132,41 @@ def as_positive(value: Any, name: str, *, error: ErrorType = ParameterError) -> 
     return x
 
 
-def as_periods(length: float, period: float, name: str, *, error: ErrorType = ParameterError) -> int:
+def as_periods(length: float, period: float, name: str, *, error: ErrorType = ParameterError,
+               maximum: int = MAX_PERIODS, bytes_each: float = 0.0) -> int:
     """The number of sampling periods in ``length`` (both s), which must be a whole number
-    >= 1 of them: otherwise a run or a horizon would silently be another length."""
-    steps = int(round(length / period))
+    >= 1 of them (otherwise a run or a horizon would silently be another length) and at most
+    ``maximum`` (:func:`check_count`; ``bytes_each``: the memory of one period's record)."""
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        count = float(length) / float(period)
+    check_count(count, maximum, f"{name} = {length:g} s in sampling periods of {period:g} s",
+                bytes_each=bytes_each, advice=f"a shorter {name} or a longer sampling period", error=error)
+    steps = int(round(count))
     if steps < 1 or abs(steps * period - length) > 1e-9 * length:
         raise error(f"{name} ({length:g} s) must be a whole number of sampling periods ({period:g} s)")
     return steps
+
+
+def _memory(nbytes: float) -> str:
+    for unit, size in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
+        if nbytes >= size:
+            return f"{nbytes / size:.3g} {unit}"
+    return f"{nbytes / 1e3:.3g} kB"
+
+
+def check_count(count: float, maximum: float, what: str, *, bytes_each: float = 0.0, advice: str = "",
+                error: ErrorType = ParameterError) -> int:
+    """``count`` (samples, steps, frames, instructions: a size that memory and time pay
+    for) as an int when it is finite and at most ``maximum``; else ``error`` naming ``what``,
+    the count, the memory it would take (``bytes_each`` bytes per item) and ``advice``
+    (how to proceed). Checked before anything of that size is allocated or built."""
+    count = float(count)
+    if count <= maximum:
+        return int(count)
+    size = f"{count:.3g}" if np.isfinite(count) else "not a number" if np.isnan(count) else "beyond 1e308"
+    memory = f" (about {_memory(count * bytes_each)})" if bytes_each > 0 and np.isfinite(count) else ""
+    raise error(f"{what} would be {size}{memory}, above the limit of {maximum:.3g}"
+                + (f": {advice}" if advice else ""))
 
 
 def as_nonnegative(value: Any, name: str, *, error: ErrorType = ParameterError) -> float:

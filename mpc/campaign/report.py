@@ -132,7 +132,10 @@ def _distributions(c: dict[str, np.ndarray], metrics: list[str], path: Path) -> 
             data.append(x if x.size else np.array([np.nan]))
         ax.boxplot(data, showfliers=True)
         ax.set_xticks(range(1, len(labels) + 1), labels, rotation=60, ha="right", fontsize=7)
-        ax.set_yscale("log")
+        if any(np.isfinite(x).any() for x in data):
+            ax.set_yscale("log")
+        else:  # every scenario failed (or measured 0): nothing to draw on a log scale
+            ax.text(0.5, 0.5, "no positive values", transform=ax.transAxes, ha="center", va="center")
         ax.set_ylabel(metric)
         ax.grid(True, which="both", alpha=0.3)
     axes[0, 0].set_title("distributions per grid point (controller | mismatch | noise std)")

@@ -154,9 +154,14 @@ def load_spec(path: str | Path) -> CampaignSpec:
     """Read and check a campaign file; :class:`CampaignError` names the file and the field."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise CampaignError(f"{path}: no such campaign file") from None
+    except UnicodeDecodeError as exc:  # TOML is UTF-8
+        raise CampaignError(f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}): "
+                            "save the campaign file as UTF-8") from None
+    except OSError as exc:
+        raise CampaignError(f"{path}: cannot read the campaign file ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
         raise CampaignError(f"{path}: not valid TOML ({exc})") from None
     return parse_spec(data, path.name)
@@ -180,11 +185,16 @@ def check_spec(spec: CampaignSpec, source: str | Path = "campaign") -> None:
             _, setup = entry.setup(robot)
         except ParameterError as exc:
             fail(f"robots[{i}]", str(exc))
+        system = None
         if spec.robots is not None:
-            try:  # a robot name the loader does not know would fail every scenario
+            try:  # a robot the loader does not know, or the problem cannot pose, would fail every scenario
                 setup.load(robot)
             except PinmpcError as exc:
                 fail(f"robots[{i}]", str(exc))
+            try:
+                system = setup.default_system(robot)
+            except PinmpcError as exc:
+                fail(f"robots[{i}]", f"the {spec.problem} problem cannot be posed on '{robot}': {exc}")
         for j, m in enumerate(spec.grid.mismatch):
             if isinstance(m, str) and m not in setup.mismatch_presets:
                 known = ", ".join(setup.mismatch_presets) or "none"
@@ -195,7 +205,7 @@ def check_spec(spec: CampaignSpec, source: str | Path = "campaign") -> None:
             fail("simulator", f"'{spec.simulator}' is not a plant of {robot} (choose {', '.join(setup.simulators)})")
         sized = {"x0": spec.x0, "draws.x0_std": spec.draws.x0_std if isinstance(spec.draws.x0_std, list) else None}
         if any(v is not None for v in sized.values()):
-            nx = setup.default_system(robot)[1].nx  # the state size needs the model: built only then
+            nx = (system or setup.default_system(robot))[1].nx  # the state size needs the model: built only then
             for field, value in sized.items():
                 if value is not None and len(value) != nx:
                     fail(field, f"has {len(value)} entries; the {spec.problem} state of {robot} has {nx}")

@@ -11,6 +11,11 @@ Every file is written to a temporary name and renamed, so that a killed run leav
 whole files; a part is the unit of progress. Readers take results.parquet plus every
 part and keep the first row of each ``scenario_id``, so a crash between a compaction's
 rename and the removal of its parts loses nothing and duplicates nothing.
+
+A file damaged all the same (a full disk, a copy cut short: Parquet cannot read it) is set
+aside as ``<name>.damaged`` beside it, with a warning naming it: its scenarios count as not
+run, so the next ``run`` runs them again and a report leaves them out. A table of another
+schema (another version's columns) is refused with the columns named, not set aside.
 """
 
 from __future__ import annotations
@@ -73,8 +78,50 @@ class ResultStore:
                         lambda tmp: tmp.write_text(json.dumps(spec, indent=1, sort_keys=True)))
 
     def read_spec(self) -> dict[str, Any] | None:
+        """The spec of the last run (None: none, or a damaged file, which is set aside)."""
         path = self.root / "campaign.json"
-        return json.loads(path.read_text()) if path.is_file() else None
+        if not path.is_file():
+            return None
+        try:
+            spec = json.loads(path.read_text())
+        except (ValueError, UnicodeDecodeError) as exc:  # JSONDecodeError is a ValueError
+            self._set_aside(path, f"not JSON: {exc}", "the campaign's settings are written again by the next run")
+            return None
+        return spec if isinstance(spec, dict) else None
+
+    def _set_aside(self, path: Path, why: str, consequence: str) -> Path:
+        """Rename a damaged ``path`` to ``<name>.damaged`` (``.damaged.1``... if taken) and say so."""
+        target = path.with_name(f"{path.name}.damaged")
+        n = 0
+        while target.exists():
+            n += 1
+            target = path.with_name(f"{path.name}.damaged.{n}")
+        os.replace(path, target)
+        logger.warning("%s is damaged (%s): set aside as %s; %s", path, why, target.name, consequence)
+        return target
+
+    def _read_file(self, path: Path) -> pa.Table | None:
+        """One table file as :data:`SCHEMA` (extra columns dropped); None if it was damaged
+        and set aside; CampaignError for a table of another schema."""
+        rerun = "its scenarios count as not run (the next 'pinmpc campaign run' runs them again)"
+        try:
+            found = pq.read_schema(path)
+        except (pa.ArrowInvalid, OSError) as exc:
+            self._set_aside(path, str(exc).replace(f"'{path}'", "the file")[:300], rerun)
+            return None
+        missing = [f.name for f in SCHEMA if f.name not in found.names]
+        retyped = [f"{f.name} is {found.field(f.name).type}, expected {f.type}" for f in SCHEMA
+                   if f.name in found.names and found.field(f.name).type != f.type]
+        if missing or retyped:
+            absent = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+            what = "; ".join(([f"no column {absent}"] if missing else []) + retyped[:5])
+            raise CampaignError(f"{path}: a results table of another schema ({what}): written by another version "
+                                "of pinmpc? read it with that version, or run the campaign into a new directory")
+        try:
+            return pq.read_table(path, columns=SCHEMA.names).cast(SCHEMA)
+        except (pa.ArrowInvalid, OSError) as exc:
+            self._set_aside(path, str(exc)[:300], rerun)
+            return None
 
     def append(self, rows: list[dict[str, Any]]) -> Path | None:
         """Write ``rows`` as one new part file (atomic); None if there are none."""
@@ -104,13 +151,9 @@ class ResultStore:
 
     def read(self) -> pa.Table:
         """The table: every finished scenario once, sorted by id. Of several rows of one id
-        (a failed scenario run again), the latest 'ok' row wins, else the latest row."""
-        tables = []
-        for f in self._files():
-            try:
-                tables.append(pq.read_table(f, schema=SCHEMA))
-            except (pa.ArrowInvalid, OSError) as exc:
-                raise CampaignError(f"{f}: not a results table of this version ({exc})") from None
+        (a failed scenario run again), the latest 'ok' row wins, else the latest row. A
+        damaged file is set aside (see the module docstring)."""
+        tables = [t for t in (self._read_file(f) for f in self._files()) if t is not None]
         if not tables:
             return SCHEMA.empty_table()
         table = pa.concat_tables(tables)

@@ -244,6 +244,8 @@ def compiled_function(f: ca.Function, jacobian: ca.Function | None = None) -> tu
         raise SolverError("compiled_function needs a C compiler (gcc, or $CC)")
     start = time.perf_counter()
     jac = f.jacobian() if jacobian is None else jacobian_like(f, jacobian)
+    logger.info("%s_ext: generating the C of %s and %s (%d and %d instructions)", f.name(), f.name(), jac.name(),
+                f.n_instructions(), jac.n_instructions())
     units = generated_units(f"{f.name()}_ext", [f, jac])  # jac named jac_<name>: casadi.external finds it
     generated = time.perf_counter()
     size = sum(len(u) for u in units)

@@ -23,13 +23,16 @@ from toolkit.integrators import discrete_dynamics
 from toolkit.robot import Robot
 from toolkit.validation import as_int, as_per_component, as_rows, as_vector
 
-__all__ = ["LIMITS", "MAX_STATE_MAGNITUDE", "DynamicModel", "check_state_magnitude", "continuous_dynamics",
-           "robot_acceleration_derivatives", "robot_model"]
+__all__ = ["LIMITS", "MAX_INPUT_MAGNITUDE", "MAX_STATE_MAGNITUDE", "DynamicModel", "check_state_magnitude",
+           "continuous_dynamics", "robot_acceleration_derivatives", "robot_model"]
 
 LIMITS = ("u_max", "v_max", "q_min", "q_max")
 #: The largest magnitude of a state component (rad, m, rad/s or m/s): orders of magnitude
 #: beyond any robot's, and far below where the solvers' squares and sums overflow.
 MAX_STATE_MAGNITUDE = 1e6
+#: The largest input bound (N m or N): orders of magnitude beyond any robot's actuators; a
+#: bound that large scales the torque cost to nothing and the solvers spin.
+MAX_INPUT_MAGNITUDE = 1e6
 
 
 def check_state_magnitude(x: np.ndarray, name: str) -> np.ndarray:
@@ -112,6 +115,10 @@ class DynamicModel:
         u_max = _per_component(self.u_max, nu, "u_max")
         if u_max is None or not np.all(np.isfinite(u_max)) or np.any(u_max <= 0):
             raise ProblemError(f"model '{self.name}': u_max must be positive and finite for every input, got {u_max}")
+        if np.any(u_max > MAX_INPUT_MAGNITUDE):
+            i = int(np.argmax(u_max))
+            raise ProblemError(f"model '{self.name}': u_max[{i}] = {u_max[i]:.3g} is beyond any actuator (at most "
+                               f"{MAX_INPUT_MAGNITUDE:g} N m or N): give smaller bounds (pinmpc: --u-max)")
         v_max = _per_component(self.v_max, n, "v_max")
         if v_max is not None and np.any(v_max <= 0):
             raise ProblemError(f"model '{self.name}': v_max must be positive, got {v_max}")

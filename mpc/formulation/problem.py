@@ -36,11 +36,16 @@ from mpc.formulation.references import (
     ReferenceLayout,
     input_reference,
 )
-from toolkit.integrators import INTEGRATORS
-from toolkit.robot import Robot
-from toolkit.validation import as_int, as_positive, as_rows, as_vector
+from toolkit.integrators import INTEGRATORS, MAX_SUBSTEPS
+from toolkit.robot import Robot, check_position_limits
+from toolkit.validation import as_int, as_positive, as_rows, as_vector, check_count
 
-__all__ = ["TERMINALS", "OptimalControlProblem", "PathConstraint"]
+__all__ = ["MAX_STEPS", "TERMINALS", "OptimalControlProblem", "PathConstraint"]
+
+#: Most shooting intervals of a problem: each holds a state and an input in the references
+#: and the guesses, and a hundred thousand are already beyond the NLPs the solvers build
+#: (:data:`mpc.nlp.solver.MAX_VARIABLES`).
+MAX_STEPS = 100_000
 
 #: x_N = x_ref; a terminal cost; the objective's task met exactly at rest (a Cartesian target).
 TERMINALS = ("equality", "cost", "task")
@@ -136,7 +141,12 @@ class OptimalControlProblem:
         if not isinstance(self.objective, Objective):
             raise ProblemError(f"objective must be an mpc.formulation.objectives.Objective, got {type(self.objective).__name__}")
         object.__setattr__(self, "steps", as_int(self.steps, "steps", minimum=1, error=ProblemError))
+        # The references and guesses hold a state and an input per node.
+        check_count(self.steps, MAX_STEPS, "steps N (shooting intervals)", bytes_each=3 * 8.0 * (nx + m.nu),
+                    advice="fewer steps (a longer sampling period)", error=ProblemError)
         object.__setattr__(self, "substeps", as_int(self.substeps, "substeps", minimum=1, error=ProblemError))
+        check_count(self.substeps, MAX_SUBSTEPS, "substeps (integrator steps per interval)",
+                    advice="more steps instead", error=ProblemError)
         if self.integrator not in INTEGRATORS:
             raise ProblemError(f"unknown integrator '{self.integrator}': choose one of {', '.join(INTEGRATORS)}")
         if self.objective.needs_free_time and self.horizon is not None:
@@ -164,6 +174,8 @@ class OptimalControlProblem:
                 raise ProblemError(f"{label} is below q_min = {m.q_min}: {x[:n]}")
             if m.q_max is not None and np.any(x[:n] > m.q_max + 1e-12):
                 raise ProblemError(f"{label} is above q_max = {m.q_max}: {x[:n]}")
+            if m.robot is not None:  # the URDF's limits hold at the ends even where the path is not bounded
+                check_position_limits(m.robot, x[:n], label, error=ProblemError)
         pc = self.path_constraint
         if pc is not None:
             if not isinstance(pc, PathConstraint):

@@ -46,22 +46,31 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command; returns its exit code (argparse's own refusals exit 2)."""
+    """Run the command; returns its exit code (argparse's own refusals exit 2).
+
+    Warnings are one line each; floating-point ones (NumPy's overflow, invalid value...)
+    are held until the command ends: printed after its output, dropped when it ends in an
+    error, whose one line says what went wrong."""
+    held: list[str] = []
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        if issubclass(category, RuntimeWarning):
+            held.append(str(message))
+        else:
+            _one_line_warning(message, category, filename, lineno, file, line)
+
     with warnings.catch_warnings():
         # A deprecated option or API says so once, in one line.
         warnings.simplefilter("default", DeprecationWarning)
-        warnings.showwarning = _one_line_warning
+        warnings.showwarning = show
         args = build_parser().parse_args(argv)
         logging.basicConfig(level=logging.INFO if getattr(args, "verbose", False) else logging.WARNING,
                             format="%(message)s")
         install_build_progress(verbose=getattr(args, "verbose", False))
         try:
-            return int(args.func(args))
-        except PinmpcError as exc:
-            print(f"pinmpc: error: {exc}", file=sys.stderr)
-            return EXIT_BAD_INPUT
-        except OSError as exc:
-            print(f"pinmpc: error: {exc}", file=sys.stderr)
+            code = int(args.func(args))
+        except (PinmpcError, OSError) as exc:  # one line, whatever the message (a solver's spans several)
+            print(f"pinmpc: error: {' '.join(str(exc).split())}", file=sys.stderr)
             return EXIT_BAD_INPUT
         except KeyboardInterrupt:
             interrupt.finished()
@@ -70,6 +79,9 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             interrupt.finished()
             remove_build_progress()
+        for message in dict.fromkeys(held):
+            print(f"pinmpc: warning: {message}", file=sys.stderr)
+        return code
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:

@@ -22,7 +22,7 @@ from toolkit.exceptions import ParameterError
 from toolkit.results import output_path, written_in_place
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "PLOT_SUFFIXES", "BuildProgress", "DeprecatedAlias", "Parser", "add_command", "add_frame_target",
-           "add_mismatch", "add_motion", "add_outputs", "add_problem", "check_outputs", "common_options", "failure",
+           "add_mismatch", "add_motion", "add_outputs", "add_problem", "at_most", "check_outputs", "common_options", "failure",
            "floats", "frame_target_overrides", "install_build_progress", "mismatch_spec", "motion_overrides",
            "refuse", "remove_build_progress", "variance_to_std", "wrote"]
 
@@ -142,6 +142,8 @@ def check_outputs(args: argparse.Namespace) -> None:
         path = getattr(args, option, None)
         if path is None:
             continue
+        if not path:
+            raise ParameterError(f"--{option}: the file name is empty")
         p = output_path(path)
         special = written_in_place(p)
         if suffixes and not special and p.suffix.lower() not in suffixes:
@@ -208,6 +210,19 @@ positive_int = _number(int, positive=True)
 nonnegative_int = _number(int, positive=False)
 positive_float = _number(float, positive=True)
 nonnegative_float = _number(float, positive=False)
+
+
+def at_most(kind: Callable[[str], Any], maximum: float, what: str) -> Callable[[str], Any]:
+    """An argparse type: the value of ``kind`` (e.g. :data:`positive_int`), at most
+    ``maximum``; ``what`` says what the bound is about."""
+    def parse(text: str) -> Any:
+        value = kind(text)
+        if value > maximum:
+            raise argparse.ArgumentTypeError(f"must be at most {maximum:g} ({what}), got {text}")
+        return value
+
+    parse.__name__ = kind.__name__
+    return parse
 
 
 def mismatch_spec(text: str) -> str | float:

@@ -6,21 +6,27 @@ import argparse
 
 import numpy as np
 
+from mpc.formulation.model import check_state_magnitude
 from toolkit import dynamics
 from toolkit.results import write_json
 from toolkit.robot import available_robots, load_robot
-from toolkit.validation import as_vector
+from toolkit.validation import MAX_PERIODS, as_vector, check_count
 
 from .common import (
     add_command,
     add_outputs,
+    at_most,
     check_outputs,
     floats,
     positive_float,
     wrote,
 )
 
-__all__ = ["cmd_dynamics", "cmd_robots", "cmd_simulate", "register"]
+__all__ = ["MAX_SIMULATED_TIME", "cmd_dynamics", "cmd_robots", "cmd_simulate", "register"]
+
+#: Longest free motion ``simulate`` integrates (s): an hour of motion at the adaptive
+#: integrator's tolerance is far more steps than any animation or plot of it shows.
+MAX_SIMULATED_TIME = 3600.0
 
 
 def cmd_robots(args: argparse.Namespace) -> int:
@@ -37,7 +43,7 @@ def cmd_robots(args: argparse.Namespace) -> int:
 def _state(args: argparse.Namespace, robot) -> tuple[np.ndarray, np.ndarray]:
     q = as_vector(robot.neutral() if args.q is None else args.q, robot.nq, "--q")
     v = as_vector(np.zeros(robot.nv) if args.v is None else args.v, robot.nv, "--v")
-    return q, v
+    return check_state_magnitude(q, "--q"), check_state_magnitude(v, "--v")
 
 
 def cmd_dynamics(args: argparse.Namespace) -> int:
@@ -67,7 +73,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     q0, v0 = _state(args, robot)
     x0 = np.concatenate([q0, v0])
     tau = np.zeros(robot.nv)
-    frames = max(2, int(round(args.duration * args.fps)) + 1)
+    with np.errstate(over="ignore"):
+        count = float(np.round(args.duration * args.fps)) + 1.0
+    # Each frame holds its time, the state, the state split in q and v, and the energy.
+    frames = max(2, check_count(count, MAX_PERIODS, f"--duration {args.duration:g} s at --fps {args.fps:g} in "
+                                "frames", bytes_each=8.0 * (2 + 4 * robot.nv), advice="lower --fps or --duration"))
     t_eval = np.linspace(0.0, args.duration, frames)
     traj = simulate(lambda t, x: dynamics.state_derivative(robot, x, tau), x0, args.duration, t_eval=t_eval,
                     rtol=1e-9, atol=1e-9)
@@ -106,7 +116,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("robot", help="robot name or URDF path (nq == nv)")
     p.add_argument("--q", type=floats, help="initial configuration (default: neutral)")
     p.add_argument("--v", type=floats, help="initial velocity (default: zero)")
-    p.add_argument("--duration", type=positive_float, default=2.0, help="seconds (default 2)")
+    p.add_argument("--duration", type=at_most(positive_float, MAX_SIMULATED_TIME, "s of free motion"), default=2.0,
+                   help="seconds (default 2)")
     p.add_argument("--fps", type=positive_float, default=30.0, help="frames per second of the output (default 30)")
     add_outputs(p, "the motion")
     p.set_defaults(func=cmd_simulate)

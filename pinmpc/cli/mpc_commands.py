@@ -12,6 +12,7 @@ from mpc.presets.catalogue import CATALOGUE, problem_entry
 from mpc.presets.controllers import make_mpc_controller
 from mpc.rti import QP_FORMS
 from mpc.rti.controller import CONDENSED_MAX_CONTROLS
+from toolkit.plant import MAX_NOISE_STD
 from toolkit.validation import as_periods
 
 from .common import (
@@ -23,6 +24,7 @@ from .common import (
     add_motion,
     add_outputs,
     add_problem,
+    at_most,
     check_outputs,
     failure,
     frame_target_overrides,
@@ -143,7 +145,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed-settings", action="store_true",
                    help="seed 001's MPC exactly: Q = I, R = I (N m), beta = 1e4 terminal weight")
     add_mismatch(p, "seed: b1 = 180, b2 = 45 for the arm, platform mass +20 %% for pgk6")
-    p.add_argument("--noise-std", type=nonnegative_float, default=None, metavar="SIGMA",
+    p.add_argument("--noise-std", type=at_most(nonnegative_float, MAX_NOISE_STD, "a standard deviation"), default=None,
+                   metavar="SIGMA",
                    help="standard deviation of Gaussian noise on the measured q (rad), e.g. 0.3545 = sqrt(pi/25)")
     p.add_argument("--noise-var", dest="noise_std", action=DeprecatedAlias, new="--noise-std",
                    convert=variance_to_std, note=" (a standard deviation, rad)", metavar="V",

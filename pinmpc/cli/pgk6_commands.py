@@ -14,12 +14,14 @@ import numpy as np
 
 from toolkit.exceptions import ParameterError
 from toolkit.results import write_json
+from toolkit.validation import as_periods
 
 from .common import (
     add_command,
     add_mismatch,
     add_outputs,
     check_outputs,
+    nonnegative_float,
     positive_float,
     wrote,
 )
@@ -63,6 +65,24 @@ def cmd_ik(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_reachable(plant: Any, reference: Any, error: np.ndarray, span: float) -> None:
+    """Refuse a reference (sampled over ``span`` s) or a start (its first pose plus ``error``)
+    that the sliders cannot reach: the closed loop would leave the workspace."""
+    from toolkit.exceptions import PinmpcError
+
+    start = reference.sample(0.0).q + error
+    try:
+        plant.ik(start)
+    except PinmpcError as exc:
+        raise ParameterError(f"--initial-error / --initial-error-deg: the start is not reachable: {exc}") from None
+    for t in np.linspace(0.0, span, 65):
+        try:
+            plant.ik(reference.sample(float(t)).q)
+        except PinmpcError as exc:
+            raise ParameterError(f"--radius / --tilt-deg: the reference at t = {t:.3g} s is not reachable: {exc}"
+                                 ) from None
+
+
 def cmd_track(args: argparse.Namespace) -> int:
     from mpc.presets.catalogue import platform_mass_factor
     from toolkit.pgk6 import load_pgk6
@@ -74,6 +94,7 @@ def cmd_track(args: argparse.Namespace) -> int:
     )
 
     check_outputs(args)
+    as_periods(args.duration, args.dt, "--duration")
     plant = load_pgk6()
     reference = circle_tilt_reference(plant.home, radius=args.radius, tilt=np.deg2rad(args.tilt_deg),
                                       period=args.period)
@@ -81,6 +102,7 @@ def cmd_track(args: argparse.Namespace) -> int:
     factor = 1.0 if args.mismatch is None else platform_mass_factor(args.mismatch)
     error = np.concatenate([np.full(3, args.initial_error), np.full(3, np.deg2rad(args.initial_error_deg))])
     error[[1, 4]] *= -1.0  # a start error in every direction: (+, −, +) m and (+, −, +) rad
+    _check_reachable(plant, reference, error, min(args.duration, args.period))
     runs = run_tracking_study(plant, names, mismatch=(factor,), omega=args.omega, duration=args.duration, dt=args.dt,
                               initial_error=error, reference=reference, simulator=args.simulator,
                               torque_limit="model" if args.force_limit else None)
@@ -148,7 +170,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--period", type=positive_float, default=5.0, help="period of the circle (s, default 5)")
     p.add_argument("--initial-error", type=float, default=0.01, help="start position error (m, default 0.01)")
     p.add_argument("--initial-error-deg", type=float, default=1.0, help="start angle error (degrees, default 1)")
-    p.add_argument("--settle", type=float, default=2.0, help="report the errors after this time (s, default 2)")
+    p.add_argument("--settle", type=nonnegative_float, default=2.0, help="report the errors after this time (s, default 2)")
     p.add_argument("--simulator", choices=["reduced", "tree"], default="reduced",
                    help="reduced dynamics (default) or the 24-DoF tree under Pinocchio's constraint dynamics")
     p.add_argument("--force-limit", action="store_true", help="clip the actuator forces to the URDF's effort limits")

@@ -12,6 +12,7 @@ from mpc.nlp.solver import MAX_VARIABLES, SOLVERS
 from mpc.presets.catalogue import problem_entry
 from mpc.transcription.guesses import GUESSES
 from mpc.transcription.hessian import HESSIANS
+from toolkit.integrators import MAX_SUBSTEPS
 
 from .common import (
     EXIT_OK,
@@ -20,6 +21,7 @@ from .common import (
     add_motion,
     add_outputs,
     add_problem,
+    at_most,
     check_outputs,
     failure,
     frame_target_overrides,
@@ -137,7 +139,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--integrator", choices=["euler", "rk4"], default=None,
                    help="default: the problem's choice for the objective")
     p.add_argument("--steps", type=positive_int, default=None, help="shooting intervals N")
-    p.add_argument("--substeps", type=positive_int, default=None,
+    p.add_argument("--substeps", type=at_most(positive_int, MAX_SUBSTEPS, "integrator steps per interval"), default=None,
                    help="integrator steps per interval (default: the problem's)")
     p.add_argument("--horizon", type=positive_float, default=None, help="T in s (fixed-horizon objectives)")
     p.add_argument("--solver", choices=SOLVERS, default="auto")

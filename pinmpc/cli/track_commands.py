@@ -9,25 +9,31 @@ import numpy as np
 from toolkit.controllers import CONTROLLERS, make_controller
 from toolkit.dynamics import JointFriction
 from toolkit.exceptions import ParameterError
+from toolkit.integrators import MAX_SUBSTEPS
+from toolkit.plant import MAX_NOISE_STD
 from toolkit.results import write_json
-from toolkit.robot import load_robot
-from toolkit.validation import as_vector
+from toolkit.robot import check_position_limits, load_robot
+from toolkit.validation import as_periods, as_vector
 
 from .common import (
     DeprecatedAlias,
     add_command,
     add_mismatch,
     add_outputs,
+    at_most,
     check_outputs,
     floats,
     nonnegative_float,
     nonnegative_int,
     positive_float,
     positive_int,
+    refuse,
     wrote,
 )
 
 __all__ = ["cmd_cost_study", "cmd_track", "register"]
+
+_NOISE = at_most(nonnegative_float, MAX_NOISE_STD, "a standard deviation")
 
 
 def _torque_limit(text: str | None) -> float | str | None:
@@ -48,14 +54,25 @@ def _friction(values: list[float] | None) -> JointFriction | None:
 
 
 def _reference(args: argparse.Namespace, robot):
+    """The reference of --reference, checked to stay inside the joint limits: a quintic
+    between q0 and qf, a sinusoid within q0 ± amplitude."""
     from toolkit.trajectories import PeriodicTrajectory, QuinticTrajectory
 
     q0 = robot.neutral() if args.q0 is None else as_vector(args.q0, robot.nq, "--q0")
+    check_position_limits(robot, q0, "--q0")
+    if np.isfinite(args.initial_error):  # the experiment names a non-finite one
+        check_position_limits(robot, q0 + args.initial_error, "--q0 + --initial-error (the plant's start)")
     if args.reference == "quintic":
         qf = q0 + 0.5 if args.qf is None else as_vector(args.qf, robot.nq, "--qf")
+        check_position_limits(robot, qf, "--qf" if args.qf is not None else "q0 + 0.5 (the default --qf)")
         move = args.move_time if args.move_time is not None else 0.7 * args.duration
         return QuinticTrajectory(q0, qf, move)
-    return PeriodicTrajectory(q0, args.amplitude, args.frequency, ramp=args.ramp)
+    amplitude = 0.3 if args.amplitude is None else args.amplitude
+    for sign in (-1.0, 1.0):
+        if np.isfinite(amplitude):
+            check_position_limits(robot, q0 + sign * abs(amplitude), f"(--q0 {'-' if sign < 0 else '+'} --amplitude)")
+    return PeriodicTrajectory(q0, amplitude, 0.5 if args.frequency is None else args.frequency,
+                              ramp=0.5 if args.ramp is None else args.ramp)
 
 
 def _controller_model(args: argparse.Namespace, plant):
@@ -84,6 +101,20 @@ def cmd_track(args: argparse.Namespace) -> int:
     )
 
     check_outputs(args)
+    if args.reference == "quintic":
+        refuse(args, ["amplitude", "frequency", "ramp"], "only with --reference periodic (the default is quintic)")
+    else:
+        refuse(args, ["qf", "move_time"], "only with --reference quintic")
+    if args.integrator == "adaptive":
+        refuse(args, ["substeps"], "the adaptive integrator chooses its own steps")
+    as_periods(args.duration, args.dt, "--duration")
+    # Beyond the Nyquist frequency of the control period the samples alias the motion.
+    if args.frequency is not None and args.frequency >= 0.5 / args.dt:
+        raise ParameterError(f"--frequency {args.frequency:g} Hz: at or above the Nyquist frequency {0.5 / args.dt:g} "
+                             f"Hz of --dt {args.dt:g} s")
+    if not args.omega < np.pi / args.dt:
+        raise ParameterError(f"--omega {args.omega:g} rad/s: at or above the Nyquist frequency {np.pi / args.dt:g} "
+                             f"rad/s of --dt {args.dt:g} s (the error dynamics cannot be faster than the sampling)")
     plant = load_robot(args.robot)
     model = _controller_model(args, plant)
     scenario = TrackingExperiment(
@@ -91,7 +122,7 @@ def cmd_track(args: argparse.Namespace) -> int:
         duration=args.duration,
         dt=args.dt,
         zero_order_hold=not args.continuous,
-        substeps=args.substeps,
+        substeps=4 if args.substeps is None else args.substeps,
         integrator=args.integrator,
         initial_error=args.initial_error,
         friction=_friction(args.friction),
@@ -193,28 +224,29 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="quintic rest-to-rest q0 -> qf, or a sinusoid about q0 (default quintic)")
     p.add_argument("--q0", type=floats, help="start / centre configuration (rad; default neutral)")
     p.add_argument("--qf", type=floats, help="quintic goal (rad; default q0 + 0.5)")
-    p.add_argument("--move-time", type=float, help="quintic duration (s; default 0.7 x duration)")
-    p.add_argument("--amplitude", type=float, default=0.3, help="periodic amplitude (rad, default 0.3)")
-    p.add_argument("--frequency", type=float, default=0.5, help="periodic frequency (Hz, default 0.5)")
-    p.add_argument("--ramp", type=float, default=0.5, help="periodic fade-in time (s, default 0.5)")
-    p.add_argument("--omega", type=float, default=10.0,
+    p.add_argument("--move-time", type=positive_float, help="quintic duration (s; default 0.7 x duration)")
+    p.add_argument("--amplitude", type=float, help="periodic amplitude (rad, default 0.3)")
+    p.add_argument("--frequency", type=positive_float, help="periodic frequency (Hz, default 0.5)")
+    p.add_argument("--ramp", type=nonnegative_float, help="periodic fade-in time (s, default 0.5)")
+    p.add_argument("--omega", type=positive_float, default=10.0,
                    help="natural frequency of the critically damped error (rad/s, default 10)")
     add_mismatch(p, "seed: b1 = 180, b2 = 45 for seed 001's arm")
     p.add_argument("--mismatch-random", action="store_true",
                    help="per-link random factors in [1 - |F|, 1 + |F|] (seeded by --seed)")
     p.add_argument("--friction", type=floats, metavar="FV[,FS]",
                    help="plant joint friction: viscous N m s/rad [, Coulomb N m]")
-    p.add_argument("--noise-std", type=nonnegative_float, default=0.0, metavar="SIGMA",
+    p.add_argument("--noise-std", type=_NOISE, default=0.0, metavar="SIGMA",
                    help="standard deviation of Gaussian noise on the measured q (rad)")
     p.add_argument("--noise-q", dest="noise_std", action=DeprecatedAlias, new="--noise-std",
-                   convert=nonnegative_float, help=argparse.SUPPRESS)
-    p.add_argument("--noise-v", type=nonnegative_float, default=0.0,
+                   convert=_NOISE, help=argparse.SUPPRESS)
+    p.add_argument("--noise-v", type=_NOISE, default=0.0,
                    help="standard deviation of Gaussian noise on the measured q̇ (rad/s)")
     p.add_argument("--torque-limit", type=_torque_limit, help="|tau| bound (N m) or 'model' (effort limits)")
     p.add_argument("--initial-error", type=float, default=0.0, help="q(0) - q_d(0) on every joint (rad)")
     p.add_argument("--duration", type=positive_float, default=3.0, help="simulated time (s, default 3)")
     p.add_argument("--dt", type=positive_float, default=1e-3, help="control period (s, default 0.001)")
-    p.add_argument("--substeps", type=positive_int, default=4, help="RK4 plant steps per control period (default 4)")
+    p.add_argument("--substeps", type=at_most(positive_int, MAX_SUBSTEPS, "RK4 steps per period"),
+                   help="RK4 plant steps per control period (default 4)")
     p.add_argument("--integrator", choices=["rk4", "adaptive"], default="rk4", help="plant integrator")
     p.add_argument("--continuous", action="store_true", help="evaluate the controller inside the ODE")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the noise / random mismatch")

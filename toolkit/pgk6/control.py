@@ -48,7 +48,7 @@ from ..loop import run_loop
 from ..results import save_figure
 from ..simulation import SimulationResult
 from ..trajectories import JointReference, PeriodicTrajectory
-from ..validation import as_vector
+from ..validation import as_periods, as_vector
 from . import PGK6, ReducedPlant, TreePlant
 
 logger = logging.getLogger(__name__)
@@ -272,7 +272,7 @@ def simulate_tracking(plant: PGK6, controller: Controller, duration: float, *, d
                                                                                           "initial_error")
     qp = ref0.q + err if q0 is None else as_vector(q0, 6, "q0")
     vp = ref0.v.copy() if v0 is None else as_vector(v0, 6, "v0")
-    N = int(round(duration / dt))
+    N = as_periods(duration, dt, "duration", bytes_each=8.0 * 40)  # a record of t, q, v, F, references, errors
     sim = (ReducedPlant(plant, dt, int(substeps)) if simulator == "reduced"
            else TreePlant(plant, dt, int(substeps), baumgarte))
     controller.dt = float(dt)

@@ -201,6 +201,8 @@ def generate(geometry: Geometry | str | Path | None = None, out_dir: str | Path 
     else:
         raise ParameterError(f"geometry must be a Geometry or a TOML path, got {type(geometry).__name__}")
     out = bundled_urdf_dir() if out_dir is None else Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"output folder {out}: exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
     urdf_path = out / f"{geometry.name}.urdf"
     toml_path = out / f"{geometry.name}.toml"

@@ -335,3 +335,103 @@ def test_the_worker_builds_its_mpc_controllers_through_the_factory(tmp_path, mon
                                                                        ("rti", "auto", "sparse")]
     for _, problem, _ in calls:
         assert problem.steps == 3 and problem.dt == pytest.approx(0.1)
+
+
+# ----------------------------------------------------------------------------- damaged and foreign files
+
+
+def _truncate(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+def test_a_damaged_part_is_set_aside_and_its_scenarios_run_again(tmp_path, caplog):
+    """Before: one truncated part blocked both resume and report ("not a results table of this version")."""
+    from distributed import Client, LocalCluster
+
+    from mpc.campaign import worker
+
+    spec = load_spec(_spec(tmp_path, CTC_SPEC))
+    out = tmp_path / "out"
+    store = ResultStore(out)
+    worker.clear_cache()
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        run_campaign(spec, out, client=client, limit=3)
+        first = {r["scenario_id"]: r["finished_at"] for r in _table(out)}
+        ids = [sc.id for sc in expand(spec) if sc.id not in first][:2]
+        row = {name: None for name in SCHEMA.names}
+        part = store.append([{**row, "scenario_id": sid, "status": "ok"} for sid in ids])
+        _truncate(part)  # a copy cut short, a full disk
+        caplog.set_level("WARNING", logger="mpc.campaign.store")
+        assert set(ids).isdisjoint(store.done_ids())  # set aside: not done
+        damaged = part.with_name(part.name + ".damaged")
+        assert damaged.is_file() and not part.exists()
+        assert f"{part} is damaged" in caplog.text and "set aside as" in caplog.text and "runs them again" in caplog.text
+        summary = run_campaign(spec, out, client=client)
+    worker.clear_cache()
+    assert summary.skipped == 3 and summary.recorded == 5
+    rows = _table(out)
+    assert len(rows) == 8 and all(r["status"] == "ok" for r in rows)
+    assert {r["scenario_id"]: r["finished_at"] for r in rows if r["scenario_id"] in first} == first  # not rerun
+    assert damaged.is_file()  # kept beside, for whoever wants to look at it
+
+
+def test_a_damaged_table_is_set_aside_by_the_report_too(tmp_path, capsys):
+    out = tmp_path / "out"
+    store = ResultStore(out)
+    store.write_spec({"name": "ctc-test"})
+    row = {name: None for name in SCHEMA.names}
+    store.append([{**row, "scenario_id": "a", "status": "ok", "robot": "planar_2dof", "controller": "ctc",
+                   "mismatch": "0", "noise_std": 0.0, "success": True, "final_error": 1e-3}])
+    store.compact()
+    part = store.append([{**row, "scenario_id": "b", "status": "ok"}])
+    _truncate(part)
+    (out / "campaign.json").write_text('{"name": "ctc-te')  # a spec cut short too
+    assert main(["campaign", "report", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "1 scenarios" in captured.out
+    assert f"{part} is damaged" in captured.err and "campaign.json is damaged" in captured.err
+    assert (out / "campaign.json.damaged").is_file() and part.with_name(part.name + ".damaged").is_file()
+
+
+@pytest.mark.parametrize("change, needle", [
+    (lambda t: t.drop(["final_error"]), r"no column final_error"),
+    (lambda t: t.set_column(t.schema.get_field_index("steps"), "steps", t.column("steps").cast("string")),
+     r"steps is string, expected int64"),
+])
+def test_a_table_of_another_schema_is_refused_by_name_in_the_report(tmp_path, capsys, change, needle):
+    """Before: a crash in the report (log scale of missing values, float(None))."""
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "out"
+    store = ResultStore(out)
+    row = {name: None for name in SCHEMA.names}
+    store.append([{**row, "scenario_id": "a", "status": "ok", "steps": 3}])
+    table = store.compact()
+    pq.write_table(change(table), store.table_path)
+    assert main(["campaign", "report", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "results.parquet: a results table of another schema" in err and needle in err
+    assert len(err.strip().splitlines()) == 1
+    assert store.table_path.is_file()  # not damaged: left where it is
+
+
+def test_a_robot_the_problem_cannot_pose_fails_the_spec_check(tmp_path, capsys):
+    """Before: accepted; every scenario became an error row."""
+    spec = _spec(tmp_path, CTC_SPEC.replace('name = "ctc-test"', 'name = "ctc-test"\nrobots = ["solo12"]', 1))
+    assert main(["campaign", "run", str(spec), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "spec.toml: robots[0]: the rest-to-rest problem cannot be posed on 'solo12'" in err
+    assert "free flyer" in err.lower() and not (tmp_path / "out").exists()
+
+
+def test_a_spec_that_is_not_utf8_is_one_line_naming_the_file(tmp_path, capsys):
+    """Before: a UnicodeDecodeError traceback."""
+    spec = tmp_path / "latin1.toml"
+    spec.write_bytes('name = "café"\n'.encode("latin-1"))
+    assert main(["campaign", "run", str(spec), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"pinmpc: error: {spec}: not UTF-8 text (byte 0xe9 at offset 11): save the campaign file as UTF-8"
+    assert main(["campaign", "run", str(tmp_path), "--out", str(tmp_path / "out")]) == 2
+    assert "cannot read the campaign file (Is a directory)" in capsys.readouterr().err
