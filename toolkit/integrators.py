@@ -74,9 +74,11 @@ def discrete_dynamics(f: ca.Function, integrator: str, substeps: int) -> ca.Func
     step = integrator_step(integrator)
     substeps = as_int(substeps, "substeps", minimum=1)
     check_count(substeps, MAX_SUBSTEPS, f"{integrator} substeps per interval", advice="more intervals instead")
-    size = max(1, f.n_instructions()) * _STAGES[integrator] * substeps
+    # An external (compiled) f is one call in the graph however large its C.
+    each = f.n_instructions() if f.is_a("SXFunction") or f.is_a("MXFunction") else 1
+    size = max(1, each) * _STAGES[integrator] * substeps
     check_count(size, MAX_GRAPH_INSTRUCTIONS, f"the graph of {substeps} {integrator} substeps of "
-                f"'{f.name()}' ({f.n_instructions()} instructions each evaluation) in instructions",
+                f"'{f.name()}' ({each} instructions each evaluation) in instructions",
                 bytes_each=BYTES_PER_INSTRUCTION, advice="fewer substeps, with more intervals (pinmpc: --steps)")
     sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
     x = sym("x", f.size1_in(0))

@@ -30,12 +30,12 @@ from .continuous_joints import (
     manifold_nq,
     non_vector_joints,
 )
-from .exceptions import InvalidURDFError, ParameterError, PinmpcError, RobotLoadError, UnknownRobotError
+from .exceptions import InvalidURDFError, RobotLoadError, UnknownRobotError
 from .side_data import apply_side_data, read_side_data
 from .urdf_structure import check_structure
 
 __all__ = ["EXAMPLE_ROBOTS", "INERTIA_TOLERANCE", "NEGLIGIBLE_INERTIA", "Robot", "available_robots",
-           "bundled_urdf_dir", "check_model_physics", "check_position_limits", "check_urdf", "example_robot_data_dir", "inertia_fault",
+           "bundled_urdf_dir", "check_model_physics", "check_urdf", "example_robot_data_dir", "inertia_fault",
            "load_robot", "load_urdf"]
 
 if TYPE_CHECKING:
@@ -247,21 +247,6 @@ class Robot:
             names = [f.name for f in self.model.frames]
             raise RobotLoadError(f"robot '{self.name}' has no frame '{frame}' (frames: {', '.join(names)})")
         return int(self.model.getFrameId(frame))
-
-
-def check_position_limits(robot: Robot, q: np.ndarray, name: str, *,
-                          error: type[PinmpcError] = ParameterError) -> np.ndarray:
-    """``q`` (nq,) if every coordinate is within the robot's position limits (the URDF's,
-    rad or m), else ``error`` naming ``name``, the joint and its limits."""
-    m = robot.model
-    lo, hi = np.asarray(m.lowerPositionLimit), np.asarray(m.upperPositionLimit)
-    outside = np.flatnonzero((q < lo - 1e-12) | (q > hi + 1e-12))
-    if outside.size:
-        i = int(outside[0])
-        joint = next(m.names[j] for j in range(1, m.njoints) if m.idx_qs[j] <= i < m.idx_qs[j] + m.nqs[j])
-        raise error(f"{name}[{i}] = {q[i]:.6g} is outside the limits [{lo[i]:.6g}, {hi[i]:.6g}] of joint '{joint}' "
-                    f"in {robot.name}'s URDF")
-    return q
 
 
 def _chain_end_frames(model: pin.Model) -> list[str]:

@@ -37,7 +37,7 @@ from mpc.formulation.references import (
     input_reference,
 )
 from toolkit.integrators import INTEGRATORS, MAX_SUBSTEPS
-from toolkit.robot import Robot, check_position_limits
+from toolkit.robot import Robot
 from toolkit.validation import as_int, as_positive, as_rows, as_vector, check_count
 
 __all__ = ["MAX_STEPS", "TERMINALS", "OptimalControlProblem", "PathConstraint"]
@@ -174,8 +174,6 @@ class OptimalControlProblem:
                 raise ProblemError(f"{label} is below q_min = {m.q_min}: {x[:n]}")
             if m.q_max is not None and np.any(x[:n] > m.q_max + 1e-12):
                 raise ProblemError(f"{label} is above q_max = {m.q_max}: {x[:n]}")
-            if m.robot is not None:  # the URDF's limits hold at the ends even where the path is not bounded
-                check_position_limits(m.robot, x[:n], label, error=ProblemError)
         pc = self.path_constraint
         if pc is not None:
             if not isinstance(pc, PathConstraint):

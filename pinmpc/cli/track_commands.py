@@ -12,7 +12,7 @@ from toolkit.exceptions import ParameterError
 from toolkit.integrators import MAX_SUBSTEPS
 from toolkit.plant import MAX_NOISE_STD
 from toolkit.results import write_json
-from toolkit.robot import check_position_limits, load_robot
+from toolkit.robot import load_robot
 from toolkit.validation import as_periods, as_vector
 
 from .common import (
@@ -55,24 +55,38 @@ def _friction(values: list[float] | None) -> JointFriction | None:
     return JointFriction(viscous=values[0], coulomb=values[1] if len(values) == 2 else 0.0)
 
 
+def _within_limits(robot, q: np.ndarray, name: str) -> np.ndarray:
+    """``q`` (nq,) if every coordinate is within the robot's position limits (the URDF's,
+    rad or m), else ParameterError naming ``name``, the joint and its limits."""
+    m = robot.model
+    lo, hi = np.asarray(m.lowerPositionLimit), np.asarray(m.upperPositionLimit)
+    outside = np.flatnonzero((q < lo - 1e-12) | (q > hi + 1e-12))
+    if outside.size:
+        i = int(outside[0])
+        joint = next(m.names[j] for j in range(1, m.njoints) if m.idx_qs[j] <= i < m.idx_qs[j] + m.nqs[j])
+        raise ParameterError(f"{name}[{i}] = {q[i]:.6g} is outside the limits [{lo[i]:.6g}, {hi[i]:.6g}] of joint "
+                             f"'{joint}' in {robot.name}'s URDF")
+    return q
+
+
 def _reference(args: argparse.Namespace, robot):
     """The reference of --reference, checked to stay inside the joint limits: a quintic
     between q0 and qf, a sinusoid within q0 ± amplitude."""
     from toolkit.trajectories import PeriodicTrajectory, QuinticTrajectory
 
     q0 = robot.neutral() if args.q0 is None else as_vector(args.q0, robot.nq, "--q0")
-    check_position_limits(robot, q0, "--q0")
+    _within_limits(robot, q0, "--q0")
     if np.isfinite(args.initial_error):  # the experiment names a non-finite one
-        check_position_limits(robot, q0 + args.initial_error, "--q0 + --initial-error (the plant's start)")
+        _within_limits(robot, q0 + args.initial_error, "--q0 + --initial-error (the plant's start)")
     if args.reference == "quintic":
         qf = q0 + 0.5 if args.qf is None else as_vector(args.qf, robot.nq, "--qf")
-        check_position_limits(robot, qf, "--qf" if args.qf is not None else "q0 + 0.5 (the default --qf)")
+        _within_limits(robot, qf, "--qf" if args.qf is not None else "q0 + 0.5 (the default --qf)")
         move = args.move_time if args.move_time is not None else 0.7 * args.duration
         return QuinticTrajectory(q0, qf, move)
     amplitude = 0.3 if args.amplitude is None else args.amplitude
     for sign in (-1.0, 1.0):
         if np.isfinite(amplitude):
-            check_position_limits(robot, q0 + sign * abs(amplitude), f"(--q0 {'-' if sign < 0 else '+'} --amplitude)")
+            _within_limits(robot, q0 + sign * abs(amplitude), f"(--q0 {'-' if sign < 0 else '+'} --amplitude)")
     return PeriodicTrajectory(q0, amplitude, 0.5 if args.frequency is None else args.frequency,
                               ramp=0.5 if args.ramp is None else args.ramp)
 

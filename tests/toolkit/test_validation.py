@@ -462,10 +462,6 @@ def test_problem_sizes_and_input_bounds_are_bounded(planar):
     # Before: FATROP spun without end on u_max = 1e308.
     with pytest.raises(ProblemError, match=r"u_max\[0\] = 1e\+308 is beyond any actuator"):
         seed_problem("tracking", u_max=1e308)
-    # Before: the seed arm's problem (no position bounds on its path) handed xf = 1000 rad to the solver.
-    with pytest.raises(ProblemError, match=r"xf\[0\] = 1000 is outside the limits \[-6.28319, 6.28319\] of joint "
-                                           r"'joint1' in planar_2dof's URDF"):
-        seed_problem("tracking", xf=[1000.0, 0.0, 0.0, 0.0])
 
 
 def test_every_error_above_is_a_pinmpc_error():

@@ -377,7 +377,8 @@ def test_a_damaged_part_is_set_aside_and_its_scenarios_run_again(tmp_path, caplo
     assert damaged.is_file()  # kept beside, for whoever wants to look at it
 
 
-def test_a_damaged_table_is_set_aside_by_the_report_too(tmp_path, capsys):
+def test_a_damaged_table_is_set_aside_by_the_report_too(tmp_path, capsys, caplog):
+    caplog.set_level("WARNING", logger="mpc.campaign.store")
     out = tmp_path / "out"
     store = ResultStore(out)
     store.write_spec({"name": "ctc-test"})
@@ -391,7 +392,7 @@ def test_a_damaged_table_is_set_aside_by_the_report_too(tmp_path, capsys):
     assert main(["campaign", "report", str(out)]) == 0
     captured = capsys.readouterr()
     assert "1 scenarios" in captured.out
-    assert f"{part} is damaged" in captured.err and "campaign.json is damaged" in captured.err
+    assert f"{part} is damaged" in caplog.text and "campaign.json is damaged" in caplog.text
     assert (out / "campaign.json.damaged").is_file() and part.with_name(part.name + ".damaged").is_file()
 
 
