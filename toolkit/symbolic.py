@@ -143,8 +143,8 @@ class SymbolicDynamics:
             size = INSTRUCTIONS_PER_COUPLED_PAIR * self.coupled_pairs
             check_count(size, MAX_DERIVATIVE_INSTRUCTIONS, f"{algorithm} of this {self.nv}-joint model "
                         f"({self.coupled_pairs} coupled joint pairs in M(q)) in instructions of C",
-                        bytes_each=C_BYTES_PER_INSTRUCTION, advice="fewer moving joints (lock some: "
-                        "load_robot(..., locked_joints=...)); a long chain's derivatives grow with its square")
+                        bytes_each=C_BYTES_PER_INSTRUCTION, advice="fewer moving joints (lock some: pinmpc "
+                        "--lock-joints, load_robot(..., locked_joints=...)); a chain's derivatives grow with its square")
             logger.info("generating %s of a %d-joint model (about %.2g instructions)", algorithm, self.nv, size)
         return self._get((algorithm,), lambda: generate(self._serialized))
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import logging
 
-from .common import EXIT_OK, Parser, add_command, positive_int, wrote
+from .common import EXIT_OK, Parser, add_command, check_output_dir, positive_int, wrote
 
 __all__ = ["cmd_report", "cmd_run", "register"]
 
@@ -15,6 +15,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from mpc.campaign import load_spec, run_campaign
 
     spec = load_spec(args.spec)  # refused (exit 2, field named) before any worker starts
+    check_output_dir(f"--out {args.out}", args.out)
     if not getattr(args, "verbose", False):  # Dask's scheduler logs every worker's start and stop
         import distributed  # noqa: F401  (its import sets its loggers' levels: override them after)
 
@@ -38,6 +39,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     from mpc.campaign import write_report
 
+    check_output_dir(f"--out {args.out}" if args.out else f"{args.dir} (the report's folder: --out)",
+                     args.dir if args.out is None else args.out)
     paths = write_report(args.dir, args.out)
     summary = json.loads(paths["summary"].read_text())
     print(f"campaign '{summary['campaign']}': {summary['scenarios']} scenarios, {summary['errors']} errors, "

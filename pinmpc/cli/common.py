@@ -23,9 +23,9 @@ from toolkit.results import output_path, written_in_place
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "PLOT_SUFFIXES", "BuildProgress", "DeprecatedAlias", "Parser",
            "add_command", "add_frame_target", "add_lock_joints", "add_mismatch", "add_motion", "add_outputs", "add_problem",
-           "add_solver_limits", "at_most", "check_outputs", "common_options", "failure", "floats", "frame_target_overrides",
-           "install_build_progress", "joint_locks", "load_system", "locked_joints", "mismatch_spec", "motion_overrides", "refuse",
-           "remove_build_progress", "variance_to_std", "wrote"]
+           "add_solver_limits", "at_most", "check_output_dir", "check_outputs", "common_options", "failure", "floats",
+           "frame_target_overrides", "install_build_progress", "joint_locks", "load_system", "locked_joints", "mismatch_spec",
+           "motion_overrides", "refuse", "remove_build_progress", "variance_to_std", "wrote"]
 
 
 #: File types of the output options.
@@ -222,17 +222,30 @@ def check_outputs(args: argparse.Namespace) -> None:
         seen[key] = option
         if special:
             continue
-        target = p.resolve()
-        parent = target.parent
-        existing = next((a for a in (parent, *parent.parents) if a.exists()), Path("."))
-        if not existing.is_dir():
-            raise ParameterError(f"--{option} {path}: {existing} is not a directory")
-        probe = existing / f".pinmpc-write-probe.{os.getpid()}"
-        try:  # what access() cannot tell (a read-only mount, root's permissions): create a file there
-            os.close(os.open(probe, os.O_CREAT | os.O_WRONLY, 0o600))
-            os.unlink(probe)
-        except OSError as exc:
-            raise ParameterError(f"--{option} {path}: cannot write in {existing} ({exc.strerror})") from None
+        _check_writable(f"--{option} {path}", p.resolve().parent)
+
+
+def check_output_dir(label: str, path: str | Path) -> Path:
+    """Refuse an output folder (``label``: the option and the path, for the message) that is
+    a file or that cannot take a new file, before any work is done; returns the path."""
+    p = Path(path).expanduser()
+    if p.exists() and not p.is_dir():
+        raise ParameterError(f"{label}: exists and is not a directory")
+    _check_writable(label, p.resolve())
+    return p
+
+
+def _check_writable(label: str, folder: Path) -> None:
+    """``folder``, or its nearest existing ancestor (the folders are created), takes a new file."""
+    existing = next((a for a in (folder, *folder.parents) if a.exists()), Path("."))
+    if not existing.is_dir():
+        raise ParameterError(f"{label}: {existing} is not a directory")
+    probe = existing / f".pinmpc-write-probe.{os.getpid()}"
+    try:  # what access() cannot tell (a read-only mount, root's permissions): create a file there
+        os.close(os.open(probe, os.O_CREAT | os.O_WRONLY, 0o600))
+        os.unlink(probe)
+    except OSError as exc:
+        raise ParameterError(f"{label}: cannot write in {existing} ({exc.strerror})") from None
 
 
 def wrote(path: str | Path) -> None:

@@ -20,6 +20,7 @@ from .common import (
     add_command,
     add_mismatch,
     add_outputs,
+    check_output_dir,
     check_outputs,
     nonnegative_float,
     positive_float,
@@ -139,6 +140,8 @@ def cmd_track(args: argparse.Namespace) -> int:
 def cmd_generate(args: argparse.Namespace) -> int:
     from toolkit.pgk6 import generate
 
+    if args.out is not None:
+        check_output_dir(f"--out {args.out}", args.out)
     for path in generate(args.geometry, args.out):
         wrote(path)
     return 0

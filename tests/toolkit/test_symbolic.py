@@ -120,3 +120,35 @@ def test_constraint_dynamics_matches_pinocchio(ur5, rng):
     a_num = pin.constraintDynamics(m, d, q, v, tau, [cm], [cd])
     close(a_sym, np.array(a_num))
     close(lam_sym, np.array(d.lambda_c))
+
+
+def _chain(path, n):
+    """A URDF chain of ``n`` revolute links (alternating axes)."""
+    link = ('<link name="l{i}"><inertial><origin xyz="0 0 0.05"/><mass value="0.1"/><inertia ixx="1e-3" ixy="0" '
+            'ixz="0" iyy="1e-3" iyz="0" izz="1e-3"/></inertial></link>')
+    body, parent = '<link name="base"/>', "base"
+    for i in range(n):
+        body += (link.format(i=i) + f'<joint name="j{i}" type="revolute"><parent link="{parent}"/><child '
+                 f'link="l{i}"/><origin xyz="0 0 0.1"/><axis xyz="{"0 1 0" if i % 2 else "1 0 0"}"/><limit lower="-3" '
+                 'upper="3" effort="10" velocity="5"/></joint>')
+        parent = f"l{i}"
+    path.write_text(f'<?xml version="1.0"?><robot name="chain">{body}</robot>')
+    return path
+
+
+def test_the_derivatives_of_a_long_chain_are_refused_before_they_are_generated(tmp_path, ur5):
+    """Before: a 50-link chain generated 17 MB of C, compiled for minutes and never returned."""
+    from toolkit.exceptions import ParameterError
+    from toolkit.robot import load_robot
+    from toolkit.symbolic import coupled_pairs
+
+    assert coupled_pairs(ur5.model) == 6 * 7 // 2  # a chain of n joints: n (n + 1) / 2
+    chain = load_robot(_chain(tmp_path / "chain.urdf", 50))
+    assert coupled_pairs(chain.model) == 50 * 51 // 2
+    with pytest.raises(ParameterError, match=r"aba_derivatives of this 50-joint model \(1275 coupled joint pairs in "
+                                             r"M\(q\)\) in instructions of C would be 6.38e\+05 \(about 15.3 MB\), above "
+                                             r"the limit of 3e\+05: fewer moving joints "
+                                             r"\(lock some: pinmpc --lock-joints"):
+        chain.symbolic.aba_derivatives()
+    # The functions themselves are not derivatives: generated whatever the size.
+    assert chain.symbolic.aba().n_instructions() > 0

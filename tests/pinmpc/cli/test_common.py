@@ -1,6 +1,6 @@
 """pinmpc.cli.common: --lock-joints (parsed, merged with the robot's own, applied to every
-command that loads a robot), --frame for every frame task, and the message of a robot
-without an end effector."""
+command that loads a robot), --frame for every frame task, the message of a robot
+without an end effector, and output folders checked for writing before any work."""
 
 import argparse
 import json
@@ -100,3 +100,27 @@ def test_a_continuous_target_six_radians_away_is_taken_the_short_way(tmp_path, c
     assert "continuous joint 'j1': target 6 rad taken as -0.2832 rad" in caplog.text
     x = json.loads(plan.read_text())["x"]
     assert x[-1][0] == pytest.approx(6.0 - 2 * 3.141592653589793, abs=1e-6)
+
+
+def test_an_output_folder_is_checked_for_writing_before_any_work(tmp_path, capsys):
+    from pinmpc.cli.common import check_output_dir
+    from toolkit.exceptions import ParameterError
+
+    assert check_output_dir("--out", tmp_path / "new" / "deeper") == tmp_path / "new" / "deeper"
+    assert not (tmp_path / "new").exists()  # probed, not created
+    (tmp_path / "file").write_text("")
+    with pytest.raises(ParameterError, match=r"--out x: exists and is not a directory"):
+        check_output_dir("--out x", tmp_path / "file")
+    with pytest.raises(ParameterError, match=r"--out y: cannot write in /sys"):  # a read-only mount, even for root
+        check_output_dir("--out y", "/sys/pinmpc-probe/out")
+    spec = tmp_path / "spec.toml"
+    spec.write_text('name = "c"\nduration = 0.5\n[[controllers]]\nname = "ctc"\nkind = "ctc"\ndt = 0.01\n')
+    # Before: the campaign started, then failed on its first write ("Operation not permitted", no option named).
+    for argv, needle in ((["campaign", "run", str(spec), "--out", "/sys/pinmpc-probe/c"],
+                          "pinmpc: error: --out /sys/pinmpc-probe/c: cannot write in /sys"),
+                         (["campaign", "report", str(tmp_path), "--out", "/sys/pinmpc-probe/r"],
+                          "pinmpc: error: --out /sys/pinmpc-probe/r: cannot write in /sys"),
+                         (["pgk6", "generate", "--out", str(tmp_path / "file")], "exists and is not a directory")):
+        assert _code(argv) == 2
+        captured = capsys.readouterr()
+        assert needle in captured.err and len(captured.err.strip().splitlines()) == 1 and "campaign '" not in captured.out
