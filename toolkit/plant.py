@@ -16,7 +16,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import dynamics
-from .exceptions import ParameterError
+from .exceptions import DimensionError, ParameterError, PinmpcError
 from .integrators import MAX_SUBSTEPS, rk4_step, simulate
 from .loop import replay as replay_on
 from .robot import Robot
@@ -106,16 +106,31 @@ class Plant:
     def make_step(self, u: np.ndarray) -> np.ndarray:
         """Apply ``u`` (N m) for one period; returns the measurement of the new state."""
         u = as_vector(u, self.robot.nv, "u")
-        if self.integrator == "adaptive":
-            x = simulate(lambda _t, xx: self.derivative(xx, u), self.x, self.dt, rtol=self.rtol, atol=self.atol).x[-1]
-        else:
-            h = self.dt / self.substeps
-            x = self.x
-            for _ in range(int(self.substeps)):
-                x = rk4_step(self.derivative, x, u, h)
+        try:  # the derivative refuses a state that is no longer finite
+            with np.errstate(over="ignore", invalid="ignore"):
+                x = self._integrate(u)
+            if not np.all(np.isfinite(x)):
+                raise DimensionError("the state is not finite")
+        except PinmpcError as exc:  # DimensionError from the derivative, solve_ivp's failure from simulate
+            how = (f" ({exc})" if self.integrator == "adaptive" else
+                   f" with RK4 steps of {self.dt / self.substeps:.3g} s")
+            raise ParameterError(f"the plant's state left finite values in the period from t = {self.t:.4g} s{how}: "
+                                 "the motion is unstable or too stiff for the integration (friction, gains or "
+                                 "torques): a shorter period or more substeps, or smaller coefficients") from None
         self.x = x
         self.t += self.dt
         return self.measure()
+
+    def _integrate(self, u: np.ndarray) -> np.ndarray:
+        """The state after one period of ``u`` held."""
+        if self.integrator == "adaptive":
+            return simulate(lambda _t, xx: self.derivative(xx, u), self.x, self.dt, rtol=self.rtol,
+                            atol=self.atol).x[-1]
+        h = self.dt / self.substeps
+        x = self.x
+        for _ in range(int(self.substeps)):
+            x = rk4_step(self.derivative, x, u, h)
+        return x
 
     def measure(self) -> np.ndarray:
         """y = x + noise (the exact state without ``noise_std``)."""

@@ -40,12 +40,16 @@ from toolkit.integrators import INTEGRATORS, MAX_SUBSTEPS
 from toolkit.robot import Robot
 from toolkit.validation import as_int, as_positive, as_rows, as_vector, check_count
 
-__all__ = ["MAX_STEPS", "TERMINALS", "OptimalControlProblem", "PathConstraint"]
+__all__ = ["MAX_HORIZON", "MAX_STEPS", "TERMINALS", "OptimalControlProblem", "PathConstraint"]
 
 #: Most shooting intervals of a problem: each holds a state and an input in the references
 #: and the guesses, and a hundred thousand are already beyond the NLPs the solvers build
 #: (:data:`mpc.nlp.solver.MAX_VARIABLES`).
 MAX_STEPS = 100_000
+
+#: Longest horizon (s): hours of motion; a robot's plan spans seconds to minutes, and beyond
+#: this the solvers' scaling of time (T, its squares in the costs) loses every digit.
+MAX_HORIZON = 1e4
 
 #: x_N = x_ref; a terminal cost; the objective's task met exactly at rest (a Cartesian target).
 TERMINALS = ("equality", "cost", "task")
@@ -153,12 +157,17 @@ class OptimalControlProblem:
             raise ProblemError(f"objective '{self.objective.name}' optimises the horizon: give horizon=None")
         if self.horizon is not None:
             object.__setattr__(self, "horizon", as_positive(self.horizon, "horizon", error=ProblemError))
+            if self.horizon > MAX_HORIZON:
+                raise ProblemError(f"horizon = {self.horizon:g} s is beyond any motion's (at most {MAX_HORIZON:g} s): "
+                                   "give a shorter one (pinmpc: --horizon)")
         try:
             lo, hi = (float(t) for t in self.time_bounds)
         except (TypeError, ValueError):
             raise ProblemError(f"time_bounds must be (T_min, T_max) in seconds, got {self.time_bounds!r}") from None
         if not (np.isfinite(hi) and 0 < lo < hi):
             raise ProblemError(f"time_bounds must satisfy 0 < T_min < T_max < inf, got {self.time_bounds}")
+        if hi > MAX_HORIZON:
+            raise ProblemError(f"time_bounds: T_max = {hi:g} s is beyond any motion's (at most {MAX_HORIZON:g} s)")
         object.__setattr__(self, "time_bounds", (lo, hi))
         if self.terminal not in TERMINALS:
             raise ProblemError(f"terminal must be one of {TERMINALS}, got '{self.terminal}'")

@@ -116,3 +116,17 @@ def test_time_bounds_and_horizon_are_validated(problem):
     with pytest.raises(ProblemError, match="free-horizon problem has no fixed interval"):
         seed_problem("min-time").dt
     assert problem.dt == pytest.approx(0.3)
+
+
+def test_a_horizon_beyond_any_motion_is_refused_before_a_solver_sees_it():
+    """Before: horizon = 1e308 s reached FATROP, which raised from inside CasADi."""
+    from mpc.formulation.problem import MAX_HORIZON
+    from mpc.presets.problems import seed_problem
+
+    with pytest.raises(ProblemError, match=r"horizon = 1e\+308 s is beyond any motion's \(at most 10000 s\): give a "
+                                           r"shorter one \(pinmpc: --horizon\)"):
+        seed_problem("tracking", horizon=1e308, steps=5)
+    assert seed_problem("tracking", horizon=MAX_HORIZON, steps=5).dt == MAX_HORIZON / 5
+    free = seed_problem("min-time", steps=5)
+    with pytest.raises(ProblemError, match=r"time_bounds: T_max = 1e\+300 s is beyond any motion's"):
+        free.with_(time_bounds=(1.0, 1e300))
