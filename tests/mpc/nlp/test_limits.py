@@ -30,3 +30,12 @@ def test_fatrop_budget_fits_the_time_left():
         budget.record(0.6, 2)  # ... of the last 8 solves
     assert budget.iteration_time_s == pytest.approx(0.2)
     assert "an iteration budget of 5 at 0.2 s each" in budget.note(5)
+
+
+def test_a_wall_time_beyond_any_solve_fits_every_iteration_limit():
+    """Before: `solve --max-wall-time 1e308` ended in an OverflowError traceback (int of infinity)."""
+    budget = FatropBudget()
+    assert budget.iterations(1e308, 10**12) is None  # before any measurement too
+    budget.record(0.9, 8)
+    assert budget.iterations(1e308, 10**12) is None and budget.iterations(float("inf"), 1000) is None
+    assert budget.iterations(0.35, 1000) == 2  # 3 fit, rounded down to a budget
