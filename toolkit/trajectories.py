@@ -143,14 +143,14 @@ class QuinticTrajectory:
     @property
     def peak_acceleration(self) -> np.ndarray:
         """max_t |q̈_i| = 10/√3 |Δq_i| / T² (rad/s²)."""
-        return 10.0 / np.sqrt(3.0) * np.abs(self.qf - self.q0) / self.duration**2
+        return 10.0 / np.sqrt(3.0) * np.abs(self.qf - self.q0) / self.duration / self.duration  # T² may overflow
 
     def sample(self, t: float) -> ReferenceSample:
         t = _time(t)
         T = self.duration
         s, ds, dds = quintic_time_law((t - self.t0) / T)
         delta = self.qf - self.q0
-        return ReferenceSample(t=t, q=self.q0 + delta * s, v=delta * (ds / T), a=delta * (dds / T**2))
+        return ReferenceSample(t=t, q=self.q0 + delta * s, v=delta * (ds / T), a=delta * (dds / T / T))
 
     def __repr__(self) -> str:
         return f"QuinticTrajectory(q0={self.q0.tolist()}, qf={self.qf.tolist()}, duration={self.duration})"
@@ -206,7 +206,7 @@ class PeriodicTrajectory:
         h, dh, ddh = self.amplitude * np.sin(arg), self.amplitude * w * np.cos(arg), -self.amplitude * w * w * np.sin(arg)
         if self.ramp > 0:
             s, ds, dds = quintic_time_law(t / self.ramp)
-            ds, dds = ds / self.ramp, dds / self.ramp**2
+            ds, dds = ds / self.ramp, dds / self.ramp / self.ramp  # ramp² may overflow
         else:
             s, ds, dds = 1.0, 0.0, 0.0
         return ReferenceSample(t=t, q=self.center + s * h, v=ds * h + s * dh, a=dds * h + 2.0 * ds * dh + s * ddh)

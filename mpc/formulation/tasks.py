@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from mpc.exceptions import ProblemError
+from mpc.formulation.model import MAX_STATE_MAGNITUDE
 from mpc.formulation.objectives import Objective, stage_reference
 from mpc.formulation.references import ReferenceTrajectory
 from toolkit.robot import Robot
@@ -84,6 +85,9 @@ class FrameTask(Objective):
         p = np.asarray(self.position, dtype=np.float64) if self.position is not None else None
         if p is None or p.shape != (3,) or not np.all(np.isfinite(p)):
             raise ProblemError(f"the target position must be 3 finite numbers (m), got {self.position!r}")
+        if np.max(np.abs(p)) > MAX_STATE_MAGNITUDE:  # its squares would overflow in the task's error
+            raise ProblemError(f"the target position {p.tolist()} m is beyond any workspace (|p| <= "
+                               f"{MAX_STATE_MAGNITUDE:g} m per axis)")
         object.__setattr__(self, "position", p)
         if self.rotation is not None:
             R = np.asarray(self.rotation, dtype=np.float64)

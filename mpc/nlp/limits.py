@@ -109,8 +109,8 @@ class FatropBudget:
         """The iteration limit that fits ``time_left`` (s), :func:`iteration_budget`-rounded;
         None when ``max_iter`` fits."""
         each = max(self.iteration_time_s or 0.0, 1e-9)
-        fits = int(max(time_left, 0.0) // each)
-        return None if fits >= max_iter else iteration_budget(fits)
+        fits = max(time_left, 0.0) / each  # a float: a limit of 1e308 s fits any max_iter
+        return None if fits >= max_iter else iteration_budget(int(fits))
 
     def estimate(self, solver: ca.Function, x0: np.ndarray, p: np.ndarray, lam_g: np.ndarray) -> None:
         """Before the first solve: one evaluation of the solver's NLP functions at (x0, p)

@@ -72,6 +72,9 @@ def test_rti_follows_a_cartesian_circle(ur5):
 
 @pytest.mark.parametrize("argv, message", [
     (["solve", "reach", "--robot", "ur5", "--position", "3 0 0"], "out of reach"),
+    # Before: "out of reach ... (closest configuration: nan away)".
+    (["solve", "reach", "--robot", "ur5", "--position", "1e308 0 0"],
+     "the target position [1e+308, 0.0, 0.0] m is beyond any workspace (|p| <= 1e+06 m per axis)"),
     (["solve", "reach", "--robot", "ur5"], "needs a target position"),
     (["solve", "reach", "--robot", "ur5", "--position", "0.4 0.3"], "expected 3 numbers"),
     (["solve", "reach", "--robot", "ur5", "--position", "0.4 0.3 0.3", "--frame", "gripper"], "no frame 'gripper'"),
