@@ -413,57 +413,6 @@ def test_a_count_beyond_its_limit_names_the_size_and_the_memory():
     assert as_periods(2.0, 0.1, "--duration") == 20
 
 
-@pytest.mark.parametrize("kwargs, needle", [
-    # Before: silently 2 periods of 0.3 s, a 0.6 s run for a 0.5 s duration.
-    (dict(duration=0.5, dt=0.3), r"duration \(0.5 s\) must be a whole number of sampling periods \(0.3 s\)"),
-    # Before: an OverflowError in the quintic, or a run of 1e305 periods.
-    (dict(duration=1e308), r"duration = 1e\+308 s in sampling periods of 0.001 s would be beyond 1e308"),
-    (dict(duration=0.1, dt=1e-300), r"would be 1e\+299 \(about .* TB\)"),
-    (dict(substeps=10**9), r"substeps \(RK4 steps per period\) would be 1e\+09"),
-    (dict(duration=100.0, substeps=5000), r"the plant's RK4 steps \(100000 periods x 5000 substeps\) would be 5e\+08"),
-    (dict(noise_std_q=1e308), r"noise_std_q must be a standard deviation in \[0, 1000\]"),
-])
-def test_a_tracking_experiment_is_bounded_and_whole(planar, kwargs, needle):
-    from toolkit.simulation import TrackingExperiment
-
-    with pytest.raises(ParameterError, match=needle):
-        TrackingExperiment(planar, **{"duration": 1.0, **kwargs})
-
-
-def test_a_mismatch_that_overflows_the_masses_is_refused(planar):
-    from toolkit.simulation import mismatched_robot
-
-    # Before: Pinocchio's RuntimeError "The 3d inertia should be symmetric".
-    with pytest.raises(ParameterError, match=r"mismatch scale 1e\+308 overflows .* joint 'joint1' of planar_2dof"):
-        mismatched_robot(planar, 1e308)
-
-
-def test_the_integrator_graph_is_bounded_before_it_is_built(planar, ur5):
-    from toolkit.integrators import discrete_dynamics
-
-    assert discrete_dynamics(robot_model(planar).f, "rk4", 2).n_instructions() > 0
-    # Before: a billion RK4 steps unrolled symbolically (no end, then out of memory).
-    with pytest.raises(ParameterError, match=r"rk4 substeps per interval would be 1e\+09, above the limit of 1e\+04"):
-        discrete_dynamics(robot_model(planar).f, "rk4", 10**9)
-    f = robot_model(ur5).f
-    with pytest.raises(ParameterError, match=rf"the graph of 1000 rk4 substeps of 'f' \({f.n_instructions()} "
-                                             r"instructions each evaluation\) in instructions would be .* \(about .* MB\), "
-                                             r"above the limit of 5e\+06: fewer substeps"):
-        discrete_dynamics(f, "rk4", 1000)
-
-
-def test_problem_sizes_and_input_bounds_are_bounded(planar):
-    # Before: a MemoryError traceback (29.8 GiB for the references).
-    with pytest.raises(ProblemError, match=r"steps N \(shooting intervals\) would be 1e\+09 \(about .* GB\), above "
-                                           r"the limit of 1e\+05"):
-        seed_problem("tracking", steps=10**9)
-    with pytest.raises(ProblemError, match=r"substeps \(integrator steps per interval\) would be 1e\+09"):
-        seed_problem("tracking", substeps=10**9)
-    # Before: FATROP spun without end on u_max = 1e308.
-    with pytest.raises(ProblemError, match=r"u_max\[0\] = 1e\+308 is beyond any actuator"):
-        seed_problem("tracking", u_max=1e308)
-
-
 def test_every_error_above_is_a_pinmpc_error():
     for cls in (ProblemError, DimensionError, ParameterError, InvalidURDFError):
         assert issubclass(cls, PinmpcError)

@@ -130,3 +130,17 @@ def test_a_horizon_beyond_any_motion_is_refused_before_a_solver_sees_it():
     free = seed_problem("min-time", steps=5)
     with pytest.raises(ProblemError, match=r"time_bounds: T_max = 1e\+300 s is beyond any motion's"):
         free.with_(time_bounds=(1.0, 1e300))
+
+
+def test_problem_sizes_and_input_bounds_are_bounded(planar):
+    from mpc.presets.problems import seed_problem
+
+    # Before: a MemoryError traceback (29.8 GiB for the references).
+    with pytest.raises(ProblemError, match=r"steps N \(shooting intervals\) would be 1e\+09 \(about .* GB\), above "
+                                           r"the limit of 1e\+05"):
+        seed_problem("tracking", steps=10**9)
+    with pytest.raises(ProblemError, match=r"substeps \(integrator steps per interval\) would be 1e\+09"):
+        seed_problem("tracking", substeps=10**9)
+    # Before: FATROP spun without end on u_max = 1e308.
+    with pytest.raises(ProblemError, match=r"u_max\[0\] = 1e\+308 is beyond any actuator"):
+        seed_problem("tracking", u_max=1e308)
