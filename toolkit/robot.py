@@ -32,6 +32,7 @@ from .continuous_joints import (
 )
 from .exceptions import InvalidURDFError, RobotLoadError, UnknownRobotError
 from .side_data import apply_side_data, read_side_data
+from .urdf_structure import check_structure
 
 __all__ = ["EXAMPLE_ROBOTS", "INERTIA_TOLERANCE", "NEGLIGIBLE_INERTIA", "Robot", "available_robots",
            "bundled_urdf_dir", "check_model_physics", "check_urdf", "example_robot_data_dir", "inertia_fault",
@@ -448,6 +449,7 @@ def check_urdf(path: Path) -> None:
         raise InvalidURDFError(f"{path}: malformed XML: {exc}") from None
     if root.tag != "robot":
         raise InvalidURDFError(f"{path}: root element is <{root.tag}>, expected <robot>")
+    check_structure(path, root)
     _check_link_numbers(path, root)
     import yourdfpy
 
@@ -457,8 +459,9 @@ def check_urdf(path: Path) -> None:
         )
     except Exception as exc:  # yourdfpy raises assorted types on bad content
         raise InvalidURDFError(f"{path}: {exc}") from None
-    if not urdf.validate():
-        raise InvalidURDFError(f"{path}: yourdfpy validation failed (see the log for the element)")
+    faults: list[Any] = []  # yourdfpy's own errors, for the message
+    if not urdf.validate(lambda errors: not faults.extend(errors) and not errors):
+        raise InvalidURDFError(f"{path}: {'; '.join(dict.fromkeys(str(e) for e in faults))}")
 
     # A link "carries" something when it has mass or rotational inertia.
     carries = {}
@@ -537,6 +540,9 @@ def load_urdf(
     if locked_joints:
         q_locked = _locked_configuration(model, locked_joints, path)
         model = pin.buildReducedModel(model, [model.getJointId(j) for j in locked_joints], q_locked)
+    if model.nv == 0:
+        locked = f" once {', '.join(locked_joints)} are locked" if locked_joints else ""
+        raise InvalidURDFError(f"{path}: no moving joint{locked}: nothing to simulate or control")
     model, continuous = angle_chart_model(model)
     apply_side_data(model, side, path)
     check_model_physics(model, path)

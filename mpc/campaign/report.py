@@ -168,8 +168,11 @@ def _distributions(c: dict[str, np.ndarray], metrics: list[str], path: Path, uni
             data.append(x if x.size else np.array([np.nan]))
         ax.boxplot(data, showfliers=True)
         ax.set_xticks(range(1, len(labels) + 1), labels, rotation=60, ha="right", fontsize=7)
-        ax.set_yscale("log")
-        readable_log_axis(ax.yaxis)
+        if any(np.isfinite(x).any() for x in data):
+            ax.set_yscale("log")
+            readable_log_axis(ax.yaxis)
+        else:  # every scenario failed (or measured 0): nothing to draw on a log scale
+            ax.text(0.5, 0.5, "no positive values", transform=ax.transAxes, ha="center", va="center")
         ax.set_ylabel(_metric_label(metric, units))
         ax.set_title(f"{_metric_label(metric, units)} per grid point (controller | mismatch | noise std [rad])",
                      fontsize=9)

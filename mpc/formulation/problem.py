@@ -36,11 +36,20 @@ from mpc.formulation.references import (
     ReferenceLayout,
     input_reference,
 )
-from toolkit.integrators import INTEGRATORS
+from toolkit.integrators import INTEGRATORS, MAX_SUBSTEPS
 from toolkit.robot import Robot
-from toolkit.validation import as_int, as_positive, as_rows, as_vector
+from toolkit.validation import as_int, as_positive, as_rows, as_vector, check_count
 
-__all__ = ["TERMINALS", "OptimalControlProblem", "PathConstraint"]
+__all__ = ["MAX_HORIZON", "MAX_STEPS", "TERMINALS", "OptimalControlProblem", "PathConstraint"]
+
+#: Most shooting intervals of a problem: each holds a state and an input in the references
+#: and the guesses, and a hundred thousand are already beyond the NLPs the solvers build
+#: (:data:`mpc.nlp.solver.MAX_VARIABLES`).
+MAX_STEPS = 100_000
+
+#: Longest horizon (s): hours of motion; a robot's plan spans seconds to minutes, and beyond
+#: this the solvers' scaling of time (T, its squares in the costs) loses every digit.
+MAX_HORIZON = 1e4
 
 #: x_N = x_ref; a terminal cost; the objective's task met exactly at rest (a Cartesian target).
 TERMINALS = ("equality", "cost", "task")
@@ -136,19 +145,29 @@ class OptimalControlProblem:
         if not isinstance(self.objective, Objective):
             raise ProblemError(f"objective must be an mpc.formulation.objectives.Objective, got {type(self.objective).__name__}")
         object.__setattr__(self, "steps", as_int(self.steps, "steps", minimum=1, error=ProblemError))
+        # The references and guesses hold a state and an input per node.
+        check_count(self.steps, MAX_STEPS, "steps N (shooting intervals)", bytes_each=3 * 8.0 * (nx + m.nu),
+                    advice="fewer steps (a longer sampling period)", error=ProblemError)
         object.__setattr__(self, "substeps", as_int(self.substeps, "substeps", minimum=1, error=ProblemError))
+        check_count(self.substeps, MAX_SUBSTEPS, "substeps (integrator steps per interval)",
+                    advice="more steps instead", error=ProblemError)
         if self.integrator not in INTEGRATORS:
             raise ProblemError(f"unknown integrator '{self.integrator}': choose one of {', '.join(INTEGRATORS)}")
         if self.objective.needs_free_time and self.horizon is not None:
             raise ProblemError(f"objective '{self.objective.name}' optimises the horizon: give horizon=None")
         if self.horizon is not None:
             object.__setattr__(self, "horizon", as_positive(self.horizon, "horizon", error=ProblemError))
+            if self.horizon > MAX_HORIZON:
+                raise ProblemError(f"horizon = {self.horizon:g} s is beyond any motion's (at most {MAX_HORIZON:g} s): "
+                                   "give a shorter one (pinmpc: --horizon)")
         try:
             lo, hi = (float(t) for t in self.time_bounds)
         except (TypeError, ValueError):
             raise ProblemError(f"time_bounds must be (T_min, T_max) in seconds, got {self.time_bounds!r}") from None
         if not (np.isfinite(hi) and 0 < lo < hi):
             raise ProblemError(f"time_bounds must satisfy 0 < T_min < T_max < inf, got {self.time_bounds}")
+        if hi > MAX_HORIZON:
+            raise ProblemError(f"time_bounds: T_max = {hi:g} s is beyond any motion's (at most {MAX_HORIZON:g} s)")
         object.__setattr__(self, "time_bounds", (lo, hi))
         if self.terminal not in TERMINALS:
             raise ProblemError(f"terminal must be one of {TERMINALS}, got '{self.terminal}'")

@@ -21,11 +21,11 @@ from pinmpc.exits import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 from toolkit.exceptions import ParameterError
 from toolkit.results import output_path, written_in_place
 
-__all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "PLOT_SUFFIXES", "BuildProgress", "DeprecatedAlias", "Parser", "add_command", "add_frame_target",
-           "add_lock_joints", "add_mismatch", "add_motion", "add_outputs", "add_problem", "add_solver_limits",
-           "check_outputs", "common_options", "failure", "floats", "frame_target_overrides", "install_build_progress",
-           "joint_locks", "load_system", "locked_joints", "mismatch_spec", "motion_overrides", "refuse",
-           "remove_build_progress", "variance_to_std", "wrote"]
+__all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "PLOT_SUFFIXES", "BuildProgress", "DeprecatedAlias", "Parser",
+           "add_command", "add_frame_target", "add_lock_joints", "add_mismatch", "add_motion", "add_outputs", "add_problem",
+           "add_solver_limits", "at_most", "check_output_dir", "check_outputs", "common_options", "failure", "floats",
+           "frame_target_overrides", "install_build_progress", "joint_locks", "load_system", "locked_joints", "mismatch_spec",
+           "motion_overrides", "refuse", "remove_build_progress", "variance_to_std", "wrote"]
 
 
 #: File types of the output options.
@@ -208,6 +208,8 @@ def check_outputs(args: argparse.Namespace) -> None:
         path = getattr(args, option, None)
         if path is None:
             continue
+        if not path:
+            raise ParameterError(f"--{option}: the file name is empty")
         p = output_path(path)
         special = written_in_place(p)
         if suffixes and not special and p.suffix.lower() not in suffixes:
@@ -220,17 +222,30 @@ def check_outputs(args: argparse.Namespace) -> None:
         seen[key] = option
         if special:
             continue
-        target = p.resolve()
-        parent = target.parent
-        existing = next((a for a in (parent, *parent.parents) if a.exists()), Path("."))
-        if not existing.is_dir():
-            raise ParameterError(f"--{option} {path}: {existing} is not a directory")
-        probe = existing / f".pinmpc-write-probe.{os.getpid()}"
-        try:  # what access() cannot tell (a read-only mount, root's permissions): create a file there
-            os.close(os.open(probe, os.O_CREAT | os.O_WRONLY, 0o600))
-            os.unlink(probe)
-        except OSError as exc:
-            raise ParameterError(f"--{option} {path}: cannot write in {existing} ({exc.strerror})") from None
+        _check_writable(f"--{option} {path}", p.resolve().parent)
+
+
+def check_output_dir(label: str, path: str | Path) -> Path:
+    """Refuse an output folder (``label``: the option and the path, for the message) that is
+    a file or that cannot take a new file, before any work is done; returns the path."""
+    p = Path(path).expanduser()
+    if p.exists() and not p.is_dir():
+        raise ParameterError(f"{label}: exists and is not a directory")
+    _check_writable(label, p.resolve())
+    return p
+
+
+def _check_writable(label: str, folder: Path) -> None:
+    """``folder``, or its nearest existing ancestor (the folders are created), takes a new file."""
+    existing = next((a for a in (folder, *folder.parents) if a.exists()), Path("."))
+    if not existing.is_dir():
+        raise ParameterError(f"{label}: {existing} is not a directory")
+    probe = existing / f".pinmpc-write-probe.{os.getpid()}"
+    try:  # what access() cannot tell (a read-only mount, root's permissions): create a file there
+        os.close(os.open(probe, os.O_CREAT | os.O_WRONLY, 0o600))
+        os.unlink(probe)
+    except OSError as exc:
+        raise ParameterError(f"{label}: cannot write in {existing} ({exc.strerror})") from None
 
 
 def wrote(path: str | Path) -> None:
@@ -274,6 +289,19 @@ positive_int = _number(int, positive=True)
 nonnegative_int = _number(int, positive=False)
 positive_float = _number(float, positive=True)
 nonnegative_float = _number(float, positive=False)
+
+
+def at_most(kind: Callable[[str], Any], maximum: float, what: str) -> Callable[[str], Any]:
+    """An argparse type: the value of ``kind`` (e.g. :data:`positive_int`), at most
+    ``maximum``; ``what`` says what the bound is about."""
+    def parse(text: str) -> Any:
+        value = kind(text)
+        if value > maximum:
+            raise argparse.ArgumentTypeError(f"must be at most {maximum:g} ({what}), got {text}")
+        return value
+
+    parse.__name__ = kind.__name__
+    return parse
 
 
 def mismatch_spec(text: str) -> str | float:

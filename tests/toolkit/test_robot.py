@@ -1,10 +1,13 @@
 """The planar arm reproduces seed 001's Table 2.1 (docs/design.md, section "The 2-DoF planar arm"), and the
-dynamics invariants hold on it."""
+dynamics invariants hold on it; a URDF that is not one kinematic tree is refused naming its element."""
 
 import numpy as np
+import pytest
 
 from toolkit import dynamics
+from toolkit.exceptions import InvalidURDFError
 from toolkit.integrators import simulate
+from toolkit.robot import load_robot
 
 
 def seed_B(q):
@@ -81,6 +84,18 @@ def test_friction_dissipates_energy(planar):
     E = [dynamics.kinetic_energy(planar, x[:2], x[2:]) + dynamics.potential_energy(planar, x[:2]) for x in traj.x]
     assert E[-1] < E[0] - 1.0
     assert np.all(np.diff(E) < 1e-6)
+
+
+def test_a_urdf_without_a_moving_joint_is_refused_by_name(tmp_path):
+    """Before: loaded; `dynamics` printed empty matrices, `solve` and `mpc` a ValueError traceback."""
+    path = tmp_path / "still.urdf"
+    path.write_text('<?xml version="1.0"?><robot name="t"><link name="base"/><link name="a"><inertial><mass '
+                    'value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>'
+                    '<joint name="j" type="fixed"><parent link="base"/><child link="a"/></joint></robot>')
+    with pytest.raises(InvalidURDFError, match=r"still\.urdf: no moving joint: nothing to simulate or control$"):
+        load_robot(path)
+    with pytest.raises(InvalidURDFError, match=r"planar_2dof\.urdf: no moving joint once joint1, joint2 are locked"):
+        load_robot("planar_2dof", locked_joints=("joint1", "joint2"))
 
 
 def test_joints_lock_at_their_neutral_or_given_positions(ur5):

@@ -27,6 +27,8 @@ from toolkit.validation import (
     as_finite,
     as_int,
     as_per_component,
+    as_periods,
+    check_count,
     as_positive,
     as_rows,
     check_symbolic_size,
@@ -178,6 +180,10 @@ def test_validation_helpers():
     (dict(friction=dynamics.JointFriction(viscous=[1.0, 2.0, 3.0])), DimensionError,
      r"JointFriction.viscous .* shape \(2,\), got \(3,\)"),
     (dict(friction=3.0), ParameterError, r"friction must be a toolkit.dynamics.JointFriction"),
+    # Before: accepted; each period then took a billion RK4 steps (no end), or the noise overflowed.
+    (dict(substeps=10**9), ParameterError, r"Plant.substeps \(RK4 steps per period\) would be 1e\+09, above the "
+                                           r"limit of 1e\+04"),
+    (dict(noise_std=1e308), ParameterError, r"Plant.noise_std must be a standard deviation in \[0, 1000\]"),
 ])
 def test_bad_plants_are_refused(planar, kwargs, error, needle):
     kwargs = {"dt": 0.1, **kwargs}
@@ -386,6 +392,25 @@ def test_nmpc_make_step_checks_the_measurement(nmpc, y, needle):
 def test_closed_loop_refuses_a_plant_sampled_at_another_rate(nmpc, planar):
     with pytest.raises(ParameterError, match=r"controller.dt = 0.1 s differs from the plant's dt = 0.01 s"):
         run_closed_loop(nmpc, Plant(planar, 0.01), nmpc.problem.x0, 0.1)
+
+
+# ----------------------------------------------------------------------------- sizes and magnitudes
+
+
+def test_a_count_beyond_its_limit_names_the_size_and_the_memory():
+    assert check_count(3.0, 10, "frames") == 3
+    with pytest.raises(ParameterError, match=r"frames would be 2e\+09 \(about 16 GB\), above the limit of 1e\+07: "
+                                             r"lower --fps"):
+        check_count(2e9, 10**7, "frames", bytes_each=8.0, advice="lower --fps")
+    with pytest.raises(ParameterError, match=r"frames would be beyond 1e308"):
+        check_count(np.inf, 10**7, "frames")
+    # Before: OverflowError (int of an infinite count) or a billion-period run.
+    with pytest.raises(ParameterError, match=r"--duration = 1e\+308 s in sampling periods of 0.1 s would be beyond "
+                                             r"1e308, above the limit of 1e\+07"):
+        as_periods(1e308, 0.1, "--duration")
+    with pytest.raises(ParameterError, match=r"1e\+299"):
+        as_periods(0.1, 1e-300, "--duration")
+    assert as_periods(2.0, 0.1, "--duration") == 20
 
 
 def test_every_error_above_is_a_pinmpc_error():

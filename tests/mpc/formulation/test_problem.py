@@ -116,3 +116,31 @@ def test_time_bounds_and_horizon_are_validated(problem):
     with pytest.raises(ProblemError, match="free-horizon problem has no fixed interval"):
         seed_problem("min-time").dt
     assert problem.dt == pytest.approx(0.3)
+
+
+def test_a_horizon_beyond_any_motion_is_refused_before_a_solver_sees_it():
+    """Before: horizon = 1e308 s reached FATROP, which raised from inside CasADi."""
+    from mpc.formulation.problem import MAX_HORIZON
+    from mpc.presets.problems import seed_problem
+
+    with pytest.raises(ProblemError, match=r"horizon = 1e\+308 s is beyond any motion's \(at most 10000 s\): give a "
+                                           r"shorter one \(pinmpc: --horizon\)"):
+        seed_problem("tracking", horizon=1e308, steps=5)
+    assert seed_problem("tracking", horizon=MAX_HORIZON, steps=5).dt == MAX_HORIZON / 5
+    free = seed_problem("min-time", steps=5)
+    with pytest.raises(ProblemError, match=r"time_bounds: T_max = 1e\+300 s is beyond any motion's"):
+        free.with_(time_bounds=(1.0, 1e300))
+
+
+def test_problem_sizes_and_input_bounds_are_bounded(planar):
+    from mpc.presets.problems import seed_problem
+
+    # Before: a MemoryError traceback (29.8 GiB for the references).
+    with pytest.raises(ProblemError, match=r"steps N \(shooting intervals\) would be 1e\+09 \(about .* GB\), above "
+                                           r"the limit of 1e\+05"):
+        seed_problem("tracking", steps=10**9)
+    with pytest.raises(ProblemError, match=r"substeps \(integrator steps per interval\) would be 1e\+09"):
+        seed_problem("tracking", substeps=10**9)
+    # Before: FATROP spun without end on u_max = 1e308.
+    with pytest.raises(ProblemError, match=r"u_max\[0\] = 1e\+308 is beyond any actuator"):
+        seed_problem("tracking", u_max=1e308)
