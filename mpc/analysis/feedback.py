@@ -191,12 +191,15 @@ def feedback_gains(problem: OptimalControlProblem, x: np.ndarray, u: np.ndarray,
 
 # -- replays --------------------------------------------------------------------------
 def replay_with_feedback(model: DynamicModel, plan_x: np.ndarray, plan_u: np.ndarray, K: np.ndarray,
-                         dt: float, substeps: int = FINE_SUBSTEPS, x0: np.ndarray | None = None) -> np.ndarray:
+                         dt: float, substeps: int = FINE_SUBSTEPS, x0: np.ndarray | None = None, *,
+                         every_substep: bool = False) -> np.ndarray:
     """States (N+1, nx) of the model's ẋ = f(x, u) under the plan's feedback, from x0 (default plan_x[0]).
 
     Each interval holds u = clip(u_k + K_k (x(t_k) − x_k), ±u_max) (zero-order hold, the
     feedback evaluated at the interval's start, like the plan) for dt s, integrated with
     ``substeps`` RK4 steps; all N intervals in one CasADi call (mapaccum).
+    ``every_substep``: the states after every RK4 step instead, (N·substeps + 1, nx) at
+    t = j dt / substeps (the same steps: every substeps-th row is a node's).
     """
     nx, nu = model.nx, model.nu
     U = np.asarray(plan_u, dtype=np.float64).reshape(-1, nu)
@@ -204,13 +207,20 @@ def replay_with_feedback(model: DynamicModel, plan_x: np.ndarray, plan_u: np.nda
     X = np.asarray(plan_x, dtype=np.float64).reshape(N + 1, nx)
     K = np.asarray(K, dtype=np.float64).reshape(N, nu, nx)
     start = X[0] if x0 is None else np.asarray(x0, dtype=np.float64).reshape(nx)
-    F = discrete_dynamics(model.f, "rk4", substeps)
     x, xk, uk, Kk = ca.MX.sym("x", nx), ca.MX.sym("xk", nx), ca.MX.sym("uk", nu), ca.MX.sym("K", nu * nx)
     umax = ca.DM(model.u_max)
     ufb = ca.fmin(ca.fmax(uk + ca.mtimes(ca.reshape(Kk, nu, nx), x - xk), -umax), umax)
-    step = ca.Function("closed_loop_step", [x, xk, uk, Kk], [F(x, ufb, float(dt))])
+    if every_substep:
+        F1, h, states = discrete_dynamics(model.f, "rk4", 1), float(dt) / substeps, [x]
+        for _ in range(substeps):
+            states.append(F1(states[-1], ufb, h))
+        outputs = [states[-1], ca.horzcat(*states[1:])]
+    else:
+        outputs = [discrete_dynamics(model.f, "rk4", substeps)(x, ufb, float(dt))]
+    step = ca.Function("closed_loop_step", [x, xk, uk, Kk], outputs)
     Kvec = K.transpose(0, 2, 1).reshape(N, nu * nx).T  # column k = vec(K_k), column-major like ca.reshape
-    out = np.array(step.mapaccum(N)(start, X[:N].T, U.T, Kvec)).T
+    out = step.mapaccum(N)(start, X[:N].T, U.T, Kvec)
+    out = np.array(out[1] if every_substep else out).T
     return np.vstack([start, out])
 
 

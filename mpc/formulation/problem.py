@@ -3,7 +3,9 @@
 An :class:`OptimalControlProblem` says what to solve and owns its facts: the dynamic
 model (:class:`~mpc.formulation.model.DynamicModel`: ẋ = f(x, u), dimensions, limits), start and
 target states, objective, horizon (fixed or free), discretisation, terminal condition
-(parsed once into :attr:`OptimalControlProblem.terminal_matrix`), path constraint, and
+(parsed once into :attr:`OptimalControlProblem.terminal_matrix`), path constraint, a
+configuration constraint such as obstacles and self-collision
+(:class:`ConfigurationConstraint`, e.g. :class:`mpc.world.constraint.CollisionConstraint`), and
 nothing else: the decision vector's layout, bounds and initial guesses are the
 transcription's (:mod:`mpc.transcription.guesses`). Transcriptions, NLP solvers and the
 RTI only read it. Presets (the seeds' problems, any robot's joint-space
@@ -13,7 +15,7 @@ problem) live in :mod:`mpc.presets.problems`.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import casadi as ca
 import numpy as np
@@ -40,7 +42,7 @@ from toolkit.integrators import INTEGRATORS
 from toolkit.robot import Robot
 from toolkit.validation import as_int, as_positive, as_rows, as_vector
 
-__all__ = ["TERMINALS", "OptimalControlProblem", "PathConstraint"]
+__all__ = ["TERMINALS", "ConfigurationConstraint", "OptimalControlProblem", "PathConstraint"]
 
 #: x_N = x_ref; a terminal cost; the objective's task met exactly at rest (a Cartesian target).
 TERMINALS = ("equality", "cost", "task")
@@ -79,6 +81,41 @@ class PathConstraint:
         return float(np.max(np.maximum(np.maximum(self.lower - h, h - self.upper), 0.0)))
 
 
+@runtime_checkable
+class ConfigurationConstraint(Protocol):
+    r"""h(q_k, s_k) ≥ lower on the shooting nodes k = 1 … N: q_k the node's configuration,
+    s_k run-time parameters at the node's time t_k (e.g. the obstacles' poses, so a moved or
+    moving obstacle never recompiles; :mod:`mpc.formulation.references`). Node 0 is the given
+    start: a bound there could only make the NLP infeasible.
+    :class:`mpc.world.constraint.CollisionConstraint` is one: signed distances ≥ a margin.
+
+    Attributes:
+        name: what h is (for messages).
+        nq: the configuration's size.  size: h's size.  parameter_size: s_k's size.
+        moving: whether s depends on time.
+        function: CasADi Function (q (nq,), s (parameter_size,)) → h (size,).
+        lower: the bounds (size,), in h's units.
+    """
+
+    name: str
+    nq: int
+    size: int
+    parameter_size: int
+    moving: bool
+    function: ca.Function
+    lower: np.ndarray
+
+    def parameter_trajectory(self, times: Any) -> np.ndarray:
+        """s at each of ``times`` (K,), s: (K, parameter_size)."""
+
+    def check(self, q: np.ndarray, t: float, label: str) -> None:
+        """Raise ProblemError when the configuration q (``label``: 'x0', 'xf') at time t (s)
+        cannot start or end a motion, naming what violates h."""
+
+    def describe(self) -> dict[str, Any]:
+        """What the constraint is, as JSON-ready data."""
+
+
 @dataclass(frozen=True)
 class OptimalControlProblem:
     """Steer x = (q, v) of a dynamic model from ``x0`` to ``xf``.
@@ -103,6 +140,10 @@ class OptimalControlProblem:
             at a rest target, inverse dynamics along a motion; with it a set point is
             reached without the cost pulling the torque to zero), or numbers (nu,) or
             (N+1, nu) in N m.
+        collision: optional :class:`ConfigurationConstraint` on nodes 1 … N (obstacles and
+            self-collision: :class:`mpc.world.constraint.CollisionConstraint`); the start must
+            satisfy its check (and the target too for terminal='equality'); moving
+            obstacles need a fixed horizon.
 
     Targets and references are parameters of every transcription (:meth:`parameters`):
     changing them (:meth:`with_`, or a controller's ``set_target``) never recompiles.
@@ -122,6 +163,7 @@ class OptimalControlProblem:
     path_constraint: PathConstraint | None = None
     x_ref: Any = None
     u_ref: Any = None
+    collision: ConfigurationConstraint | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.model, Robot):
@@ -173,6 +215,7 @@ class OptimalControlProblem:
             for label, x in (("x0", self.x0), ("xf", self.xf)):
                 if not pc.violation(x) <= 1e-12:
                     raise ProblemError(f"{label} violates the {pc.name} (by {pc.violation(x):.3g})")
+        self._check_collision()
         if self.x_ref is not None:
             object.__setattr__(self, "x_ref", check_state_magnitude(as_rows(self.x_ref, nx, "x_ref", error=ProblemError),
                                                                     "x_ref"))
@@ -184,6 +227,22 @@ class OptimalControlProblem:
         rN = self.terminal_residual(xs, rs)
         object.__setattr__(self, "_weight_sizes", (self.objective.residual_size(nx, m.nu, n),
                                                    0 if rN is None else int(rN.shape[0])))
+
+    def _check_collision(self) -> None:
+        c = self.collision
+        if c is None:
+            return
+        if not isinstance(c, ConfigurationConstraint):
+            raise ProblemError(f"collision must be a configuration constraint (e.g. mpc.world.CollisionConstraint), "
+                               f"got {type(c).__name__}")
+        if c.nq != self.nq:
+            raise ProblemError(f"{c.name}: its configurations have {c.nq} entries, the problem's {self.nq}")
+        if c.moving and self.free_time:
+            raise ProblemError(f"{c.name}: moving obstacles need a fixed horizon (their poses are given at the "
+                               "nodes' times), got horizon=None")
+        c.check(self.x0[:self.nq], 0.0, "x0")
+        if self.terminal == "equality":
+            c.check(self.xf[:self.nq], self.nominal_horizon(), "xf")
 
     def _parse_terminal_weight(self) -> np.ndarray | None:
         if self.terminal in ("equality", "task"):
@@ -317,6 +376,8 @@ class OptimalControlProblem:
         if self.objective.task_size:
             out["task"] = {"frame": getattr(self.objective, "frame", None),
                            "reference": listed(self.objective.task_reference())}
+        if self.collision is not None:
+            out["collision"] = self.collision.describe()
         return out
 
     # -- references: the run-time parameters ----------------------------------------
@@ -324,7 +385,8 @@ class OptimalControlProblem:
     def reference_layout(self) -> ReferenceLayout:
         """Layout of the parameter vector of every transcription (:mod:`mpc.formulation.references`)."""
         return ReferenceLayout(self.nx, self.nu, self.objective.task_size, self.steps,
-                               *self._weight_sizes)  # type: ignore[attr-defined]
+                               *self._weight_sizes,  # type: ignore[attr-defined]
+                               0 if self.collision is None else self.collision.parameter_size)
 
     def reference(self, xf: np.ndarray | None = None) -> HorizonReference:
         """The references over the horizon: ``x_ref`` (or x_f, or the given ``xf``, on every
@@ -341,12 +403,25 @@ class OptimalControlProblem:
         return HorizonReference(X, U, task)
 
     def parameters(self, reference: HorizonReference | None = None, disturbance: np.ndarray | None = None) -> np.ndarray:
-        """The parameter vector p = [r_0, …, r_N, d, w, w_N] (:class:`~mpc.formulation.references.ReferenceLayout`)
-        of the problem's own references (or the given ones), an input disturbance d (N m)
-        and unit weights."""
+        """The parameter vector p = [r_0, …, r_N, d, w, w_N, s_0, …, s_N]
+        (:class:`~mpc.formulation.references.ReferenceLayout`) of the problem's own references (or the
+        given ones), an input disturbance d (N m), unit weights and the configuration
+        constraint's parameters from t = 0 (:meth:`scene_parameters`)."""
         ref = self.reference() if reference is None else reference
         d = None if disturbance is None else as_vector(disturbance, self.nu, "disturbance (N m)", error=ProblemError)
-        return ref.pack(self.reference_layout, d)
+        layout = self.reference_layout
+        p = ref.pack(layout, d)
+        if self.collision is not None:
+            layout.scene(p)[:] = self.scene_parameters()
+        return p
+
+    def scene_parameters(self, t0: float = 0.0) -> np.ndarray:
+        """The configuration constraint's parameters s_k (N+1, parameter_size) at the nodes'
+        times t0 + k T/N (s; T: :meth:`nominal_horizon`), e.g. the obstacles' poses."""
+        if self.collision is None:
+            return np.zeros((self.steps + 1, 0))
+        times = float(t0) + np.linspace(0.0, self.nominal_horizon(), self.steps + 1)
+        return self.collision.parameter_trajectory(times)
 
     # -- costs on numbers ---------------------------------------------------------
     def stage_costs(self, X: np.ndarray, U: np.ndarray, xf: np.ndarray | None = None,

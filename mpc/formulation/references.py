@@ -13,7 +13,10 @@ position, n_y = :attr:`~mpc.formulation.objectives.Objective.task_size`), follow
 disturbance d (n_u) of the prediction model ẋ = f(x, u + d) (offset-free MPC) and by the
 weights of a least-squares objective: w (one per residual row, l = Σ_i w_i r_i², default
 1) and w_N (one per terminal residual row). The stage cost of interval k reads r_k, the
-terminal cost and constraint r_N.
+terminal cost and constraint r_N. A problem with a configuration constraint (obstacles:
+:attr:`~mpc.formulation.problem.OptimalControlProblem.collision`) ends the vector with its
+parameters at every node's time, s_0 … s_N (the obstacles' poses, n_s numbers per node),
+so a moved or moving obstacle never recompiles either.
 
 :class:`ReferenceLayout` is that vector's layout, :class:`HorizonReference` its numbers for one
 horizon, :class:`ReferenceTrajectory` a reference over time that a controller samples a window of
@@ -43,7 +46,8 @@ INPUT_REFERENCES = ("zero", "hold")
 
 @dataclass(frozen=True)
 class ReferenceLayout:
-    """Layout of the parameter vector p = [r_0, …, r_N, d] (see the module docstring)."""
+    """Layout of the parameter vector p = [r_0, …, r_N, d, w, w_N, s_0, …, s_N] (see the
+    module docstring; n_scene: the size of each s_k, 0 without a configuration constraint)."""
 
     nx: int
     nu: int
@@ -51,6 +55,7 @@ class ReferenceLayout:
     steps: int
     n_weights: int = 0
     n_terminal_weights: int = 0
+    n_scene: int = 0
 
     @property
     def n_node(self) -> int:
@@ -59,21 +64,33 @@ class ReferenceLayout:
 
     @property
     def size(self) -> int:
-        return self.n_node * (self.steps + 1) + self.nu + self.n_weights + self.n_terminal_weights
+        return self._scene_start + self.n_scene * (self.steps + 1)
 
     @property
     def _d_start(self) -> int:
         return self.n_node * (self.steps + 1)
 
+    @property
+    def _scene_start(self) -> int:
+        return self._d_start + self.nu + self.n_weights + self.n_terminal_weights
+
     def weights_symbolic(self, p: Any) -> tuple[Any, Any]:
         """(w (n_weights), w_N (n_terminal_weights)) of a symbolic p."""
         a = self._d_start + self.nu
-        return p[a: a + self.n_weights], p[a + self.n_weights: self.size]
+        return p[a: a + self.n_weights], p[a + self.n_weights: self._scene_start]
 
     def weights(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(w, w_N) views of a numeric p."""
         a = self._d_start + self.nu
-        return p[a: a + self.n_weights], p[a + self.n_weights: self.size]
+        return p[a: a + self.n_weights], p[a + self.n_weights: self._scene_start]
+
+    def scene_symbolic(self, p: Any) -> Any:
+        """The configuration constraint's parameters (n_scene, N+1) of a symbolic p (column k: s_k)."""
+        return ca.reshape(p[self._scene_start: self.size], self.n_scene, self.steps + 1)
+
+    def scene(self, p: np.ndarray) -> np.ndarray:
+        """The configuration constraint's parameters of a numeric p as an (N+1, n_scene) view (row k: s_k)."""
+        return p[self._scene_start: self.size].reshape(self.steps + 1, self.n_scene)
 
     def symbolic(self, p: Any) -> tuple[Any, Any, Any, Any]:
         """(X_ref (nx, N+1), U_ref (nu, N+1), Y_ref (ny, N+1), d (nu)) views of a symbolic p."""
@@ -279,8 +296,9 @@ class ReferenceSchedule:
         self._trajectory = trajectory
 
     def parameters(self, t: float, disturbance: np.ndarray | None = None) -> np.ndarray:
-        """p for the horizon starting at t (s) with the disturbance d (N m; default 0),
-        written into :attr:`p` (the same array at every call)."""
+        """p for the horizon starting at t (s) with the disturbance d (N m; default 0), and
+        moving obstacles where they are at t + k Δt, written into :attr:`p` (the same array
+        at every call)."""
         lay, nx, nu = self.layout, self.layout.nx, self.layout.nu
         if self._trajectory is None:
             np.copyto(self.p, self._fixed)
@@ -288,11 +306,14 @@ class ReferenceSchedule:
             if disturbance is not None:
                 np.subtract(self._fixed_u, disturbance, out=u)
                 lay.disturbance(self.p)[:] = disturbance
-            return self.p
-        ref = self._trajectory.window(t, lay.steps)
-        ref.pack(lay, disturbance, out=self.p)
-        if disturbance is not None:
-            self._nodes[:, nx: nx + nu] -= disturbance
+        else:
+            ref = self._trajectory.window(t, lay.steps)
+            ref.pack(lay, disturbance, out=self.p)
+            if disturbance is not None:
+                self._nodes[:, nx: nx + nu] -= disturbance
+        collision = getattr(self.problem, "collision", None)
+        if collision is not None and collision.moving:
+            lay.scene(self.p)[:] = self.problem.scene_parameters(t)
         return self.p
 
     def target_at(self, t: float) -> np.ndarray:

@@ -69,7 +69,8 @@ class NMPC(ScheduledReferences):
             raise ProblemError("NMPC needs a fixed prediction horizon (horizon=None given)")
         self.problem = problem
         self.threads = threads.blas_threads(blas_threads)
-        self.ocp = OCPSolver(problem, solver, compile=compile, warm_start=True, **options)
+        # The plans of a closed loop are not checked on the meshes one by one (the loop is).
+        self.ocp = OCPSolver(problem, solver, compile=compile, warm_start=True, **{"collision_check": False, **options})
         self.dt = float(problem.horizon) / problem.steps
         #: each solve's budget after the first (s); None: the solver's max_wall_time
         self.time_budget: float | None = (self.dt if time_budget is None else None if time_budget == math.inf

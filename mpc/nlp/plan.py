@@ -15,13 +15,14 @@ from typing import Any
 
 import numpy as np
 
+from mpc.analysis.clearance import plan_clearance
 from mpc.analysis.discretisation import DISCRETISATION_RTOL
 from mpc.analysis.feedback import PlanCheck, PlanContext
 from mpc.exceptions import AnalysisUnavailableError
 from mpc.nlp.diagnosis import CHECKED_CAUSES, SolverStop, slow_solve
 from toolkit.results import write_json
 
-__all__ = ["ACCEPTABLE_ERROR", "ANALYSIS_FIELDS", "VERDICTS", "Acceptance", "Plan", "WarmStart"]
+__all__ = ["ACCEPTABLE_ERROR", "ANALYSIS_FIELDS", "COLLISION_STATUS", "VERDICTS", "Acceptance", "Plan", "WarmStart"]
 
 #: The checks of a plan that stopped at a limit: its feedback replay ends within this of the
 #: target (the problem's terminal error) and its states leave their bounds by at most this ·
@@ -30,6 +31,9 @@ __all__ = ["ACCEPTABLE_ERROR", "ANALYSIS_FIELDS", "VERDICTS", "Acceptance", "Pla
 ACCEPTABLE_ERROR = 1e-3
 #: What a plan is: the solver converged; it stopped at a limit but the plan meets its checks; neither.
 VERDICTS = ("solved", "acceptable", "failed")
+
+#: The status of a plan that the solver solved but whose meshes touch along its fine replay.
+COLLISION_STATUS = "Collision_Detected"
 
 #: The names of a plan's analysis, in :meth:`Plan.to_dict`'s order: computed when first read.
 ANALYSIS_FIELDS = ("replay_x", "replay_terminal_error", "K", "feedback_replay_x", "feedback_replay_terminal_error",
@@ -84,6 +88,9 @@ class Plan:
             the reason in one line, what to try, the limits, the violations and the dual
             infeasibility); None for a plan built by hand.
         w, lam_w, lam_g: the raw primal and dual solution (warm starts; not serialised).
+        min_distance: with a collision constraint, coal's smallest distance (m) between the
+            meshes along the plan's fine replay (:meth:`record_clearance`), else None.
+        closest_approach: its pair, links, time (s) and sampling, else None.
 
     The analysis (read-only attributes computed from the problem the first time one is read,
     then cached: :attr:`analysis`; a plan built without its problem, by hand or from a file,
@@ -134,6 +141,8 @@ class Plan:
     robot: str = ""
     stop: SolverStop | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    min_distance: float | None = None
+    closest_approach: dict[str, Any] | None = None
     # Raw solver output for warm starts (not serialised).
     w: np.ndarray | None = field(default=None, repr=False)
     lam_w: np.ndarray | None = field(default=None, repr=False)
@@ -257,9 +266,17 @@ class Plan:
         return Acceptance(not failed, tuple(text for text, _ in results), failed)
 
     @property
+    def in_collision(self) -> bool:
+        """Whether coal's check of the plan's fine replay found the meshes in contact
+        (:meth:`record_clearance`; False when not checked)."""
+        return self.min_distance is not None and not self.min_distance > 0 and self.closest_approach is not None
+
+    @property
     def verdict(self) -> str:
         """'solved', 'acceptable' (stopped at a limit, the checks met: :attr:`acceptance`,
         computed now) or 'failed' (:data:`VERDICTS`)."""
+        if self.in_collision:
+            return "failed"
         if self.success:
             return "solved"
         if self.stop is not None and self.stop.cause in CHECKED_CAUSES and self.analysis_available \
@@ -272,6 +289,11 @@ class Plan:
         """One line: why the solve failed and what to try, why a plan is only acceptable
         (which checks it passed), or why a solved plan took long ('' for a quick one)."""
         verdict = self.verdict
+        if self.in_collision:
+            solver = self.extra.get("solver_status", self.status)
+            return (f"the plan collides (coal, the meshes, along the {self.closest_approach['along']}): "
+                    f"{self.closest_approach['phrase']}, though {self.solver} stopped with {solver}; raise the "
+                    "collision margin, use more --steps, or move the target or the obstacle")
         if verdict == "solved":
             return slow_solve(solver=self.solver, iterations=self.iterations, solve_time_s=self.solve_time_s,
                               hessian=self.extra.get("hessian", ""), codegen=self.extra.get("codegen") or {},
@@ -286,6 +308,21 @@ class Plan:
         first = (f"{first['solver']} failed first ({first['status']}, {first['iterations']} iterations), then "
                  if first else "")
         return f"{first}{self.stop.reason}{failed}" + (f"; {self.stop.advice}" if self.stop.advice else "")
+
+    def record_clearance(self) -> None:
+        """coal's smallest distance between the meshes along the plan's fine replay
+        (:func:`mpc.analysis.clearance.plan_clearance`) into :attr:`min_distance` and
+        :attr:`closest_approach`; a solved plan whose meshes touch fails, with status
+        :data:`COLLISION_STATUS` (the solver's in ``extra['solver_status']``)."""
+        c = self._require_context("clearance")
+        clearance = plan_clearance(c.problem, self.x, self.u, self.T, self.K, x_init=c.x_init, plant=c.plant,
+                                   substeps=c.substeps)
+        if clearance is None:
+            return
+        self.min_distance, self.closest_approach = clearance.min_distance, clearance.record()
+        self.closest_approach["phrase"] = clearance.phrase()
+        if self.success and not clearance.collision_free:
+            self.extra["solver_status"], self.status, self.success = self.status, COLLISION_STATUS, False
 
     # -- output ------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -326,12 +363,15 @@ class Plan:
             f"  cost {self.cost:.6g}, T = {self.T:.4f} s, constraint violation {self.constraint_violation:.1e}\n"
             f"  terminal error {self.terminal_error:.2e} (transcription)"
         )
+        clearance = "" if self.closest_approach is None else (
+            f"\n  closest approach {self.min_distance:.3g} m (coal, the meshes, along the "
+            f"{self.closest_approach['along']}): {self.closest_approach['phrase']}")
         if not self.analysis_available:
-            return head + "; no analysis (the plan does not hold its problem)" + why
+            return head + "; no analysis (the plan does not hold its problem)" + clearance + why
         a = self.analysis_fields()
         return (head + f", {_fmt(a['feedback_replay_terminal_error'])} (plan with its feedback on the plant), "
-                f"{_fmt(a['replay_terminal_error'])} (open-loop replay)" + _discretisation_line(a["discretisation"])
-                + why)
+                f"{_fmt(a['replay_terminal_error'])} (open-loop replay)" + clearance
+                + _discretisation_line(a["discretisation"]) + why)
 
 
 def _discretisation_line(d: dict[str, Any] | None) -> str:

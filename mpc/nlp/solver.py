@@ -164,6 +164,8 @@ class OCPSolver:
             IPOPT or SQP, not FATROP (which computes its own exact Hessian).
         max_variables: refuse to build an NLP with more decision variables than this
             (:data:`MAX_VARIABLES`), with its size and memory estimate in the message.
+        collision_check: with a collision constraint, check each plan's fine replay on
+            the meshes (:meth:`~mpc.nlp.plan.Plan.record_clearance`; a plan in contact fails).
     """
 
     def __init__(
@@ -179,6 +181,7 @@ class OCPSolver:
         replay_substeps: int = 50,
         hessian: str = "auto",
         max_variables: int = MAX_VARIABLES,
+        collision_check: bool = True,
     ):
         if not isinstance(problem, OptimalControlProblem):
             raise ProblemError(f"problem must be an mpc.formulation.problem.OptimalControlProblem, got {type(problem).__name__}")
@@ -210,8 +213,9 @@ class OCPSolver:
             solver = "fatrop" if fatrop_ok else "ipopt"
         self._options = dict(compile=compile, warm_start=warm_start, tol=tol, max_iter=max_iter,
                              max_wall_time=max_wall_time, replay_substeps=replay_substeps, hessian=hessian,
-                             max_variables=max_variables)
+                             max_variables=max_variables, collision_check=collision_check)
         self.max_iter, self.max_wall_time = max_iter, max_wall_time
+        self.collision_check = bool(collision_check) and problem.collision is not None
         self._fallback: OCPSolver | None = None
         if solver == "fatrop" and problem.path_constraint is not None:
             raise ProblemError(f"fatrop needs a stage-wise problem: the {problem.path_constraint.name} are not laid "
@@ -304,7 +308,7 @@ class OCPSolver:
             # both 'succeed' at a point that is not the optimum.
             cost_scale = as_positive(cost_scale, "cost_scale", error=ProblemError)
         n_w, n_g = nlp_layout(pb).n_w, ms.n_plan_g  # plans' layout (the NLP's may hold T on every node)
-        args: dict[str, Any] = {"lbx": ms.lbw, "ubx": ms.ubw, "lbg": ms.lbg, "ubg": ms.ubg}
+        args: dict[str, Any] = {"lbx": ms.lbw, "ubx": ms.ubw}
         warm = warm_start
         if isinstance(warm, Plan):
             warm = WarmStart(warm.w, warm.lam_w, warm.lam_g)
@@ -323,6 +327,7 @@ class OCPSolver:
         scale = cost_scale if cost_scale is not None else self.cost_scale(args["x0"], p1)
         args["p"] = p1.copy()
         args["p"][-1] = scale
+        args["lbg"], args["ubg"] = ms.constraint_bounds(x_init, p1)
 
         budget_note = ""
         if deadline is not None and self._deadline is None:  # FATROP: the time left as iterations
@@ -352,7 +357,7 @@ class OCPSolver:
         t = np.linspace(0.0, T, pb.steps + 1)
         cost = float(ms.cost_fn(w_nlp, p1))
         g = np.array(ms.defects_fn(w_nlp, p1)).reshape(-1)
-        g_viol = float(np.max(np.maximum(np.maximum(ms.lbg - g, g - ms.ubg), 0.0))) if g.size else 0.0
+        g_viol = float(np.max(np.maximum(np.maximum(args["lbg"] - g, g - args["ubg"]), 0.0))) if g.size else 0.0
         w_viol = max(float(np.max(np.maximum(ms.lbw - w_nlp, 0.0))), float(np.max(np.maximum(w_nlp - ms.ubw, 0.0))))
         success = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w)))
         status = stats.get("return_status", stats.get("unified_return_status", "unknown"))
@@ -425,6 +430,8 @@ class OCPSolver:
                                                 "iterations": plan.iterations, "solve_time_s": plan.solve_time_s}
                 retry.solve_time_s += plan.solve_time_s
                 return retry
+        if self.collision_check:
+            plan.record_clearance()
         return plan
 
     # -- limits ------------------------------------------------------------------------

@@ -199,6 +199,9 @@ class RTIController(ScheduledReferences):
         self.threads = threads.blas_threads(blas_threads)
         if problem.free_time:
             raise ProblemError("the RTI controller needs a fixed prediction horizon (horizon=None given)")
+        if problem.collision is not None:  # its QP has no rows for it yet: a silent drop would collide
+            raise ProblemError(f"the RTI controller takes no {problem.collision.name} yet: use the NMPC "
+                               "(mpc.nlp.nmpc.NMPC)")
         if problem.terminal == "task":
             raise ProblemError("the RTI controller takes terminal='equality' or 'cost', not 'task': use "
                                "terminal='cost' (the objective's task residual is in the terminal cost)")

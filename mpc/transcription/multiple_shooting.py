@@ -15,8 +15,11 @@ reference trajectory and disturbance estimate.
 
 F is ``substeps`` Euler or RK4 steps of the model's ẋ = f(x, u) (a robot's
 (v, ABA(q, v, u)) generated from Pinocchio through the bridge, or e.g. the reduced dynamics
-of a closed chain), with nonlinear bounds on every node (``path_constraint``). The layout,
-the bounds and the initial guesses of w are in :mod:`mpc.transcription.guesses`.
+of a closed chain), with nonlinear bounds on every node (``path_constraint``) and a
+configuration constraint h(q_k, s_k) ≥ lower on nodes 1 … N (``collision``: obstacles and
+self-collision, their poses s_k among the parameters), whose rows sit stage by stage so
+that FATROP takes them. The layout, the bounds and the initial guesses of w are in
+:mod:`mpc.transcription.guesses`.
 """
 
 from __future__ import annotations
@@ -92,16 +95,37 @@ class MultipleShooting:
         x_next = Fs.map(N, "serial")(Xk, U, ca.repmat(d, 1, N), dt)
         cost = (ca.sum2(L.map(N, "serial")(Xk, U, Xr[:, :N], Ur[:, :N], Yr[:, :N], ca.repmat(w_stage, 1, N), dt))
                 + pb.terminal_cost(xN, ref_N, w_terminal))
-        # Stage order: x_0 = x_init, then x_{k+1} = F(x_k, u_k), then the terminal condition.
+        # Stage order (FATROP's): x_0 = x_init, then per interval k the rows x_{k+1} = F(x_k, u_k)
+        # followed by the configuration constraint on node k (k >= 1), then the terminal
+        # condition and the constraint on node N; the path constraint's rows come last.
         defects = ca.horzcat(Xk[:, 1:], xN) - x_next
         if st is not None:  # stage k's rows: x_{k+1} - F(x_k, u_k, T_k / N), T_{k+1} - T_k
             defects = ca.vertcat(defects, Tk[:, 1:] - Tk[:, :N])
-        g = [Xk[:, 0] - x_init, ca.vec(defects)]
+        n_def = defects.shape[0]
+        cc = pb.collision
+        n_c = 0 if cc is None else cc.size
+        if cc is not None:
+            S = rl.scene_symbolic(p[nx: nx + rl.size])
+            C = cc.function.map(N, "serial")(ca.horzcat(Xk[:pb.nq, 1:], xN[:pb.nq]), S[:, 1:])  # nodes 1..N
+            stages = ca.vec(ca.vertcat(defects[:, 1:], C[:, :N - 1]))
+        else:
+            stages = ca.vec(defects[:, 1:])
+        g = [Xk[:, 0] - x_init, defects[:, 0], stages]
         h_N = pb.terminal_constraints(xN, ref_N)
+        n_terminal = 0 if h_N is None else h_N.shape[0]
         if h_N is not None:
             g.append(h_N)
-        n_eq = sum(gi.shape[0] for gi in g)  # equalities first, then the path constraint's bounds
+        # Where the stage rows sit: x_{k+1}'s defects (and T's) at stage[k], node k's constraint rows after them.
+        block = n_def + n_c
+        first = nx + n_def  # the rows of interval 1 start here
+        self.collision_rows = np.array(
+            [first + (k - 1) * block + n_def + np.arange(n_c) for k in range(1, N)]
+            + [first + (N - 1) * block + n_terminal + np.arange(n_c)], dtype=int).reshape(N, n_c)
+        if cc is not None:
+            g.append(C[:, N - 1])
+        self._collision = C if cc is not None else ca.MX(0, N)  # column k - 1: node k's rows
         pc = pb.path_constraint
+        n_path_start = sum(gi.shape[0] for gi in g)
         if pc is not None:
             g.append(ca.vec(pc.function.map(N + 1, "serial")(ca.horzcat(Xk, xN))))
         g = ca.vertcat(*g)
@@ -113,24 +137,55 @@ class MultipleShooting:
         # The rows of g that a plan keeps (all but the T_{k+1} = T_k rows).
         rows = np.arange(g.shape[0])
         if st is not None:
-            rows = np.delete(rows, nx + np.arange(N) * (nx + 1) + nx)
+            time_rows = np.concatenate([[nx + nx], first + np.arange(N - 1) * block + nx])
+            rows = np.delete(rows, time_rows)
         self._plan_rows = rows
         self.lbg = np.zeros(g.shape[0])
         self.ubg = np.zeros(g.shape[0])
+        if cc is not None:
+            self.lbg[self.collision_rows] = cc.lower
+            self.ubg[self.collision_rows] = np.inf
         if pc is not None:
-            self.lbg[n_eq:] = np.tile(pc.lower, N + 1)
-            self.ubg[n_eq:] = np.tile(pc.upper, N + 1)
+            self.lbg[n_path_start:] = np.tile(pc.lower, N + 1)
+            self.ubg[n_path_start:] = np.tile(pc.upper, N + 1)
+
+    def constraint_bounds(self, x_init: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(lbg, ubg) of a solve from ``x_init`` with parameters ``p`` (:meth:`parameters`).
+
+        A configuration constraint's bound on each of its rows i is min(lower_i, h_i(q_init,
+        s_0)) (and h_i at the target of terminal='equality', whose node N is fixed): a pair
+        that starts closer than its margin must not come closer, and the NLP stays feasible
+        from such a start (a measured state in MPC, a primitive that overlaps the table the
+        robot stands on)."""
+        cc = self.problem.collision
+        if cc is None:
+            return self.lbg, self.ubg
+        pb, rl, nq = self.problem, self.problem.reference_layout, self.problem.nq
+        params = np.asarray(p, dtype=np.float64)[pb.nx: pb.nx + rl.size]
+        S = rl.scene(params)
+        lower = np.minimum(cc.lower, np.asarray(cc.function(np.asarray(x_init)[:nq], S[0])).reshape(-1))
+        if pb.terminal == "equality":
+            x_end = rl.nodes(params)[-1, :pb.nx]
+            lower = np.minimum(lower, np.asarray(cc.function(x_end[:nq], S[-1])).reshape(-1))
+        lbg = self.lbg.copy()
+        lbg[self.collision_rows] = lower
+        return lbg, self.ubg
 
     def gauss_newton_hessian(self) -> ca.Function:
-        r"""The Lagrangian Hessian with the constraints' curvature dropped, σ ∇²f(w) (upper
-        triangle, IPOPT's ``hess_lag`` signature (x, p, lam_f, lam_g)): for a least-squares
-        cost (tracking, LQR) the Gauss-Newton Hessian; it needs no second derivative of the
-        dynamics."""
+        r"""The Lagrangian Hessian with the dynamics' curvature dropped, σ ∇²f(w) + Σ_i λ_i ∇²c_i(w)
+        over the configuration constraint's rows c_i only (upper triangle, IPOPT's ``hess_lag``
+        signature (x, p, lam_f, lam_g)): for a least-squares cost (tracking, LQR) the
+        Gauss-Newton Hessian; it needs no second derivative of the dynamics, and keeps the
+        curvature of the distances (cheap, one node each), without which the iterates
+        creep along an obstacle's surface."""
         w, p = self.nlp["x"], self.nlp["p"]
         lam_f = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", self.nlp["g"].shape[0])
-        H = ca.triu(ca.hessian(self.nlp["f"], w)[0])
-        return ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [lam_f * H], ["x", "p", "lam_f", "lam_g"],
+        H = lam_f * ca.hessian(self.nlp["f"], w)[0]
+        rows = self.collision_rows.reshape(-1).tolist()
+        if rows:
+            H = H + ca.hessian(ca.dot(lam_g[rows], ca.vec(self._collision)), w)[0]
+        return ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [ca.triu(H)], ["x", "p", "lam_f", "lam_g"],
                            ["triu_hess_gamma_x_x"])
 
     # -- the NLP's vectors and the plans' (they differ with stagewise_time) ----------

@@ -15,6 +15,11 @@ The flow::
                                     the same formulas on numbers (geometry.py)
     ExactDistances (exact.py)       coal's distances between the URDF's meshes and the
                                     obstacles, along a trajectory: ClosestApproach
+          │
+          ▼
+    CollisionConstraint (constraint.py)
+                                    d(q_k, s_k) ≥ margin on a problem's nodes (its
+                                    ``collision``), the exact check of the meshes
 
 Example::
 
@@ -37,6 +42,7 @@ from mpc.world.collision_model import (
     enclosing_sphere,
     find_srdf,
 )
+from mpc.world.constraint import DEFAULT_MARGIN, CollisionConstraint
 from mpc.world.distances import DEFAULT_SMOOTHING, CollisionDistances, DistancePair
 from mpc.world.exact import ClosestApproach, ExactDistances
 from mpc.world.scene import (
@@ -54,7 +60,8 @@ from mpc.world.scene import (
     parse_scene,
 )
 
-__all__ = ["DEFAULT_SMOOTHING", "SHAPES", "Box", "Capsule", "ClosestApproach", "CollisionDistances", "CollisionModel",
+__all__ = ["DEFAULT_MARGIN", "DEFAULT_SMOOTHING", "SHAPES", "Box", "Capsule", "ClosestApproach", "CollisionConstraint",
+           "CollisionDistances", "CollisionModel",
            "ConstantVelocity", "Cylinder", "DistancePair", "ExactDistances", "HalfSpace", "LinkCapsule", "LinkSphere",
            "Obstacle", "Scene", "Sphere", "Waypoints", "collision_geometry", "enclosing_capsule",
            "enclosing_sphere", "find_srdf", "load_scene", "parse_scene", "robot_collision_model"]

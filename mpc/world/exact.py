@@ -8,7 +8,13 @@ scene's obstacles as coal shapes, and asks coal for the distance of every pair
 above the plane, exact for a polyhedron (coal's BVH-half-space distance is not reliable
 in contact). :meth:`ExactDistances.along` gives the smallest distance along an array of
 configurations (a plan's fine replay, a closed loop), which pair it is and when
-(:class:`ClosestApproach`).
+(:class:`ClosestApproach`). Given the primitives' distances (``bounds``, a
+:class:`~mpc.world.distances.CollisionDistances` of the same model and scene), it asks coal
+only for the pairs that can hold a sample's minimum: a primitive contains its link's
+geometry, so its distance bounds every distance of that link's objects from below, and a
+pair whose bound is above the smallest exact distance found at that sample cannot be the
+minimum. The result is the same as asking for every pair (links whose primitives were
+given by the user and do not contain their geometry get no bound).
 
 Which pairs:
 
@@ -30,17 +36,23 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import casadi as ca
 import coal
 import numpy as np
 import pinocchio as pin
 
 from mpc.exceptions import ProblemError
-from mpc.world.collision_model import CollisionModel
-from mpc.world.distances import DistancePair
+from mpc.world.collision_model import CollisionModel, LinkSphere
+from mpc.world.distances import CollisionDistances, DistancePair
 from mpc.world.scene import Box, Capsule, Cylinder, HalfSpace, Obstacle, Scene, Sphere
 from toolkit.validation import as_rows, as_vector
 
-__all__ = ["ClosestApproach", "ExactDistances", "obstacle_shape"]
+__all__ = ["BOUND_TOLERANCE", "ClosestApproach", "ExactDistances", "obstacle_shape"]
+
+#: How far (m) a primitive's distance may exceed coal's for the same geometry (GJK's
+#: tolerance, the regularised norms): a pair is skipped only when its bound is above the
+#: smallest distance found by more than this.
+BOUND_TOLERANCE = 1e-5
 
 
 def obstacle_shape(obstacle: Obstacle) -> coal.CollisionGeometry:
@@ -94,6 +106,23 @@ def _link_of(model: CollisionModel, obj: pin.GeometryObject) -> str:
     return model.robot.model.frames[obj.parentFrame].name
 
 
+def _encloses(model: CollisionModel, link: str, tolerance: float = 1e-9) -> bool:
+    """Whether a link's primitives contain every point of its collision geometry."""
+    points = model.geometry_points(link)
+    if points.size == 0:
+        return True
+    outside = np.full(points.shape[0], np.inf)
+    for prim in model.primitives_of(link):
+        if isinstance(prim, LinkSphere):
+            gap = np.linalg.norm(points - prim.center, axis=1)
+        else:
+            d = prim.b - prim.a
+            t = np.clip((points - prim.a) @ d / float(d @ d), 0.0, 1.0)
+            gap = np.linalg.norm(points - prim.a - t[:, None] * d, axis=1)
+        outside = np.minimum(outside, gap - prim.radius)
+    return bool(np.all(outside <= tolerance))
+
+
 class ExactDistances:
     """coal's distances between the URDF's collision geometry and a scene (and the robot itself).
 
@@ -104,6 +133,8 @@ class ExactDistances:
         convex_hulls: use each mesh's convex hull instead of its triangles.
         reference: the configuration at which object pairs in contact are left out of the
             self pairs (default: the robot's neutral configuration).
+        bounds: the primitives' distances of the same model and scene, which let
+            :meth:`along` skip the pairs that cannot hold a sample's minimum.
 
     Attributes:
         pairs: one :class:`~mpc.world.distances.DistancePair` per distance (objects by name).
@@ -111,7 +142,7 @@ class ExactDistances:
     """
 
     def __init__(self, model: CollisionModel, scene: Scene | None = None, *, self_collision: bool = True,
-                 convex_hulls: bool = False, reference: Any = None):
+                 convex_hulls: bool = False, reference: Any = None, bounds: CollisionDistances | None = None):
         if not isinstance(model, CollisionModel):
             raise ProblemError(f"model must be a CollisionModel, got {type(model).__name__}")
         self.model, self.scene = model, Scene() if scene is None else scene
@@ -170,6 +201,25 @@ class ExactDistances:
         for i, j in self._coal_pairs:
             geometry.addCollisionPair(pin.CollisionPair(i, j))
         self._geometry, self._geometry_data = geometry, pin.GeometryData(geometry)
+        self._bounds = None if bounds is None else self._bound_groups(bounds)
+
+    def _bound_groups(self, bounds: CollisionDistances) -> tuple[ca.Function, list[np.ndarray]]:
+        """The primitives' distance function and, per pair, the entries of d that bound it
+        from below (empty: no bound, always asked)."""
+        if not isinstance(bounds, CollisionDistances) or bounds.model is not self.model or \
+                bounds.scene.names != self.scene.names:
+            raise ProblemError("bounds must be the CollisionDistances of the same collision model and scene")
+        enclosed = {link for link in self.model.links if _encloses(self.model, link)}
+        entries: dict[frozenset, list[int]] = {}
+        for k, pair in enumerate(bounds.pairs):
+            entries.setdefault(frozenset((pair.first_link, pair.second_link)), []).append(k)
+        groups = []
+        for pair in self.pairs:
+            links = (pair.first_link, pair.second_link) if pair.kind == "self" else (pair.first_link,)
+            bounded = all(link in enclosed for link in links)
+            key = frozenset((pair.first_link, pair.second_link))
+            groups.append(np.array(entries.get(key, []) if bounded else [], dtype=int))
+        return bounds.function, groups
 
     def _coal_distances(self, geometry: pin.GeometryModel, pairs: list, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         """Distances of object pairs at (q, p), asked of coal one by one (the pair search,
@@ -207,11 +257,42 @@ class ExactDistances:
         n = len(self._coal_pairs)
         for k in range(n):
             out[k] = data.distanceResults[k].min_distance
-        for k, (i, obstacle, vertices) in enumerate(self._plane_pairs):
-            M = data.oMg[i]
-            world = vertices @ np.asarray(M.rotation).T + np.asarray(M.translation)
-            plane = data.oMg[self._obstacle_ids[obstacle]]
-            out[n + k] = float(np.min((world - plane.translation) @ np.asarray(plane.rotation)[:, 2]))
+        for k in range(len(self._plane_pairs)):
+            out[n + k] = self._plane_distance(k)
+        return out
+
+    def _plane_distance(self, k: int) -> float:
+        """The k-th mesh-half-space pair's distance at the current placements: the lowest vertex's height."""
+        i, obstacle, vertices = self._plane_pairs[k]
+        data = self._geometry_data
+        M = data.oMg[i]
+        world = vertices @ np.asarray(M.rotation).T + np.asarray(M.translation)
+        plane = data.oMg[self._obstacle_ids[obstacle]]
+        return float(np.min((world - plane.translation) @ np.asarray(plane.rotation)[:, 2]))
+
+    def _smallest(self, q: np.ndarray, p: np.ndarray, lower: np.ndarray) -> tuple[float, int]:
+        """The smallest distance at (q, p) and its pair, asking coal only for the pairs whose
+        lower bound (``lower``, per pair; -inf: none) is below the smallest found."""
+        self._place(self._geometry, self._geometry_data, q, p)
+        n = len(self._coal_pairs)
+        best, where = np.inf, -1
+        for k in np.argsort(lower, kind="stable"):
+            if lower[k] - BOUND_TOLERANCE >= best:
+                break
+            d = (pin.computeDistance(self._geometry, self._geometry_data, int(k)).min_distance if k < n
+                 else self._plane_distance(int(k) - n))
+            if d < best:
+                best, where = float(d), int(k)
+        return best, where
+
+    def _lower_bounds(self, Q: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """Per sample and pair, the primitives' lower bound on the pair's distance (N, size)."""
+        function, groups = self._bounds
+        B = np.asarray(function.map(Q.shape[0])(Q.T, P.T), dtype=np.float64).reshape(-1, Q.shape[0]).T
+        out = np.full((Q.shape[0], self.size), -np.inf)
+        for k, entries in enumerate(groups):
+            if entries.size:
+                out[:, k] = B[:, entries].min(axis=1)
         return out
 
     def along(self, q: Any, times: Any = None, parameters: Any = None) -> ClosestApproach:
@@ -232,12 +313,14 @@ class ExactDistances:
             P = np.tile(self.scene.parameters(), (Q.shape[0], 1))
         per_step = np.full(Q.shape[0], np.inf)
         best = (np.inf, None, 0)
+        if self.size == 0:
+            return ClosestApproach(np.inf, None, 0, None if t is None else float(t[0]), per_step)
+        lower = (self._lower_bounds(Q, P) if self._bounds is not None
+                 else np.full((Q.shape[0], self.size), -np.inf))
         for n in range(Q.shape[0]):
-            d = self.distances(Q[n], P[n])
-            if d.size:
-                k = int(np.argmin(d))
-                per_step[n] = d[k]
-                if d[k] < best[0]:
-                    best = (float(d[k]), self.pairs[k], n)
+            d, k = self._smallest(Q[n], P[n], lower[n])
+            per_step[n] = d
+            if d < best[0]:
+                best = (d, self.pairs[k], n)
         value, pair, index = best
         return ClosestApproach(value, pair, index, None if t is None else float(t[index]), per_step)

@@ -23,7 +23,7 @@ from toolkit.results import output_path, written_in_place
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "PLOT_SUFFIXES", "BuildProgress", "DeprecatedAlias", "Parser", "add_command", "add_frame_target",
            "add_lock_joints", "add_mismatch", "add_motion", "add_outputs", "add_problem", "add_solver_limits",
-           "check_outputs", "common_options", "failure", "floats", "frame_target_overrides", "install_build_progress",
+           "add_scene", "check_outputs", "collision_overrides", "common_options", "failure", "floats", "frame_target_overrides", "install_build_progress",
            "joint_locks", "load_system", "locked_joints", "mismatch_spec", "motion_overrides", "refuse",
            "remove_build_progress", "variance_to_std", "wrote"]
 
@@ -178,6 +178,49 @@ def motion_overrides(args: argparse.Namespace, nq: int) -> dict[str, Any]:
             raise ParameterError(f"--u-max: expected 1 or {nq} positive numbers (N m), got {' '.join(map(str, u))}")
         out["u_max"] = np.broadcast_to(np.asarray(u, dtype=np.float64), (nq,)).copy()
     return out
+
+
+def add_scene(p: argparse.ArgumentParser) -> None:
+    """--scene FILE, --self-collision / --no-self-collision and --collision-margin M."""
+    p.add_argument("--scene", metavar="FILE", default=None,
+                   help="obstacles (a TOML scene, e.g. scenes/table_box.toml): the robot's collision primitives "
+                        "keep --collision-margin apart from them on every node, and coal checks the meshes along "
+                        "the fine replay (a plan in collision fails)")
+    p.add_argument("--self-collision", action=argparse.BooleanOptionalAction, default=None,
+                   help="keep the robot's own links apart too (default: on where the robot has a collision model "
+                        "with self-collision pairs)")
+    p.add_argument("--collision-margin", type=nonnegative_float, default=None, metavar="M",
+                   help="the primitives' smallest distance on the nodes (m; default 0.01)")
+
+
+def collision_overrides(args: argparse.Namespace, system: Any, what: str) -> dict[str, Any]:
+    """{'collision': the CollisionConstraint} of --scene / --self-collision for a robot
+    ``system`` ({} when neither applies); refused for systems that are not a robot."""
+    from mpc.world.constraint import DEFAULT_MARGIN, CollisionConstraint
+    from mpc.world.collision_model import robot_collision_model
+    from mpc.world.scene import load_scene
+    from toolkit.robot import Robot
+
+    if not isinstance(system, Robot):
+        refuse(args, ["scene", "self_collision", "collision_margin"], f"{what} has no collision model")
+        return {}
+    scene = None if args.scene is None else load_scene(args.scene)
+    if args.self_collision is False and scene is None:
+        refuse(args, ["collision_margin"], "there is no collision constraint (no --scene, --no-self-collision)")
+        return {}
+    try:
+        model = robot_collision_model(system)
+    except ParameterError:
+        if scene is not None or args.self_collision:
+            raise
+        refuse(args, ["collision_margin"], f"{system.name} has no collision model")
+        return {}  # no collision geometry: the default self-collision does not apply
+    self_collision = bool(model.self_pairs) if args.self_collision is None else args.self_collision
+    if scene is None and not self_collision:
+        refuse(args, ["collision_margin"], f"{system.name} has no self-collision pairs and no --scene is given")
+        return {}
+    margin = DEFAULT_MARGIN if args.collision_margin is None else args.collision_margin
+    return {"collision": CollisionConstraint(model, scene, self_collision=self_collision, margin=margin)}
 
 
 def add_solver_limits(p: argparse.ArgumentParser, wall_time: str) -> None:

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from mpc.analysis.clearance import trajectory_clearance
 from mpc.nlp.solver import SOLVERS
 from mpc.presets.catalogue import CATALOGUE, problem_entry
 from mpc.presets.controllers import make_mpc_controller
@@ -23,8 +24,10 @@ from .common import (
     add_motion,
     add_outputs,
     add_problem,
+    add_scene,
     add_solver_limits,
     check_outputs,
+    collision_overrides,
     failure,
     frame_target_overrides,
     load_system,
@@ -66,6 +69,9 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     if args.solver != "rti":
         refuse(args, ["qp"], "it is the QP form of --solver rti")
     else:
+        refuse(args, ["scene", "self_collision", "collision_margin"],
+               "the RTI takes no collision constraint yet; use the NMPC (--solver auto, ipopt, fatrop or sqp)")
+        args.self_collision = False
         refuse(args, ["max_iter", "max_wall_time"], "they are the NLP solver's limits (--solver auto, ipopt, fatrop "
                                                     "or sqp)")
     if not setup.seed_settings:
@@ -84,7 +90,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     system = load_system(args, setup, robot_name)
     model = system if args.mismatch is None else setup.mismatch(system, args.mismatch)
     seed_settings = {"seed_settings": True} if args.seed_settings else {}  # refused above where it does not exist
-    problem = setup.mpc(model, horizon=horizon, sampling=sampling, **seed_settings,
+    collision = collision_overrides(args, model, f"the {args.problem} model")
+    problem = setup.mpc(model, horizon=horizon, sampling=sampling, **seed_settings, **collision,
                         **motion_overrides(args, setup.positions(system)),
                         **frame_target_overrides(args, setup.cartesian, args.problem))
     if setup.reference is None:
@@ -119,8 +126,14 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     if residual is not None:
         line += f", loop residual {residual:.1e} m"
     print(line)
+    clearance = None if problem.collision is None else trajectory_clearance(problem.collision, result.t, result.x)
+    if clearance is not None:
+        result.settings.update(min_distance=clearance.min_distance, closest_approach=clearance.record())
+        print(f"  closest approach {clearance.min_distance:.3g} m (coal, the meshes, along the {clearance.along}): "
+              f"{clearance.phrase()}")
     failed = int((~result.step_success).sum())
-    verdict = f"FAILED ({failed} steps): " if failed else ""
+    collided = clearance is not None and not clearance.collision_free
+    verdict = f"FAILED ({failed} steps): " if failed else ("FAILED (collision): " if collided else "")
     if args.json:
         wrote(result.save_json(args.json))
     if args.plot:
@@ -134,6 +147,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         robot, q = setup.frames(system, result.x)
         wrote(animate(robot, result.t, q, args.html, title=f"{verdict}{args.problem} on {robot_name}, closed-loop "
                                                            f"{solver}: final error {result.final_error:.2e}"))
+    if collided:
+        return failure(f"the closed loop collides: {clearance.phrase()}")
     if failed:
         return failure(f"{failed} MPC steps failed to converge")
     return EXIT_OK
@@ -171,6 +186,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--qp", choices=QP_FORMS, default=None,
                    help=f"QP form of --solver rti (default auto: condensed for N nu <= {CONDENSED_MAX_CONTROLS}, "
                         "else riccati)")
+    add_scene(p)
     add_solver_limits(p, "wall-time budget of each NMPC solve after the first (s; default: the sampling period); a "
                          "solve stopped by it applies the previous plan")
     add_outputs(p, "the closed loop")

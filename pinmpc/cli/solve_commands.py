@@ -21,8 +21,10 @@ from .common import (
     add_motion,
     add_outputs,
     add_problem,
+    add_scene,
     add_solver_limits,
     check_outputs,
+    collision_overrides,
     failure,
     frame_target_overrides,
     load_system,
@@ -100,6 +102,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
         refuse(args, ["seed_settings"], f"the seed's settings exist for seed 001's arm, not for {robot_name}")
     overrides = {**motion_overrides(args, setup.positions(system)),
                  **frame_target_overrides(args, setup.cartesian, args.problem)}
+    overrides.update(collision_overrides(args, system, f"the {args.problem} model"))
     for key in ("integrator", "steps", "substeps", "horizon"):
         if getattr(args, key) is not None:
             overrides[key] = getattr(args, key)
@@ -158,6 +161,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-compile", action="store_true", help="do not compile the NLP (or the dynamics) to C")
     p.add_argument("--max-variables", type=positive_int, default=MAX_VARIABLES, metavar="N",
                    help=f"refuse larger NLPs (default {MAX_VARIABLES}: beyond it builds take minutes and GBs)")
+    add_scene(p)
     add_solver_limits(p, f"wall-time limit of the solves together (s; default {DEFAULT_MAX_WALL_TIME:g}; "
                          "the 'auto' fallback and the finer re-solves included, the builds not)")
     add_outputs(p, "the plan")
