@@ -30,6 +30,7 @@ from mpc.formulation.objectives import LQR, Objective, Tracking, objective_from_
 from mpc.formulation.problem import OptimalControlProblem
 from mpc.formulation.tasks import FrameTask, circle_trajectory
 from mpc.formulation.terminal import riccati_terminal_weight
+from mpc.world.constraint import contact_phrase
 from mpc.world.postures import clear_posture
 from toolkit.continuous_joints import short_way
 from toolkit.dynamics import frame_placement
@@ -192,7 +193,8 @@ def reach_problem(robot: Robot, position: Any, rotation: Any = None, *, frame: s
     inside the joint limits (:func:`toolkit.inverse_kinematics.frame_inverse_kinematics`);
     a target that no configuration inside the limits reaches is refused; with a
     ``collision`` constraint (an override) it is moved clear of the obstacles
-    (:func:`mpc.world.postures.clear_posture`). Default start: :func:`joint_space_problem`'s.
+    (:func:`mpc.world.postures.clear_posture`), and the target is refused when no such posture
+    is found. Default start: :func:`joint_space_problem`'s.
     """
     n = _robot(robot).nv
     if x0 is None:
@@ -206,9 +208,17 @@ def reach_problem(robot: Robot, position: Any, rotation: Any = None, *, frame: s
     if not ik.success:
         raise ProblemError(f"the target {objective.position.tolist()} m is out of reach of {robot.name}'s frame "
                            f"'{objective.frame}' inside its joint limits (closest configuration: {ik.error:.3g} away)")
-    q_f = ik.q if rest.get("collision") is None else clear_posture(
-        rest["collision"], ik.q, objective.frame, objective.position, objective.rotation, q_min=model.q_min,
-        q_max=model.q_max, starts=[x0[:n]]).q
+    q_f = ik.q
+    if rest.get("collision") is not None:
+        rest["collision"].check(x0[:n], 0.0, "x0")  # a start in collision is the error, before its posture
+        clear = clear_posture(rest["collision"], ik.q, objective.frame, objective.position, objective.rotation,
+                              q_min=model.q_min, q_max=model.q_max, starts=[x0[:n]])
+        if not clear.success:
+            raise ProblemError(f"no posture of {robot.name} found that reaches the target {objective.position.tolist()} "
+                               f"m clear of the obstacles: at the nearest, {contact_phrase(clear.pair, clear.min_distance)}"
+                               f" (the primitives, margin {rest['collision'].margin:g} m); move the target or the "
+                               "obstacle")
+        q_f = clear.q
     xf = _short_way(robot, x0, np.concatenate([q_f, np.zeros(n)]))
     settings = dict(horizon=_rest_to_rest_horizon(model, x0, xf), steps=40, integrator="rk4", terminal="task",
                     u_ref="hold")

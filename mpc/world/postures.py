@@ -64,7 +64,7 @@ def clear_posture(collision: CollisionConstraint, q: Any, frame: str, position: 
     time t, s), inside [q_min, q_max]; q itself when it is clear already. The search starts
     from q and from each of ``starts`` (postures (nq,), e.g. the motion's start, clear of
     the obstacles), and keeps the nearest clear posture found. When none is found the
-    given q is returned (``success`` False, logged)."""
+    given q is returned (``success`` False, logged at INFO: the caller decides)."""
     robot = collision.model.robot
     nq = collision.nq
     q = as_vector(q, nq, "q (posture)", error=ProblemError)
@@ -108,6 +108,6 @@ def clear_posture(collision: CollisionConstraint, q: Any, frame: str, position: 
         logger.info("the posture for the target is in collision (%s): moved by %.3g rad to one clear of it",
                     contact_phrase(pair0, d0), float(np.linalg.norm(best.q - q)))
         return best
-    logger.warning("no posture found that reaches the target clear of the obstacles (%s; last try: %s, %.3g m from "
+    logger.info("no posture found that reaches the target clear of the obstacles (%s; last try: %s, %.3g m from "
                    "the target)", solver.stats()["return_status"], contact_phrase(pair1, d1), error)
     return ClearPosture(q, False, False, d0, pair0, float(np.linalg.norm(p_now - position)))

@@ -132,6 +132,16 @@ def test_feedback_replay_without_gains_is_the_open_loop_replay(planar, arm_plans
     np.testing.assert_allclose(xr, plan.replay_x, atol=1e-9)
 
 
+def test_the_replay_at_every_substep_passes_through_the_nodes_replay(planar, arm_plans):
+    plan = arm_plans["tracking"]
+    pb = seed_problem("tracking", robot=planar, steps=40, integrator="rk4", substeps=2)
+    dt = plan.T / pb.steps
+    nodes = fb.replay_with_feedback(pb.model, plan.x, plan.u, plan.K, dt, 5, x0=pb.x0)
+    fine = fb.replay_with_feedback(pb.model, plan.x, plan.u, plan.K, dt, 5, x0=pb.x0, every_substep=True)
+    assert fine.shape == (40 * 5 + 1, 4)
+    np.testing.assert_allclose(fine[::5], nodes, atol=1e-12)
+
+
 def test_feedback_is_clipped_to_the_input_bounds(planar, arm_plans):
     # Huge gains and a start far off the plan: the inputs saturate at ±u_max instead of blowing up.
     plan = arm_plans["tracking"]

@@ -116,3 +116,57 @@ def test_time_bounds_and_horizon_are_validated(problem):
     with pytest.raises(ProblemError, match="free-horizon problem has no fixed interval"):
         seed_problem("min-time").dt
     assert problem.dt == pytest.approx(0.3)
+
+
+# -- the configuration constraint (collision) --------------------------------------------
+@pytest.fixture(scope="module")
+def ur5_collision(ur5):
+    from mpc.world.collision_model import robot_collision_model
+
+    return robot_collision_model(ur5)
+
+
+def test_a_collision_constraint_is_checked_against_the_problem(ur5, ur5_collision):
+    from mpc.presets.problems import joint_space_problem
+    from mpc.world.constraint import CollisionConstraint
+    from mpc.world.scene import ConstantVelocity, Scene, Sphere
+
+    pb = joint_space_problem(ur5, steps=4)
+    with pytest.raises(ProblemError, match="collision must be a configuration constraint"):
+        pb.with_(collision="table")
+    around_the_base = CollisionConstraint(ur5_collision, Scene((Sphere("blob", radius=0.3, position=(0, 0, 0.1)),)),
+                                          self_collision=False)
+    with pytest.raises(ProblemError, match=r"x0 is in collision: link '\w+' .*obstacle 'blob'"):
+        pb.with_(collision=around_the_base)
+    moving = CollisionConstraint(ur5_collision, Scene((Sphere("ball", radius=0.05, position=(2, 2, 2),
+                                                              motion=ConstantVelocity((0, 0, -0.1))),)))
+    with pytest.raises(ProblemError, match="moving obstacles need a fixed horizon"):
+        joint_space_problem(ur5, "min-time", steps=4, collision=moving)
+    q_target = pb.xf[:6]
+    import pinocchio as pin
+
+    data = ur5.model.createData()
+    pin.forwardKinematics(ur5.model, data, q_target)
+    at_the_target = np.asarray(data.oMi[ur5.model.njoints - 1].translation)
+    blocked = CollisionConstraint(ur5_collision, Scene((Sphere("ball", radius=0.15, position=at_the_target),)),
+                                  self_collision=False)
+    with pytest.raises(ProblemError, match="xf is in collision"):
+        pb.with_(collision=blocked)  # terminal='equality': the fixed target must be clear too
+
+
+def test_the_obstacle_poses_end_the_parameter_vector(ur5, ur5_collision):
+    from mpc.presets.problems import joint_space_problem
+    from mpc.world.constraint import CollisionConstraint
+    from mpc.world.scene import ConstantVelocity, Scene, Sphere
+
+    ball = Sphere("ball", radius=0.05, position=(1.5, 1.5, 1.0), motion=ConstantVelocity((0.0, -0.2, 0.0)))
+    pb = joint_space_problem(ur5, steps=4, horizon=2.0, collision=CollisionConstraint(ur5_collision, Scene((ball,))))
+    free = pb.with_(collision=None)
+    layout = pb.reference_layout
+    assert layout.n_scene == 12 and layout.size == free.reference_layout.size + 12 * 5
+    p = pb.parameters()
+    assert np.array_equal(p[:free.reference_layout.size], free.parameters())
+    S = layout.scene(p)
+    assert np.allclose(S[:, :3], [[1.5, 1.5 - 0.2 * t, 1.0] for t in np.linspace(0, 2, 5)])
+    assert np.allclose(pb.scene_parameters(1.0)[0, :3], [1.5, 1.3, 1.0])
+    assert "collision" in pb.describe() and pb.describe()["collision"]["obstacles"] == ["ball"]

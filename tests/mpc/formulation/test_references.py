@@ -181,3 +181,16 @@ def test_weights_given_at_run_time_equal_the_problem_built_with_them(hold_proble
     assert info["source_sha256"] == rti.codegen["source_sha256"]
     with pytest.raises(ProblemError, match="stage weights must be 6 finite numbers"):
         rti.set_weights(stage=[1.0, 2.0])
+
+
+def test_the_schedule_moves_the_obstacles_with_the_horizon(ur5):
+    from mpc.world.constraint import CollisionConstraint
+    from mpc.world.scene import ConstantVelocity, Scene, Sphere
+
+    ball = Sphere("ball", radius=0.05, position=(1.5, 1.5, 1.0), motion=ConstantVelocity((0.0, -0.2, 0.0)))
+    pb = joint_space_mpc_problem(ur5, horizon=0.2, sampling=0.05,
+                                 collision=CollisionConstraint(ur5, Scene((ball,)), self_collision=False))
+    schedule = ReferenceSchedule(pb)
+    for t in (0.0, 0.35):
+        S = pb.reference_layout.scene(schedule.parameters(t))
+        assert np.allclose(S[:, 1], 1.5 - 0.2 * (t + 0.05 * np.arange(pb.steps + 1)))

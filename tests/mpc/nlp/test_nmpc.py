@@ -189,3 +189,34 @@ def test_the_factory_refuses_an_unknown_kind_and_the_other_kinds_settings(planar
         make_mpc_controller("rti", pb, solver="fatrop")
     with pytest.raises(ProblemError, match="qp='sparse' is for kind 'rti'"):
         make_mpc_controller("nmpc", pb, qp="sparse")
+
+
+@pytest.mark.slow
+def test_the_nmpc_keeps_the_arm_off_an_obstacle_where_it_will_be(ur5):
+    """A ball falls onto UR5's wrist: each prediction keeps the margin (or the distance it
+    starts with) from the ball at the nodes' times, t + k Δt."""
+    from mpc.presets.problems import joint_space_mpc_problem
+    from mpc.world.constraint import CollisionConstraint
+    from mpc.world.scene import ConstantVelocity, Scene, Sphere
+    from toolkit.dynamics import frame_placement
+
+    pb0 = joint_space_mpc_problem(ur5, horizon=0.5, sampling=0.1)
+    wrist = np.asarray(frame_placement(ur5, pb0.x0[:6], "wrist_1_link")[0]).ravel()
+    ball = Sphere("ball", radius=0.05, position=wrist + [0.0, 0.0, 0.2], motion=ConstantVelocity((0.0, 0.0, -0.4)))
+    collision = CollisionConstraint(ur5, Scene((ball,)), self_collision=False, margin=0.01)
+    pb = pb0.with_(collision=collision)
+    ctrl = NMPC(pb, "ipopt", compile=False, time_budget=float("inf"))
+    assert not ctrl.ocp.collision_check  # the loop is checked, not each prediction
+    x = pb.x0
+    for step in range(2):
+        t = step * ctrl.dt
+        ctrl.make_step(x)
+        plan = ctrl.plan
+        assert plan.success, plan.status
+        S = pb.scene_parameters(t)
+        lower = np.minimum(collision.margin, collision.distances(x[:6], S[0]))
+        d = np.array([collision.distances(plan.x[k, :6], S[k]) for k in range(1, pb.steps + 1)])
+        assert np.all(d >= lower - 1e-6)
+        # The ball is in the way of the arm standing still: the prediction moved it.
+        assert np.min(collision.distances(np.broadcast_to(x[:6], (1, 6))[0], S[-1])) < 0
+        x = plan.x[1]

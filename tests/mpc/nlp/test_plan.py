@@ -70,3 +70,20 @@ def test_a_slow_solve_says_why():
     assert line.startswith("the solve took 66 s: 590 iterations in 66 s, 0.11 s each")
     assert "virtual machine (generated C too large (4.6 MB))" in line and "--hessian gauss-newton" in line
     assert "many iterations" in line and "\n" not in line
+
+
+@pytest.mark.parametrize("verdict", ["solved", "acceptable"])
+def test_a_plan_whose_meshes_touch_fails_naming_the_pair(plans, verdict):
+    approach = {"min_distance": -0.004, "pair": ["hand_0", "box"], "links": ["hand", "box"], "index": 7, "time": 0.31,
+                "samples": 2001, "along": "feedback replay, 50 RK4 steps per interval",
+                "phrase": "link 'hand' (hand_0) is 0.004 m inside obstacle 'box' at t = 0.310 s"}
+    plan = dataclasses.replace(plans[verdict], min_distance=-0.004, closest_approach=approach)
+    assert plan.in_collision and plan.verdict == "failed"
+    assert "collides" in plan.diagnosis and "link 'hand' (hand_0) is 0.004 m inside obstacle 'box'" in plan.diagnosis
+    assert "closest approach -0.004 m" in plan.summary()
+    data = json.loads(json.dumps(plan.to_dict()))
+    assert data["min_distance"] == -0.004 and data["closest_approach"]["pair"] == ["hand_0", "box"]
+    assert data["verdict"] == "failed"
+    clear = dataclasses.replace(plans[verdict], min_distance=0.003, closest_approach=dict(approach, min_distance=0.003))
+    assert not clear.in_collision and clear.verdict == verdict
+    assert not plans[verdict].in_collision and plans[verdict].min_distance is None  # no collision constraint

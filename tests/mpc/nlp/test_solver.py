@@ -200,3 +200,50 @@ def test_bad_solve_arguments_are_refused():
         s.solve(max_wall_time=-1.0)
     with pytest.raises(ProblemError, match="max_iter"):
         s.solve(max_iter=0)
+
+
+# -- collision constraints ---------------------------------------------------------------
+@pytest.fixture(scope="module")
+def ball_in_the_way(ur5):
+    """UR5's rest-to-rest motion and a ball where its wrist passes half way (clear of the start and the target)."""
+    from toolkit.dynamics import frame_placement
+    from mpc.world.constraint import CollisionConstraint
+    from mpc.world.scene import Scene, Sphere
+
+    pb = joint_space_problem(ur5, "tracking", steps=10)
+    half_way = 0.5 * (pb.x0[:6] + pb.xf[:6])
+    ball = Sphere("ball", radius=0.05, position=np.asarray(frame_placement(ur5, half_way, "wrist_2_link")[0]).ravel())
+    collision = CollisionConstraint(ur5, Scene((ball,)), self_collision=False, margin=0.01)
+    assert collision.distances.closest(half_way, collision.scene.parameters())[0] < 0  # the straight line hits it
+    return pb.with_(collision=collision)
+
+
+def _node_distances(pb, plan):
+    s = pb.collision.scene.parameters()
+    return np.array([pb.collision.distances(x[:pb.nq], s) for x in plan.x[1:]])
+
+
+@pytest.mark.slow
+def test_collision_rows_keep_the_margin_on_the_nodes_and_coal_sees_between_them(ball_in_the_way):
+    """The nodes hold the primitives 1 cm apart, the motion between two of them cuts the
+    ball's corner: the exact check of the fine replay finds it, and the plan fails."""
+    from mpc.nlp.plan import COLLISION_STATUS
+
+    pb = ball_in_the_way
+    plan = OCPSolver(pb, "ipopt", compile=False, hessian="gauss-newton").solve()
+    assert np.min(_node_distances(pb, plan)) >= pb.collision.margin - 1e-6
+    assert plan.closest_approach["samples"] == pb.steps * 50 + 1
+    assert plan.min_distance < 0 and plan.closest_approach["pair"][1] == "ball"
+    dt = pb.horizon / pb.steps
+    assert abs(plan.closest_approach["time"] / dt - round(plan.closest_approach["time"] / dt)) > 1e-6  # between nodes
+    assert plan.status == COLLISION_STATUS and plan.extra["solver_status"] == "Solve_Succeeded"
+    assert not plan.success and plan.verdict == "failed" and "inside obstacle 'ball'" in plan.diagnosis
+
+
+@pytest.mark.slow
+def test_fatrop_takes_the_collision_rows_stage_by_stage(ball_in_the_way):
+    pb = ball_in_the_way
+    plan = OCPSolver(pb, "fatrop", compile=False, replay_substeps=10).solve()
+    assert plan.solver == "fatrop" and plan.extra.get("solver_status", plan.status) == "Solve_Succeeded"
+    assert np.min(_node_distances(pb, plan)) >= pb.collision.margin - 1e-6
+    assert plan.min_distance is not None and plan.closest_approach["samples"] == pb.steps * 10 + 1

@@ -434,3 +434,14 @@ def test_numpy_condensing_with_path_rows_and_terminal_equality(pgk6_mpc, monkeyp
     np.testing.assert_allclose(numpy_.w, generated.w, atol=1e-9)
     assert np.abs(_slider_speeds(pb, generated.plan[0])).max() == pytest.approx(0.8, abs=1e-6)
     np.testing.assert_allclose(generated.plan[0][-1], pb.xf, atol=1e-9)
+
+
+def test_a_collision_constraint_is_refused_until_the_qp_has_its_rows(ur5):
+    from mpc.presets.problems import joint_space_mpc_problem
+    from mpc.world.constraint import CollisionConstraint
+    from mpc.world.scene import Scene, Sphere
+
+    collision = CollisionConstraint(ur5, Scene((Sphere("ball", radius=0.05, position=(1.5, 1.5, 1.5)),)))
+    pb = joint_space_mpc_problem(ur5, horizon=0.2, sampling=0.05, collision=collision)
+    with pytest.raises(ProblemError, match="the RTI controller takes no collision constraint yet"):
+        RTIController(pb, compile=False)

@@ -128,3 +128,72 @@ def test_the_stagewise_time_nlp_has_the_same_defects_and_cost_as_the_plain_one()
     assert np.count_nonzero(np.delete(np.array(staged.defects_fn(wt, p)).ravel(), staged._plan_rows)) == 2
 
 
+
+
+# -- the configuration constraint (collision) --------------------------------------------
+@pytest.fixture(scope="module")
+def collision_problem():
+    from mpc.presets.problems import joint_space_problem
+    from mpc.world.constraint import CollisionConstraint
+    from mpc.world.scene import Box, HalfSpace, Scene
+    from toolkit.robot import load_robot
+
+    robot = load_robot("panda")
+    scene = Scene((HalfSpace("table", position=(0, 0, -0.05)), Box("box", size=(0.1, 0.1, 0.2), position=(0.5, 0.3, 0.3))))
+    return joint_space_problem(robot, steps=3, collision=CollisionConstraint(robot, scene, margin=0.02))
+
+
+@pytest.mark.parametrize("stagewise_time", [False, True])
+def test_collision_rows_hold_the_distances_of_nodes_1_to_n_and_their_gradients(collision_problem, stagewise_time, rng):
+    import casadi as ca
+
+    from mpc.presets.problems import joint_space_problem
+
+    pb = collision_problem
+    if stagewise_time:  # FATROP's layout of a free horizon: T on every node, its rows between the stages'
+        pb = joint_space_problem(pb.collision.model.robot, "min-time", steps=3, collision=pb.collision)
+        assert pb.free_time
+    ms = MultipleShooting(pb, stagewise_time=stagewise_time)
+    c, nq, N = pb.collision, pb.nq, pb.steps
+    assert ms.collision_rows.shape == (N, c.size)
+    assert np.all(ms.lbg[ms.collision_rows] == c.margin) and np.all(ms.ubg[ms.collision_rows] == np.inf)
+    others = np.setdiff1d(np.arange(ms.lbg.size), ms.collision_rows.reshape(-1))
+    assert np.all(ms.lbg[others] == ms.ubg[others])  # everything else: equalities
+    w = ms.initial_guess("interpolation", pb.x0, pb.xf)
+    w = w + 0.05 * rng.standard_normal(w.size)
+    p = ms.parameters(pb.x0)
+    rows = ms.collision_rows.reshape(-1)
+    g_rows = ms.nlp["g"][rows.tolist()]
+    g_fn = ca.Function("g", [ms.nlp["x"], ms.nlp["p"]], [ms.nlp["g"]])
+    c_fn = ca.Function("c", [ms.nlp["x"], ms.nlp["p"]], [g_rows])
+    J_fn = ca.Function("J", [ms.nlp["x"], ms.nlp["p"]], [ca.jacobian(g_rows, ms.nlp["x"])])
+    wn = ms.to_nlp(w)
+    g = np.asarray(g_fn(wn, p)).reshape(-1)
+    J = np.asarray(J_fn(wn, p))
+    X = ms.layout.unpack(w)[0]
+    S = pb.scene_parameters()
+    for k in range(1, N + 1):
+        assert np.allclose(g[ms.collision_rows[k - 1]], c.distances(X[k, :nq], S[k]), atol=1e-12)
+    h = 1e-6
+    for i in rng.choice(wn.size, 16, replace=False):
+        e = np.zeros(wn.size)
+        e[i] = h
+        fd = (np.asarray(c_fn(wn + e, p)).reshape(-1) - np.asarray(c_fn(wn - e, p)).reshape(-1)) / (2 * h)
+        assert np.max(np.abs(J[:, i] - fd)) < 1e-6
+
+
+def test_a_start_closer_than_the_margin_bounds_its_pairs_by_their_distance_at_the_start(collision_problem):
+    from mpc.world.constraint import CollisionConstraint
+
+    c = collision_problem.collision
+    pb = collision_problem.with_(collision=CollisionConstraint(c.model, c.scene, margin=0.3))
+    ms = MultipleShooting(pb)
+    S = pb.scene_parameters()
+    d0 = pb.collision.distances(pb.x0[:pb.nq], S[0])
+    assert pb.terminal == "equality"  # the fixed target's pairs keep at least their distance there too
+    lower = np.minimum(np.minimum(pb.collision.margin, d0), pb.collision.distances(pb.xf[:pb.nq], S[-1]))
+    lbg, ubg = ms.constraint_bounds(pb.x0, ms.parameters(pb.x0))
+    assert np.array_equal(lbg[ms.collision_rows], np.broadcast_to(lower, ms.collision_rows.shape))
+    assert np.any(d0 < pb.collision.margin) and np.any(d0 > pb.collision.margin)
+    others = np.setdiff1d(np.arange(lbg.size), ms.collision_rows.reshape(-1))
+    assert np.array_equal(lbg[others], ms.lbg[others]) and ubg is ms.ubg

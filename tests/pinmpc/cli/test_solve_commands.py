@@ -43,3 +43,58 @@ def test_the_wall_time_limit_stops_the_solve():
     r = run_cli(*SOLVE, "--max-wall-time", "1e-9")
     assert r.returncode == 1
     assert _last_line(r.stderr).startswith("pinmpc: error: ipopt stopped at its wall-time limit (1e-09 s")
+
+
+# -- --scene: bad scenes and impossible motions are refused naming the file, field or pair --
+SCENES = {
+    "cone": '[obstacles.party_hat]\nshape = "cone"\nradius = 0.1\nposition = [0.5, 0.0, 0.4]\n',
+    "negative": '[obstacles.ball]\nshape = "sphere"\nradius = -0.1\nposition = [0.5, 0.0, 0.4]\n',
+    "blob": '[obstacles.blob]\nshape = "sphere"\nradius = 0.3\nposition = [0.0, 0.0, 0.4]\n',
+    "wall": '[obstacles.wall]\nshape = "box"\nsize = [0.02, 4.0, 4.0]\nposition = [0.45, 0.0, 0.0]\n',
+}
+REACH = ["solve", "reach", "--robot", "panda", "--position", "0.6 0.0 0.3", "--no-compile"]
+
+
+def run_in_process(capsys, *args):
+    """(exit code, stdout, stderr) of the command run in this process (no start-up cost)."""
+    from pinmpc.cli import main
+
+    code = main(list(args))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _scene(tmp_path, name):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(SCENES[name])
+    return str(path)
+
+
+def test_a_scene_with_an_unknown_shape_or_a_negative_radius_exits_2_naming_the_field(tmp_path, capsys):
+    code, out, err = run_in_process(capsys, *REACH, "--scene", _scene(tmp_path, "cone"))
+    assert code == 2 and "cone.toml: obstacle 'party_hat': shape must be one of" in _last_line(err)
+    code, out, err = run_in_process(capsys, *REACH, "--scene", _scene(tmp_path, "negative"))
+    assert code == 2 and "negative.toml: obstacle 'ball': radius: must be > 0" in _last_line(err)
+
+
+def test_a_start_inside_an_obstacle_exits_2_naming_the_pair(tmp_path, capsys):
+    code, out, err = run_in_process(capsys, *REACH, "--scene", _scene(tmp_path, "blob"))
+    assert code == 2
+    assert _last_line(err).startswith("pinmpc: error: x0 is in collision: link 'panda_link")
+    assert "inside obstacle 'blob'" in err
+
+
+def test_a_target_behind_a_wall_exits_2_naming_the_pair(tmp_path, capsys):
+    code, out, err = run_in_process(capsys, *REACH, "--scene", _scene(tmp_path, "wall"))
+    assert code == 2, out
+    line = _last_line(err)
+    assert "no posture of panda found that reaches the target [0.6, 0.0, 0.3] m clear of the obstacles" in line
+    assert "obstacle 'wall'" in line
+
+
+def test_scene_options_that_do_not_apply_are_refused(tmp_path, capsys):
+    code, out, err = run_in_process(capsys, "mpc", "reach", "--robot", "panda", "--position", "0.5 0 0.3", "--solver", "rti",
+                "--scene", _scene(tmp_path, "wall"))
+    assert code == 2 and "--scene does not apply: the RTI takes no collision constraint yet" in err
+    code, out, err = run_in_process(capsys, "solve", "pgk6-rest-to-rest", "--scene", _scene(tmp_path, "wall"))
+    assert code == 2 and "--scene does not apply" in err
