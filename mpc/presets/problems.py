@@ -212,7 +212,7 @@ def reach_problem(robot: Robot, position: Any, rotation: Any = None, *, frame: s
     if rest.get("collision") is not None:
         rest["collision"].check(x0[:n], 0.0, "x0")  # a start in collision is the error, before its posture
         clear = clear_posture(rest["collision"], ik.q, objective.frame, objective.position, objective.rotation,
-                              q_min=model.q_min, q_max=model.q_max, starts=[x0[:n]])
+                              q_min=model.q_min, q_max=model.q_max, starts=[x0[:n]], relative_to=x0[:n])
         if not clear.success:
             raise ProblemError(f"no posture of {robot.name} found that reaches the target {objective.position.tolist()} "
                                f"m clear of the obstacles: at the nearest, {contact_phrase(clear.pair, clear.min_distance)}"

@@ -18,6 +18,7 @@ at R = R_ref (and at half turns, far from an inverse-kinematics start).
 
 from __future__ import annotations
 
+import itertools
 import logging
 from dataclasses import dataclass
 from typing import Any
@@ -30,9 +31,12 @@ from mpc.world.constraint import CollisionConstraint, contact_phrase
 from mpc.world.distances import DistancePair
 from toolkit.validation import as_matrix, as_vector
 
-__all__ = ["ClearPosture", "clear_posture"]
+__all__ = ["RANDOM_STARTS", "ClearPosture", "clear_posture"]
 
 logger = logging.getLogger(__name__)
+
+#: Random starts of the search after the given ones, when those find no clear posture.
+RANDOM_STARTS = 12
 
 
 @dataclass(frozen=True)
@@ -43,8 +47,10 @@ class ClearPosture:
         q: the posture (nq,): the cleared one, or the given one when it was clear already
             or no clear posture was found.
         moved: whether q differs from the given posture.
-        success: whether q keeps every pair at least the margin apart and reaches the target.
-        min_distance: the primitives' smallest distance at q (m), and ``pair`` its pair.
+        success: whether q keeps every pair at least the margin apart (or its distance at
+            ``relative_to``) and reaches the target.
+        min_distance: the primitives' smallest distance at q (m), and ``pair`` its pair;
+            without success, the distance of the pair furthest below its bound instead.
         frame_error: ‖p(q) − p_ref‖ (m).
     """
 
@@ -58,25 +64,36 @@ class ClearPosture:
 
 def clear_posture(collision: CollisionConstraint, q: Any, frame: str, position: Any, rotation: Any = None, *,
                   q_min: Any = None, q_max: Any = None, t: float = 0.0, starts: Any = (),
-                  tol: float = 1e-6) -> ClearPosture:
+                  relative_to: Any = None, tol: float = 1e-6) -> ClearPosture:
     """The posture nearest to ``q`` (nq,) whose ``frame`` is at ``position`` (3,), m [with
     ``rotation`` (3, 3)] and whose primitives are ``collision.margin`` apart (obstacles at
     time t, s), inside [q_min, q_max]; q itself when it is clear already. The search starts
     from q and from each of ``starts`` (postures (nq,), e.g. the motion's start, clear of
-    the obstacles), and keeps the nearest clear posture found. When none is found the
-    given q is returned (``success`` False, logged at INFO: the caller decides)."""
+    the obstacles), then, if none of those gives one, from up to :data:`RANDOM_STARTS` random
+    postures inside the limits, and keeps the nearest clear posture found. When none is found the
+    given q is returned (``success`` False, logged at INFO: the caller decides).
+
+    ``relative_to``: the motion's start (nq,); a pair closer than the margin there keeps at
+    least its distance there instead (as the transcription bounds it,
+    :meth:`~mpc.transcription.multiple_shooting.MultipleShooting.constraint_bounds`): a
+    primitive that always overlaps the margin, such as a shoulder's capsule over the table
+    the robot stands on, does not make every posture unclear."""
     robot = collision.model.robot
     nq = collision.nq
     q = as_vector(q, nq, "q (posture)", error=ProblemError)
     position = as_vector(position, 3, "position (m)", error=ProblemError)
     R_ref = None if rotation is None else as_matrix(rotation, (3, 3), "rotation", error=ProblemError)
     s = collision.parameter_trajectory([t])[0]
-    margin = collision.margin
+    lower = np.full(collision.size, collision.margin)
+    if relative_to is not None:
+        start = as_vector(relative_to, nq, "relative_to (posture)", error=ProblemError)
+        lower = np.minimum(lower, collision.distances(start, s))
+    clear = lambda q_: bool(np.all(collision.distances(q_, s) >= lower - 1e-6))  # noqa: E731
     d0, pair0 = collision.distances.closest(q, s)
     fid = robot.frame_id(frame)
     placement = robot.symbolic.frame_placement(fid)
     p_now = np.asarray(placement(q)[0], dtype=np.float64).reshape(-1)
-    if d0 >= margin:
+    if clear(q):
         return ClearPosture(q, False, True, d0, pair0, float(np.linalg.norm(p_now - position)))
     x = ca.SX.sym("q", nq)
     p_x, R_x = placement(x)
@@ -92,15 +109,24 @@ def clear_posture(collision: CollisionConstraint, q: Any, frame: str, position: 
     solver = ca.nlpsol("clear_posture", "ipopt", {"x": x, "f": ca.sumsqr(x - q), "g": g},
                        {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": tol,
                         "ipopt.max_iter": 500})
-    bounds = dict(lbx=lo, ubx=hi, lbg=np.concatenate([np.zeros(n_task), np.full(collision.size, margin)]),
+    bounds = dict(lbx=lo, ubx=hi, lbg=np.concatenate([np.zeros(n_task), lower]),
                   ubg=np.concatenate([np.zeros(n_task), np.full(collision.size, np.inf)]))
     best: ClearPosture | None = None
-    for start in [q, *(np.asarray(s0, dtype=np.float64) for s0 in starts)]:
+    given = [q, *(np.asarray(s0, dtype=np.float64) for s0 in starts)]
+    # Then random postures inside the limits (a fixed seed: the same answer every time), tried
+    # only while nothing is found: a local solver can miss the way round an obstacle.
+    rng = np.random.default_rng(0)
+    finite = np.isfinite(lo) & np.isfinite(hi)
+    random_starts = (np.where(finite, rng.uniform(np.where(finite, lo, -np.pi), np.where(finite, hi, np.pi)),
+                              rng.uniform(-np.pi, np.pi, nq)) for _ in range(RANDOM_STARTS))
+    for n, start in enumerate(itertools.chain(given, random_starts)):
+        if best is not None and n >= len(given):
+            break
         sol = solver(x0=np.clip(start, lo, hi), **bounds)
         q_new = np.asarray(sol["x"], dtype=np.float64).reshape(-1)
         d1, pair1 = collision.distances.closest(q_new, s)
         error = float(np.linalg.norm(np.asarray(placement(q_new)[0], dtype=np.float64).reshape(-1) - position))
-        if solver.stats()["success"] and d1 >= margin - 1e-6 and error <= 1e-5:
+        if solver.stats()["success"] and clear(q_new) and error <= 1e-5:
             found = ClearPosture(q_new, True, True, d1, pair1, error)
             if best is None or np.linalg.norm(q_new - q) < np.linalg.norm(best.q - q):
                 best = found
@@ -109,5 +135,7 @@ def clear_posture(collision: CollisionConstraint, q: Any, frame: str, position: 
                     contact_phrase(pair0, d0), float(np.linalg.norm(best.q - q)))
         return best
     logger.info("no posture found that reaches the target clear of the obstacles (%s; last try: %s, %.3g m from "
-                   "the target)", solver.stats()["return_status"], contact_phrase(pair1, d1), error)
-    return ClearPosture(q, False, False, d0, pair0, float(np.linalg.norm(p_now - position)))
+                "the target)", solver.stats()["return_status"], contact_phrase(pair1, d1), error)
+    d = collision.distances(q, s)
+    worst = int(np.argmin(d - lower))
+    return ClearPosture(q, False, False, float(d[worst]), collision.pairs[worst], float(np.linalg.norm(p_now - position)))

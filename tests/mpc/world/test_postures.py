@@ -55,3 +55,22 @@ def test_a_clear_posture_is_kept(panda, ik_posture):
                             self_collision=False)
     kept = clear_posture(c, ik_posture, panda.end_effector, TARGET)
     assert kept.success and not kept.moved and np.array_equal(kept.q, ik_posture)
+
+
+def test_a_pair_that_always_overlaps_the_margin_keeps_its_distance_at_the_start(ur5):
+    """UR5's shoulder capsule reaches below the table it stands on at every posture: no
+    posture keeps the margin, but one keeps the start's distance for that pair."""
+    c = CollisionConstraint(ur5, load_scene(SCENES / "table_box.toml"), margin=0.01)
+    s = c.scene.parameters()
+    start = joint_space_problem(ur5).x0[:ur5.nq]
+    shoulder = [k for k, p in enumerate(c.pairs) if p.first_link == "shoulder_link" and p.second == "table"]
+    assert np.all(c.distances(start, s)[shoulder] < c.margin)
+    m = ur5.model
+    target = np.array([0.5, 0.0, 0.4])
+    ik = frame_inverse_kinematics(ur5, target, frame="tool0", q_init=start, q_min=m.lowerPositionLimit,
+                                  q_max=m.upperPositionLimit)
+    cleared = clear_posture(c, ik.q, "tool0", target, q_min=m.lowerPositionLimit, q_max=m.upperPositionLimit,
+                            starts=[start], relative_to=start)
+    assert cleared.success and cleared.frame_error < 1e-5
+    lower = np.minimum(c.margin, c.distances(start, s))
+    assert np.all(c.distances(cleared.q, s) >= lower - 1e-6)
