@@ -533,7 +533,8 @@ def load_urdf(
         name=name or path.stem,
         model=model,
         urdf_path=path,
-        package_dirs=tuple(package_dirs) or (path.parent,),
+        # package://NAME/... resolves against a folder that holds NAME: the URDF's own or one above it.
+        package_dirs=tuple(package_dirs) or (path.parent, *path.parent.parents),
         end_effector=ee,
         free_flyer=free_flyer,
         description=side.get("description", ""),

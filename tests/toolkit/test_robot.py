@@ -128,3 +128,17 @@ def test_a_robot_without_an_end_effector_says_how_to_name_one(tmp_path):
     assert message.endswith("frames at the ends of its chains: tip")
     (tmp_path / "two.toml").write_text('end_effector = "tip"\n')
     assert load_robot(path).frame_id() == robot.model.getFrameId("tip")
+
+
+def test_a_urdf_by_path_resolves_package_meshes_from_the_folders_above_it():
+    import pinocchio as pin
+
+    from toolkit.robot import load_robot
+
+    panda = load_robot("panda")
+    by_path = load_robot(panda.urdf_path)
+    assert panda.urdf_path.parent in by_path.package_dirs
+    assert any((d / "example-robot-data").is_dir() for d in by_path.package_dirs)  # package://example-robot-data/...
+    geometry = pin.buildGeomFromUrdf(by_path.model, str(by_path.urdf_path), pin.GeometryType.COLLISION,
+                                     package_dirs=[str(d) for d in by_path.package_dirs])
+    assert geometry.ngeoms > 0
