@@ -15,6 +15,10 @@ The flow::
                                     the same formulas on numbers (geometry.py)
     ExactDistances (exact.py)       coal's distances between the URDF's meshes and the
                                     obstacles, along a trajectory: ClosestApproach
+    world_shapes (drawing.py)       the obstacles and the primitives as shapes for MeshCat
+                                    (toolkit.visualization's Viewer and animate)
+    MujocoPlant (mujoco_plant.py)   the robot and the scene in MuJoCo, a plant of the closed
+                                    loop that counts its contacts (plant.contacts)
           │
           ▼
     CollisionConstraint (constraint.py)
@@ -44,7 +48,9 @@ from mpc.world.collision_model import (
 )
 from mpc.world.constraint import DEFAULT_MARGIN, CollisionConstraint
 from mpc.world.distances import DEFAULT_SMOOTHING, CollisionDistances, DistancePair
+from mpc.world.drawing import collision_shapes, scene_shapes, world_shapes
 from mpc.world.exact import ClosestApproach, ExactDistances
+from mpc.world.mujoco_plant import Contact, MujocoPlant
 from mpc.world.scene import (
     SHAPES,
     Box,
@@ -61,7 +67,7 @@ from mpc.world.scene import (
 )
 
 __all__ = ["DEFAULT_MARGIN", "DEFAULT_SMOOTHING", "SHAPES", "Box", "Capsule", "ClosestApproach", "CollisionConstraint",
-           "CollisionDistances", "CollisionModel",
-           "ConstantVelocity", "Cylinder", "DistancePair", "ExactDistances", "HalfSpace", "LinkCapsule", "LinkSphere",
-           "Obstacle", "Scene", "Sphere", "Waypoints", "collision_geometry", "enclosing_capsule",
-           "enclosing_sphere", "find_srdf", "load_scene", "parse_scene", "robot_collision_model"]
+           "CollisionDistances", "CollisionModel", "ConstantVelocity", "Contact", "Cylinder", "DistancePair",
+           "ExactDistances", "HalfSpace", "LinkCapsule", "LinkSphere", "MujocoPlant", "Obstacle", "Scene", "Sphere",
+           "Waypoints", "collision_geometry", "collision_shapes", "enclosing_capsule", "enclosing_sphere", "find_srdf",
+           "load_scene", "parse_scene", "robot_collision_model", "scene_shapes", "world_shapes"]
