@@ -19,6 +19,11 @@ The flow::
                                     (toolkit.visualization's Viewer and animate)
     MujocoPlant (mujoco_plant.py)   the robot and the scene in MuJoCo, a plant of the closed
                                     loop that counts its contacts (plant.contacts)
+          │
+          ▼
+    CollisionConstraint (constraint.py)
+                                    d(q_k, s_k) ≥ margin on a problem's nodes (its
+                                    ``collision``), the exact check of the meshes
 
 Example::
 
@@ -41,6 +46,7 @@ from mpc.world.collision_model import (
     enclosing_sphere,
     find_srdf,
 )
+from mpc.world.constraint import DEFAULT_MARGIN, CollisionConstraint
 from mpc.world.distances import DEFAULT_SMOOTHING, CollisionDistances, DistancePair
 from mpc.world.drawing import collision_shapes, scene_shapes, world_shapes
 from mpc.world.exact import ClosestApproach, ExactDistances
@@ -60,8 +66,8 @@ from mpc.world.scene import (
     parse_scene,
 )
 
-__all__ = ["DEFAULT_SMOOTHING", "SHAPES", "Box", "Capsule", "ClosestApproach", "CollisionDistances", "CollisionModel",
-           "ConstantVelocity", "Contact", "Cylinder", "DistancePair", "ExactDistances", "HalfSpace", "LinkCapsule",
-           "LinkSphere", "MujocoPlant", "Obstacle", "Scene", "Sphere", "Waypoints", "collision_geometry",
-           "collision_shapes", "enclosing_capsule", "enclosing_sphere", "find_srdf", "load_scene", "parse_scene",
-           "robot_collision_model", "scene_shapes", "world_shapes"]
+__all__ = ["DEFAULT_MARGIN", "DEFAULT_SMOOTHING", "SHAPES", "Box", "Capsule", "ClosestApproach", "CollisionConstraint",
+           "CollisionDistances", "CollisionModel", "ConstantVelocity", "Contact", "Cylinder", "DistancePair",
+           "ExactDistances", "HalfSpace", "LinkCapsule", "LinkSphere", "MujocoPlant", "Obstacle", "Scene", "Sphere",
+           "Waypoints", "collision_geometry", "collision_shapes", "enclosing_capsule", "enclosing_sphere", "find_srdf",
+           "load_scene", "parse_scene", "robot_collision_model", "scene_shapes", "world_shapes"]

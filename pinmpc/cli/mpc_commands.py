@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from mpc.formulation.feasibility import check_problem
+from mpc.analysis.clearance import trajectory_clearance
 from mpc.nlp.solver import SOLVERS
 from mpc.presets.catalogue import CATALOGUE, problem_entry
 from mpc.presets.controllers import make_mpc_controller
@@ -25,9 +26,11 @@ from .common import (
     add_motion,
     add_outputs,
     add_problem,
+    add_scene,
     add_solver_limits,
     at_most,
     check_outputs,
+    collision_overrides,
     failure,
     frame_target_overrides,
     load_system,
@@ -87,7 +90,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     system = load_system(args, setup, robot_name)
     model = system if args.mismatch is None else setup.mismatch(system, args.mismatch)
     seed_settings = {"seed_settings": True} if args.seed_settings else {}  # refused above where it does not exist
-    problem = setup.mpc(model, horizon=horizon, sampling=sampling, **seed_settings,
+    collision = collision_overrides(args, model, f"the {args.problem} model")
+    problem = setup.mpc(model, horizon=horizon, sampling=sampling, **seed_settings, **collision,
                         **motion_overrides(args, setup.positions(system)),
                         **frame_target_overrides(args, setup.cartesian, args.problem))
     if setup.reference is None:
@@ -97,7 +101,9 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     else:
         reference = setup.reference(problem, duration, args.radius or 0.1, args.period or 4.0)
     controller, solver = _controller(args, problem, reference)
-    plant = setup.plant(system, controller.dt, simulator, args.noise_std, args.seed)
+    # MuJoCo simulates the --scene's obstacles too (its contacts are counted).
+    world = {"scene": problem.collision.scene} if problem.collision is not None and simulator == "mujoco" else {}
+    plant = setup.plant(system, controller.dt, simulator, args.noise_std, args.seed, **world)
     noise_var = None if args.noise_std is None else args.noise_std**2
     settings = {"problem": args.problem, "robot": robot_name, "seed_settings": args.seed_settings,
                 "mismatch": args.mismatch, "noise_std": args.noise_std, "noise_var": noise_var, "seed": args.seed,
@@ -126,10 +132,16 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     if residual is not None:
         line += f", loop residual {residual:.1e} m"
     print(line)
+    clearance = None if problem.collision is None else trajectory_clearance(problem.collision, result.t, result.x)
+    if clearance is not None:
+        result.settings.update(min_distance=clearance.min_distance, closest_approach=clearance.record())
+        print(f"  closest approach {clearance.min_distance:.3g} m (coal, the meshes, along the {clearance.along}): "
+              f"{clearance.phrase()}")
     if contacts is not None:
         print(f"  {_contact_text(contacts)}")
     failed = int((~result.step_success).sum())
-    verdict = f"FAILED ({failed} steps): " if failed else ""
+    collided = clearance is not None and not clearance.collision_free
+    verdict = f"FAILED ({failed} steps): " if failed else ("FAILED (collision): " if collided else "")
     if args.json:
         wrote(result.save_json(args.json))
     if args.plot:
@@ -145,6 +157,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
                                                            f"{solver}: final error {result.final_error:.2e}"))
     if result.stopped:
         return failure(result.stop_line())
+    if collided:
+        return failure(f"the closed loop collides: {clearance.phrase()}")
     if failed:
         return failure(f"{failed} MPC steps failed to converge")
     if contacts and contacts["contacts"]:
@@ -195,6 +209,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--qp", choices=QP_FORMS, default=None,
                    help=f"QP form of --solver rti (default auto: condensed for N nu <= {CONDENSED_MAX_CONTROLS}, "
                         "else riccati)")
+    add_scene(p)
     add_solver_limits(p, "wall-time budget of each MPC step after the first (s; default: the sampling period): an "
                          "NMPC solve stopped by it applies the previous plan; an RTI step caps its QP iterations to "
                          "it and applies the previous plan if its QP fails once it is spent")

@@ -163,3 +163,17 @@ def test_a_name_a_joint_and_a_link_share_is_the_links_frame(tmp_path):
     so100 = load_robot("so100")  # its wrist link and its jaw joint are both 'gripper'
     frame = so100.model.frames[so100.frame_id()]
     assert frame.name == "gripper" and frame.type == pin.FrameType.BODY
+
+
+def test_a_urdf_by_path_resolves_package_meshes_from_the_folders_above_it():
+    import pinocchio as pin
+
+    from toolkit.robot import load_robot
+
+    panda = load_robot("panda")
+    by_path = load_robot(panda.urdf_path)
+    assert panda.urdf_path.parent in by_path.package_dirs
+    assert any((d / "example-robot-data").is_dir() for d in by_path.package_dirs)  # package://example-robot-data/...
+    geometry = pin.buildGeomFromUrdf(by_path.model, str(by_path.urdf_path), pin.GeometryType.COLLISION,
+                                     package_dirs=[str(d) for d in by_path.package_dirs])
+    assert geometry.ngeoms > 0
