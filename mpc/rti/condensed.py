@@ -137,9 +137,9 @@ class CondensedQP(RTIQP):
         C[nr: nr + n_pc] = P[:, :, 1 + nx:].reshape(n_pc, nU)
         C[nr + n_pc:] = raw.C[nr:]
         off = (st.h + P[:, :, 0]).reshape(-1)
-        for bound, lim, part in ((self._l0, st.lo, raw.l0), (self._u0, st.hi, raw.u0)):
+        for bound, lim, part in ((self._l0, st.lo_nodes, raw.l0), (self._u0, st.hi_nodes, raw.u0)):
             bound[:nr] = part[:nr]
-            np.subtract(np.tile(lim, N), off, out=bound[nr: nr + n_pc])
+            np.subtract(lim.reshape(-1), off, out=bound[nr: nr + n_pc])
             bound[nr + n_pc:] = part[nr:]
         E[:nU] = raw.E[:nU]
         lo_E = E[nU: nU + n_in]  # −Φ of the augmented rows

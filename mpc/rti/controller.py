@@ -112,9 +112,13 @@ class RTIController(ScheduledReferences):
     Args:
         problem: fixed-horizon :class:`OptimalControlProblem` (its x0 is ignored: each step
             starts at the measurement); sampling period Δt = horizon / steps. Its own
-            dynamics and ``path_constraint`` (linearised rows on nodes 1..N; with the
-            Gauss-Newton Hessian only: the constraint's curvature is not modelled) are
-            supported.
+            dynamics, its ``path_constraint`` and its ``collision`` constraint (obstacle and
+            self-collision distances ≥ the margin, the obstacles' poses at each node's time)
+            are supported: linearised rows on nodes 1..N, with the Gauss-Newton Hessian only
+            (the constraints' curvature is not modelled). Every pair of the collision
+            constraint has a row on every node: the QP's size is fixed when it is built, and
+            which pairs come close changes along a motion (a pair that starts inside its
+            margin is held to its starting distance instead).
         hessian: 'gauss-newton' (least-squares objectives; also what 'auto' gives, see
             :func:`mpc.transcription.hessian.resolve_hessian`) or 'exact' (Hessian of the Lagrangian,
             each stage block's eigenvalues clipped at ``regularization``).
@@ -199,17 +203,15 @@ class RTIController(ScheduledReferences):
         self.threads = threads.blas_threads(blas_threads)
         if problem.free_time:
             raise ProblemError("the RTI controller needs a fixed prediction horizon (horizon=None given)")
-        if problem.collision is not None:  # its QP has no rows for it yet: a silent drop would collide
-            raise ProblemError(f"the RTI controller takes no {problem.collision.name} yet: use the NMPC "
-                               "(mpc.nlp.nmpc.NMPC)")
         if problem.terminal == "task":
             raise ProblemError("the RTI controller takes terminal='equality' or 'cost', not 'task': use "
                                "terminal='cost' (the objective's task residual is in the terminal cost)")
         hessian = resolve_hessian(hessian, problem.model.f, solver="rti")
         qp = resolve_qp_form(qp, problem.steps, problem.nu)
-        if problem.path_constraint is not None and hessian == "exact":
-            raise ProblemError("hessian='exact' does not include the path_constraint's curvature: "
-                               "use hessian='gauss-newton' for a problem with a path constraint")
+        for name, given in (("path_constraint", problem.path_constraint), ("collision", problem.collision)):
+            if given is not None and hessian == "exact":
+                raise ProblemError(f"hessian='exact' does not include the {name}'s curvature: "
+                                   f"use hessian='gauss-newton' for a problem with a {name}")
         if not (qp_eps_abs > 0 and qp_max_iter >= 1 and init_max_iter >= 1):
             raise ProblemError("qp_eps_abs must be > 0, qp_max_iter and init_max_iter >= 1")
         if recovery not in RECOVERIES:

@@ -120,8 +120,8 @@ class RiccatiQP(RTIQP):
             "lbx": self._lbx, "ubx": self._ubx, "lbu": self._lbu, "ubu": self._ubu}
         n_g = sum(ng)
         self._n_pc, self._n_g = st.n_pc, n_g
-        if nh:  # the path rows' bounds on nodes 1..N, tiled once (not in every load)
-            self._lo_N, self._hi_N = np.tile(st.lo, N), np.tile(st.hi, N)
+        if nh:  # the node rows' bounds on nodes 1..N: views (the linearisation updates them)
+            self._lo_N, self._hi_N = st.lo_nodes.reshape(-1), st.hi_nodes.reshape(-1)
         if n_g:
             self._C, self._lg, self._ug = np.zeros((n_g, nx)), np.zeros(n_g), np.zeros(n_g)
             self._C[st.n_pc:] = np.eye(nx)[:n_eq]  # the terminal rows Δx_N = x_ref,N − x̄_N

@@ -144,8 +144,8 @@ class SparseQP(RTIQP):
             self._C_src[1:] = st.path.outputs[1]
             np.take(self._C_src, self._C_perm, out=self._Cs.data)
             h = st.h.reshape(-1)
-            np.subtract(np.tile(st.lo, N), h, out=self._ls[n_b:])
-            np.subtract(np.tile(st.hi, N), h, out=self._us[n_b:])
+            np.subtract(st.lo_nodes.reshape(-1), h, out=self._ls[n_b:])
+            np.subtract(st.hi_nodes.reshape(-1), h, out=self._us[n_b:])
         if not self._qp_initialised:
             self._qp.init(self._Hs, gs, self._As, self._bs, self._Cs, self._ls, self._us)
             self._qp_initialised = True

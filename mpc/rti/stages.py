@@ -3,8 +3,9 @@ r"""The linearisation evaluated at the iterate, as NumPy views of the compiled o
 :class:`LinearisedStages` calls ``rti_stages`` (:func:`~mpc.rti.linearisation.stage_function`)
 and ``rti_path`` (:func:`~mpc.rti.functions.path_function`) on the iterate w̄ into
 preallocated buffers and sees them stage-major: the defects c_k, the transposed Jacobians
-[A_k B_k]ᵀ, the stage gradients and Hessians, the terminal gradient and Hessian, the path
-constraint's h(x̄_k) and D_k = ∂h/∂x(x̄_k). Both QP forms read these views; the
+[A_k B_k]ᵀ, the stage gradients and Hessians, the terminal gradient and Hessian, the node
+constraints' h(x̄_k, s_k) (path constraint, obstacle and self-collision distances) and
+D_k = ∂h/∂x(x̄_k, s_k). Both QP forms read these views; the
 Hessian is regularised here, once, for both.
 """
 
@@ -14,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from mpc.formulation.problem import OptimalControlProblem
-from mpc.rti.functions import BufferedFunction, path_rows
+from mpc.rti.functions import BufferedFunction, node_row_bounds, path_rows
 
 __all__ = ["LinearisedStages"]
 
@@ -36,8 +37,12 @@ class LinearisedStages:
 
     Attributes:
         c (N, nx), JT (N, nz, nx) = [A_k B_k]ᵀ, A (N, nx, nx), grad (N, nz), hess (N, nz, nz),
-        gN (nx), HN (nx, nx); path rows: sel (the bounded components of h), n_h per node,
-        n_pc = N n_h in all, h (N, n_h) = h(x̄_k), D (N, n_h, nx), lo, hi (n_h) (h's units).
+        gN (nx), HN (nx, nx); node constraint rows: sel (the path constraint's bounded
+        components), n_c (the configuration constraint's pairs), n_h = |sel| + n_c per node,
+        n_pc = N n_h in all, h (N, n_h) = h(x̄_k, s_k), D (N, n_h, nx), lo, hi (n_h) the
+        nominal bounds, lo_nodes, hi_nodes (N, n_h) this linearisation's (h's units: a pair
+        closer than its margin at node 0 is bounded by its distance there, not the margin,
+        so that a start inside the margin does not make the QP infeasible).
     """
 
     def __init__(self, problem: OptimalControlProblem, funs: dict[str, ca.Function], w: np.ndarray,
@@ -61,18 +66,21 @@ class LinearisedStages:
             self.gN, self.HN = gN, HN.reshape(nx, nx)
         else:
             self.c = self.JT = self.A = self.grad = self.hess = self.gN = self.HN = np.zeros(0)
-        # Path constraint rows h(x̄_k) + D_k Δx_k ∈ [lo, hi] on nodes 1..N (none without one).
+        # Node constraint rows h(x̄_k, s_k) + D_k Δx_k ∈ [lo_k, hi_k] on nodes 1..N: the path
+        # constraint's bounded components, then the configuration constraint's pairs.
         self.sel = path_rows(pb)
-        self.n_h = nh = self.sel.size
+        self.n_c = 0 if pb.collision is None else pb.collision.size
+        self.n_h = nh = self.sel.size + self.n_c
         self.n_pc = N * nh
         self.path: BufferedFunction | None = None
+        self.lo, self.hi = node_row_bounds(pb)
+        # Per node (updated in place: a pair that starts inside its margin keeps its distance there).
+        self.lo_nodes, self.hi_nodes = np.tile(self.lo, (N, 1)), np.tile(self.hi, (N, 1))
         if nh:
-            pc = pb.path_constraint
-            self.path = BufferedFunction(funs["rti_path"], [w])
-            h_out, D_out = self.path.outputs
-            self.h = h_out.reshape(N, nh)                          # h(x̄_k), k = 1..N
+            self.path = BufferedFunction(funs["rti_path"], [w, p])
+            h_out, D_out, self.h0 = self.path.outputs
+            self.h = h_out.reshape(N, nh)                          # h(x̄_k, s_k), k = 1..N
             self.D = D_out.reshape(N, nx, nh).transpose(0, 2, 1)   # D_k (nh, nx)
-            self.lo, self.hi = pc.lower[self.sel], pc.upper[self.sel]
 
     def __call__(self) -> None:
         """Evaluate at the current iterate (and regularise the Hessian blocks)."""
@@ -86,6 +94,10 @@ class LinearisedStages:
                 self.HN[np.arange(self.nx), np.arange(self.nx)] += self.regularization
         if self.path is not None:
             self.path()
+            if self.n_c:
+                c = self.sel.size
+                np.minimum(self.lo[c:], self.h0, out=self.lo_nodes[0, c:])
+                self.lo_nodes[1:, c:] = self.lo_nodes[0, c:]
 
     def _clip_eigenvalues(self) -> None:
         """Clip each stage block's eigenvalues at ``regularization`` (exact Hessian): a

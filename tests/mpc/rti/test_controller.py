@@ -434,3 +434,35 @@ def test_numpy_condensing_with_path_rows_and_terminal_equality(pgk6_mpc, monkeyp
     np.testing.assert_allclose(numpy_.w, generated.w, atol=1e-9)
     assert np.abs(_slider_speeds(pb, generated.plan[0])).max() == pytest.approx(0.8, abs=1e-6)
     np.testing.assert_allclose(generated.plan[0][-1], pb.xf, atol=1e-9)
+
+
+@pytest.mark.parametrize("qp", ["condensed", "sparse", "riccati"])
+def test_the_arm_goes_around_an_obstacle_on_its_path(ur5, qp):
+    """UR5 turning its base by 1.5 rad, a ball where the tool passes half way: without the
+    collision rows the tool goes through it; with them every state of the closed loop keeps
+    the primitives at least the margin apart (by the distances on numbers, not the QP)."""
+    import pinocchio as pin
+
+    from mpc.presets.problems import joint_space_mpc_problem
+    from mpc.world import Scene, Sphere, robot_collision_model
+    from mpc.world.constraint import CollisionConstraint
+
+    q0 = np.array([0.0, -1.2, 1.2, -1.57, -1.57, 0.0])
+    qf, mid = q0.copy(), q0.copy()
+    qf[0], mid[0] = 1.5, 0.75
+    data = ur5.model.createData()
+    pin.framesForwardKinematics(ur5.model, data, mid)
+    scene = Scene((Sphere("ball", radius=0.08, position=data.oMf[ur5.model.getFrameId("tool0")].translation),))
+    cc = CollisionConstraint(robot_collision_model(ur5), scene, self_collision=False, margin=0.01)
+    x0, xf = np.r_[q0, np.zeros(6)], np.r_[qf, np.zeros(6)]
+    closest = {}
+    for name, collision in (("free", None), ("rows", cc)):
+        pb = joint_space_mpc_problem(ur5, horizon=0.5, sampling=0.05, x0=x0, xf=xf, collision=collision)
+        res = run_closed_loop(RTIController(pb, qp=qp, compile=False), Plant(ur5, pb.dt, substeps=20), x0,
+                              duration=1.5)
+        assert res.step_success.all()
+        closest[name] = min(cc.distances(x[:6], scene.parameters()).min() for x in res.x)
+        progress = np.abs(res.x[-1, 0] - q0[0])
+        assert progress > 1.0  # well past the ball, on its way to qf
+    assert closest["free"] < -0.05
+    assert closest["rows"] >= 0.01 - 1e-3
