@@ -65,3 +65,21 @@ def test_plan_analysis_benchmark_quick_writes_every_row(tmp_path):
         assert set(case["rows"]) == {"now (solve)", "solve + analysis asked", "analysis alone"}
         assert case["same_optimum"] and case["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
     assert "x now" in proc.stdout
+
+
+@pytest.mark.slow
+def test_collision_benchmark_quick_reports_free_and_scene_rows(tmp_path):
+    """benchmarks/collision.py --quick (UR5, free space and one obstacle, plan and RTI loop on
+    CasADi's VM): the scene row has its distance rows (pairs x N), a plan clear of the
+    obstacle by coal and an RTI loop that kept the primitives apart; no time is asserted."""
+    out = tmp_path / "collision.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "collision.py"), "--quick", "--json", str(out)],
+                          capture_output=True, text=True, env=dict(os.environ), timeout=1800)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads(out.read_text())
+    free, scene = report["cases"]
+    assert (free["obstacles"], scene["obstacles"]) == (0, 1) and free["pairs"] == 0 < scene["pairs"]
+    assert scene["rti"]["rows"] == scene["pairs"] * 10 and scene["plan"]["rows"] > 0
+    assert scene["plan"]["verdict"] in ("solved", "acceptable") and scene["plan"]["min_distance"] >= 0.0
+    assert scene["rti"]["min_primitive_distance"] >= 0.01 - 1e-3
+    assert scene["rti"]["step_median_ms_ratio"] > 0 and "| ur5 | 1 | off |" in proc.stdout
