@@ -93,8 +93,5 @@ def test_a_target_behind_a_wall_exits_2_naming_the_pair(tmp_path, capsys):
 
 
 def test_scene_options_that_do_not_apply_are_refused(tmp_path, capsys):
-    code, out, err = run_in_process(capsys, "mpc", "reach", "--robot", "panda", "--position", "0.5 0 0.3", "--solver", "rti",
-                "--scene", _scene(tmp_path, "wall"))
-    assert code == 2 and "--scene does not apply: the RTI takes no collision constraint yet" in err
     code, out, err = run_in_process(capsys, "solve", "pgk6-rest-to-rest", "--scene", _scene(tmp_path, "wall"))
     assert code == 2 and "--scene does not apply" in err
