@@ -26,7 +26,7 @@ __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "PLOT_SUFFIXES", "BuildPr
            "add_outputs", "add_problem", "add_scene", "add_solver_limits", "at_most", "check_output_dir",
            "check_outputs", "collision_overrides", "common_options", "failure", "floats", "frame_target_overrides",
            "install_build_progress", "joint_locks", "load_system", "locked_joints", "mismatch_spec",
-           "motion_overrides", "refuse", "remove_build_progress", "variance_to_std", "wrote"]
+           "motion_overrides", "refuse", "remove_build_progress", "variance_to_std", "world_drawing", "wrote"]
 
 
 #: File types of the output options.
@@ -222,6 +222,20 @@ def collision_overrides(args: argparse.Namespace, system: Any, what: str) -> dic
         return {}
     margin = DEFAULT_MARGIN if args.collision_margin is None else args.collision_margin
     return {"collision": CollisionConstraint(model, scene, self_collision=self_collision, margin=margin)}
+
+
+def world_drawing(collision: Any) -> dict[str, Any]:
+    """The keyword arguments of :func:`toolkit.visualization.animate` that draw a collision
+    constraint's world: the scene's obstacles (moving ones along their motion) and the
+    robot's collision primitives, the latter in the group "collision", hidden until shown
+    in MeshCat's controls ({} without a constraint)."""
+    from mpc.world.constraint import CollisionConstraint
+    from mpc.world.drawing import world_shapes
+
+    if not isinstance(collision, CollisionConstraint):
+        return {}
+
+    return {"shapes": world_shapes(collision.scene, collision.model), "hidden": ["collision"]}
 
 
 def add_solver_limits(p: argparse.ArgumentParser, wall_time: str) -> None:

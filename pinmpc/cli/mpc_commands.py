@@ -40,6 +40,7 @@ from .common import (
     positive_float,
     refuse,
     variance_to_std,
+    world_drawing,
     wrote,
 )
 
@@ -154,7 +155,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
 
         robot, q = setup.frames(system, result.x)
         wrote(animate(robot, result.t, q, args.html, title=f"{verdict}{args.problem} on {robot_name}, closed-loop "
-                                                           f"{solver}: final error {result.final_error:.2e}"))
+                                                           f"{solver}: final error {result.final_error:.2e}",
+                      **world_drawing(problem.collision)))
     if result.stopped:
         return failure(result.stop_line())
     if collided:

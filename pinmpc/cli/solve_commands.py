@@ -34,6 +34,7 @@ from .common import (
     positive_float,
     positive_int,
     refuse,
+    world_drawing,
     wrote,
 )
 
@@ -134,7 +135,8 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
         robot, q = setup.frames(system, plan.x)
         title = f"FAILED ({plan.stop.cause if plan.stop else plan.status})" if verdict == "failed" else verdict
-        wrote(animate(robot, plan.t, q, args.html, title=f"{args.problem} on {robot_name}, {plan.objective}: {title}"))
+        wrote(animate(robot, plan.t, q, args.html, title=f"{args.problem} on {robot_name}, {plan.objective}: {title}",
+                      **world_drawing(problem.collision)))
     if verdict == "failed":
         return failure(diagnosis)
     return EXIT_OK

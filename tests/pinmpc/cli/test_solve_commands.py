@@ -95,3 +95,21 @@ def test_a_target_behind_a_wall_exits_2_naming_the_pair(tmp_path, capsys):
 def test_scene_options_that_do_not_apply_are_refused(tmp_path, capsys):
     code, out, err = run_in_process(capsys, "solve", "pgk6-rest-to-rest", "--scene", _scene(tmp_path, "wall"))
     assert code == 2 and "--scene does not apply" in err
+
+
+
+def test_the_html_draws_the_scene_and_the_collision_primitives(tmp_path, capsys, moving_scene, check_world_drawing):
+    html = tmp_path / "plan.html"
+    code, out, err = run_in_process(capsys, "solve", "rest-to-rest", "--robot", "ur5", "--steps", "10", "--substeps", "1",
+                                    "--horizon", "2", "--max-iter", "1", "--scene", moving_scene,
+                                    "--no-self-collision", "--html", str(html))
+    assert code == 1 and f"wrote {html}" in out  # one iteration: the plan fails, and is drawn all the same
+    check_world_drawing(html)
+
+
+def test_the_html_draws_no_world_without_a_collision_constraint(tmp_path, capsys, animation_commands):
+    html = tmp_path / "plan.html"
+    code, out, err = run_in_process(capsys, "solve", "rest-to-rest", "--robot", "ur5", "--steps", "10", "--substeps", "1",
+                                    "--max-iter", "1", "--no-self-collision", "--html", str(html))
+    assert code == 1 and f"wrote {html}" in out
+    assert not any("/pinmpc/" in c.get("path", "") for c in animation_commands(html))
