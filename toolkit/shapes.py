@@ -163,7 +163,7 @@ def shape_placements(robot: Robot, shapes: Sequence[Shape], q: np.ndarray, t: np
     """World placements (K, S, 4, 4) of the shapes at configurations q (K, nq) and times t (K,)."""
     out = np.empty((len(q), len(shapes), 4, 4))
     data = robot.model.createData()
-    frames = {s.frame: robot.model.getFrameId(s.frame) for s in shapes if s.frame is not None}
+    frames = {s.frame: robot.frame_id(s.frame) for s in shapes if s.frame is not None}
     paths = {i: np.asarray(s.path(np.asarray(t, dtype=np.float64)), dtype=np.float64)
              for i, s in enumerate(shapes) if s.path is not None}
     for i, positions in paths.items():

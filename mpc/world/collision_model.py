@@ -254,7 +254,7 @@ def collision_geometry(robot: Robot) -> pin.GeometryModel:
         if not model.existFrame(frame.name):
             raise ProblemError(f"{robot.urdf_path}: collision object '{obj.name}' is on link '{frame.name}', which "
                                f"robot '{robot.name}' has no frame for")
-        fid = model.getFrameId(frame.name)
+        fid = robot.frame_id(frame.name)  # of a joint and a link that share the name, the link's
         in_link = frame.placement.inverse() * obj.placement
         placed = pin.GeometryObject(obj.name, model.frames[fid].parentJoint, fid, model.frames[fid].placement * in_link,
                                     obj.geometry, obj.meshPath, obj.meshScale)
@@ -335,7 +335,7 @@ class CollisionModel:
 
     def joint_of(self, link: str) -> int:
         """The joint whose body carries ``link`` (0: fixed to the world)."""
-        return int(self.robot.model.frames[self.robot.model.getFrameId(link)].parentJoint)
+        return int(self.robot.model.frames[self.robot.frame_id(link)].parentJoint)
 
     def moving_links(self) -> list[str]:
         """The links some joint moves (the others' distances to the world do not depend on q)."""
@@ -430,7 +430,7 @@ def robot_collision_model(robot: Robot, *, primitives: Any = (), shape: str = "a
     links = list(dict.fromkeys(p.link for p in prims))
 
     def joint_of(link: str) -> int:
-        return int(robot.model.frames[robot.model.getFrameId(link)].parentJoint)
+        return int(robot.model.frames[robot.frame_id(link)].parentJoint)
 
     candidates, adjacent = _link_pairs(robot, links, joint_of)
     srdf_path = None if srdf is False else (find_srdf(robot.urdf_path) if srdf is None or srdf is True else Path(srdf))
@@ -453,7 +453,7 @@ def _overlapping_at(robot: Robot, prims: tuple, pairs: list, q: np.ndarray) -> l
     pin.framesForwardKinematics(robot.model, data, q)
     world = []
     for p in prims:
-        M = data.oMf[robot.model.getFrameId(p.link)]
+        M = data.oMf[robot.frame_id(p.link)]
         world.append(p.world(np.asarray(M.translation), np.asarray(M.rotation)))
     out = []
     for first, second in pairs:

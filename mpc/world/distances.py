@@ -123,7 +123,7 @@ class CollisionDistances:
         robot = model.robot
         self.nq = robot.nq
         prims = model.primitives
-        self._frames = [robot.model.getFrameId(p.link) for p in prims]
+        self._frames = [robot.frame_id(p.link) for p in prims]
         pairs: list[DistancePair] = []
         self._self: list[tuple[int, int]] = []
         if self_collision:

@@ -1,10 +1,14 @@
 """``pinmpc solve``: a failure exits 1 with its cause in one line, a plan that meets its
-checks at an iteration limit exits 0 with a warning that says which checks it passed."""
+checks at an iteration limit exits 0 with a warning that says which checks it passed; with
+--scene, bad scenes exit 2, the plan goes around the obstacles and --html draws them."""
 
 import json
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
+import pytest
 
 PINMPC = str(Path(sys.executable).with_name("pinmpc"))
 #: The seed arm's rest-to-rest on IPOPT without compiling: quick to build and to solve.
@@ -113,3 +117,52 @@ def test_the_html_draws_no_world_without_a_collision_constraint(tmp_path, capsys
                                     "--max-iter", "1", "--no-self-collision", "--html", str(html))
     assert code == 1 and f"wrote {html}" in out
     assert not any("/pinmpc/" in c.get("path", "") for c in animation_commands(html))
+
+
+# -- a reach around a box that stands across the free path: the scene files of scenes/ --
+SCENES_DIR = Path(__file__).resolve().parents[3] / "scenes"
+
+
+def _ur10_urdf() -> Path:
+    from toolkit.robot import example_robot_data_dir
+
+    return example_robot_data_dir() / "ur_description" / "urdf" / "ur10_robot.urdf"
+
+
+def _reach_around_the_box(capsys, tmp_path, robot, scene, position, *options):
+    """Solve the reach with and without the scene; the plan with it reaches the target with
+    its meshes clear (coal), the plan without it passes through the box. The frame's
+    position is computed by plain Pinocchio on the URDF."""
+    import pinocchio as pin
+    from toolkit.robot import load_robot
+    from mpc.world import CollisionConstraint, load_scene
+
+    target = np.array([float(v) for v in position.split()])
+    args = ["solve", "reach", "--robot", robot, "--position", position, *options]
+    code, out, err = run_in_process(capsys, *args, "--scene", str(scene), "--collision-margin", "0.04",
+                                    "--json", str(tmp_path / "around.json"))
+    assert code == 0, err
+    around = json.loads((tmp_path / "around.json").read_text())
+    assert around["verdict"] == "solved" and around["min_distance"] >= 0
+    urdf = load_robot(robot).urdf_path
+    model = pin.buildModelFromUrdf(str(urdf))
+    data, tool = model.createData(), model.getFrameId("tool0")
+    for x in (around["x"][-1], around["feedback_replay_x"][-1]):  # the plan's end and the plant's
+        pin.framesForwardKinematics(model, data, np.asarray(x[:model.nq]))
+        assert np.linalg.norm(data.oMf[tool].translation - target) < 1e-4
+
+    code, out, err = run_in_process(capsys, *args, "--json", str(tmp_path / "free.json"))
+    assert code == 0, err
+    free = np.asarray(json.loads((tmp_path / "free.json").read_text())["x"])
+    box = CollisionConstraint(load_robot(robot), load_scene(scene), self_collision=False)
+    assert box.closest_approach(free[:, :model.nq], np.zeros(len(free))).min_distance < 0  # through the box
+
+
+def test_ur5_reaches_around_a_box_across_its_free_path(capsys, tmp_path):
+    _reach_around_the_box(capsys, tmp_path, "ur5", SCENES_DIR / "ur5_box.toml", "0.4 0.3 0.3", "--steps", "20")
+
+
+@pytest.mark.slow
+def test_an_arm_given_by_its_urdf_reaches_around_a_box_across_its_free_path(capsys, tmp_path):
+    _reach_around_the_box(capsys, tmp_path, str(_ur10_urdf()), SCENES_DIR / "ur10_box.toml", "0.6 0.4 0.4",
+                          "--frame", "tool0", "--steps", "20")
