@@ -190,3 +190,12 @@ def test_round_shapes_are_covered_by_circumscribed_polytopes(rng):
         assert np.max(surface @ hull.equations[:, :3].T + hull.equations[:, 3]) <= 1e-12
     box = geometry_points(pin.GeometryObject("b", 0, 0, pin.SE3.Identity(), coal.Box(0.1, 0.2, 0.3)))
     assert np.allclose(np.abs(box), [0.05, 0.1, 0.15])
+
+
+def test_a_link_that_shares_its_name_with_a_joint_gets_its_primitive():
+    """z1's fixed joint 'gripperStator' and its link of that name: the link's body frame."""
+    z1 = load_robot("z1")
+    model = robot_collision_model(z1)
+    assert "gripperStator" in model.links
+    frame = z1.model.frames[z1.frame_id("gripperStator")]
+    assert frame.type == pin.FrameType.BODY and model.joint_of("gripperStator") == frame.parentJoint
