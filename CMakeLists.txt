@@ -75,6 +75,7 @@ set_target_properties(_hpipm PROPERTIES
   BUILD_WITH_INSTALL_RPATH ON)
 install(TARGETS _hpipm LIBRARY DESTINATION mpc/rti)
 install(DIRECTORY urdf/ DESTINATION toolkit/urdf)
+install(DIRECTORY scenes/ DESTINATION mpc/scenes)
 
 # The command's Ctrl-C handler (plain C, Python's API): exit 130 even inside C code.
 Python_add_library(_sigint MODULE WITH_SOABI src/sigint/sigint.c)

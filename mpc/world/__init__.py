@@ -62,6 +62,7 @@ from mpc.world.scene import (
     Scene,
     Sphere,
     Waypoints,
+    bundled_scene_dir,
     load_scene,
     parse_scene,
 )
@@ -69,5 +70,6 @@ from mpc.world.scene import (
 __all__ = ["DEFAULT_MARGIN", "DEFAULT_SMOOTHING", "SHAPES", "Box", "Capsule", "ClosestApproach", "CollisionConstraint",
            "CollisionDistances", "CollisionModel", "ConstantVelocity", "Contact", "Cylinder", "DistancePair",
            "ExactDistances", "HalfSpace", "LinkCapsule", "LinkSphere", "MujocoPlant", "Obstacle", "Scene", "Sphere",
-           "Waypoints", "collision_geometry", "collision_shapes", "enclosing_capsule", "enclosing_sphere", "find_srdf",
-           "load_scene", "parse_scene", "robot_collision_model", "scene_shapes", "world_shapes"]
+           "Waypoints", "bundled_scene_dir", "collision_geometry", "collision_shapes", "enclosing_capsule",
+           "enclosing_sphere", "find_srdf", "load_scene", "parse_scene", "robot_collision_model", "scene_shapes",
+           "world_shapes"]

@@ -59,7 +59,7 @@ from toolkit.side_data import NonNegative, Positive, Schema, Vector3, validate
 from toolkit.validation import as_matrix, as_positive, as_rows, as_vector
 
 __all__ = ["POSE_SIZE", "SHAPES", "Box", "Capsule", "ConstantVelocity", "Cylinder", "HalfSpace", "Obstacle", "Scene",
-           "Sphere", "Waypoints", "load_scene", "parse_scene", "rotation_about_normal"]
+           "Sphere", "Waypoints", "bundled_scene_dir", "load_scene", "parse_scene", "rotation_about_normal"]
 
 #: Run-time parameters per obstacle: its position (3) and its rotation matrix, column-major (9).
 POSE_SIZE = 12
@@ -407,6 +407,14 @@ def parse_scene(data: Any, source: str | Path = "scene") -> Scene:
             raise ProblemError(f"{source}: obstacle names must be non-empty")
     obstacles = tuple(_obstacle(name, entry, source) for name, entry in scene.obstacles.items())
     return Scene(obstacles, scene.description, source)
+
+
+def bundled_scene_dir() -> Path:
+    """Folder of the example scenes (``scenes/``): the installed copy, else the source tree's."""
+    installed = Path(__file__).resolve().parents[1] / "scenes"
+    if installed.is_dir():
+        return installed
+    return Path(__file__).resolve().parents[2] / "scenes"
 
 
 def load_scene(path: str | Path) -> Scene:

@@ -19,6 +19,7 @@ from mpc.world.scene import (
     Scene,
     Sphere,
     Waypoints,
+    bundled_scene_dir,
     load_scene,
     parse_scene,
     rotation_about_normal,
@@ -140,3 +141,5 @@ def test_every_shipped_scene_loads(path):
 def test_the_scenes_the_examples_name_are_shipped():
     assert {p.stem for p in SCENES.glob("*.toml")} >= {"table_box", "shelf", "moving_ball"}
     assert load_scene(SCENES / "moving_ball.toml").moving
+    # the installed package's copy (CMakeLists.txt installs scenes/ as mpc/scenes), else these
+    assert {p.name for p in bundled_scene_dir().glob("*.toml")} == {p.name for p in SCENES.glob("*.toml")}
