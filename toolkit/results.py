@@ -48,7 +48,12 @@ def atomic_write(path: str | Path, write: Callable[[Path], Any]) -> Path:
     if given.is_dir():
         raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(given))
     if written_in_place(given):
-        write(given)  # a device or a FIFO: renaming over it would replace it with a plain file
+        try:
+            write(given)  # a device or a FIFO: renaming over it would replace it with a plain file
+        except OSError as exc:
+            if exc.filename is not None:
+                raise
+            raise type(exc)(exc.errno, exc.strerror, str(given)) from exc  # say which output failed
         return given
     target = given.resolve() if given.is_symlink() else given
     target.parent.mkdir(parents=True, exist_ok=True)

@@ -96,7 +96,7 @@ def test_a_device_is_never_replaced_and_its_error_is_raised():
 
     with pytest.raises(OSError) as err:
         write_json("/dev/full", {"c": 1})
-    assert err.value.errno == errno.ENOSPC
+    assert err.value.errno == errno.ENOSPC and err.value.filename == "/dev/full"  # the message names the output
     assert stat.S_ISCHR(os.stat("/dev/full").st_mode)
     assert not [n for n in os.listdir("/dev") if n.startswith(".full.")]
 
