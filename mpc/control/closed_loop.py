@@ -145,8 +145,14 @@ class ClosedLoopResult:
             return ""
         dt = self.t[1] - self.t[0]
         settle = len(self.u) - self.stopped_at_step - 1
-        return (f"closed loop stopped at t = {(self.stopped_at_step + 1) * dt:.3g} s: {self.stop_reason}; "
+        line = (f"closed loop stopped at t = {(self.stopped_at_step + 1) * dt:.3g} s: {self.stop_reason}; "
                 f"braked for {settle * dt:.3g} s")
+        failed = [s for s, ok in zip(self.step_status, self.step_success) if not ok]
+        if failed and all("time budget" in s for s in failed):
+            line += (f" (every failed step ran out of its time budget: the controller needs more than "
+                     f"{dt:.3g} s per step on this machine; a longer sampling period, the RTI, or no budget "
+                     f"(pinmpc: --sampling, --solver rti, --max-wall-time inf))")
+        return line
 
 
 def _target(controller: Any, t_final: float) -> np.ndarray | None:

@@ -49,8 +49,8 @@ def as_wall_time(value: Any) -> float | None:
 
 class Deadline(ca.Callback):
     """CasADi's iteration callback (the ``iteration_callback`` option of ``nlpsol``) for
-    IPOPT and the SQP method: asks the solver to stop once :attr:`deadline`
-    (``time.perf_counter()``, s) has passed, and remembers that it did (:attr:`stopped`).
+    IPOPT and the SQP method: asks the solver to stop once :attr:`deadline` (s, on the clock
+    given to :meth:`arm`) has passed, and remembers that it did (:attr:`stopped`).
     The solver then reports 'User_Requested_Stop', as for Ctrl-C."""
 
     def __init__(self, nlp: dict[str, Any]):
@@ -58,12 +58,13 @@ class Deadline(ca.Callback):
         x, g, p = nlp["x"].sparsity(), nlp["g"].sparsity(), nlp["p"].sparsity()
         self._sparsity = {"x": x, "f": ca.Sparsity.dense(1, 1), "g": g, "lam_x": x, "lam_g": g, "lam_p": p}
         self.deadline: float | None = None
+        self.clock = time.perf_counter
         self.stopped = False
         self.construct("deadline", {})
 
-    def arm(self, deadline: float | None) -> None:
-        """Stop the next solve at ``deadline`` (None: never)."""
-        self.deadline, self.stopped = deadline, False
+    def arm(self, deadline: float | None, clock: Any = time.perf_counter) -> None:
+        """Stop the next solve at ``deadline`` on ``clock`` (None: never)."""
+        self.deadline, self.clock, self.stopped = deadline, clock, False
 
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
@@ -84,7 +85,7 @@ class Deadline(ca.Callback):
         return ca.Sparsity.dense(1, 1)
 
     def eval(self, arg: Any) -> list[int]:
-        if self.deadline is not None and time.perf_counter() >= self.deadline:
+        if self.deadline is not None and self.clock() >= self.deadline:
             self.stopped = True
             return [1]
         return [0]

@@ -6,9 +6,11 @@ is warm-started from the previous plan's primal and dual vectors shifted by one 
 (a :class:`~mpc.nlp.plan.WarmStart`) and analyses nothing (the last plan's feedback gains,
 replays and discretisation check are computed only if :attr:`NMPC.plan` is asked for them);
 if the solver fails, the controller applies the shifted previous plan's next control and
-says so in the step record. Each solve but the first has a wall-time budget (default: the
-sampling period): a solve stopped by it counts as failed (its record's status starts with
-'time budget'); the first, with no plan to fall back on, has the solver's ``max_wall_time``. Targets, reference trajectories and the offset-free disturbance estimate
+says so in the step record. Each solve but the first has a time budget (default: the
+sampling period) of this process's CPU time, so that the other processes of a shared machine
+do not cut it short (on a core of its own, CPU and wall time are the same): a solve stopped by
+it counts as failed (its record's status starts with 'time budget'); the first, with no plan
+to fall back on, has the solver's ``max_wall_time``. Targets, reference trajectories and the offset-free disturbance estimate
 are parameters of the compiled NLP (:mod:`mpc.formulation.references`, :mod:`mpc.control.offset_free`):
 :meth:`NMPC.set_target` and :meth:`NMPC.set_reference` never recompile.
 """
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -54,7 +57,7 @@ class NMPC(ScheduledReferences):
         reference: a :class:`~mpc.formulation.references.ReferenceTrajectory` to track (default: the problem's set point).
         blas_threads: BLAS/OpenMP threads inside :meth:`make_step` (:mod:`toolkit.threads`;
             default 1 or ``PINMPC_BLAS_THREADS``; None leaves them alone).
-        time_budget: wall-time budget of each solve after the first (s; default None: the
+        time_budget: CPU-time budget of each solve after the first (s; default None: the
             sampling period; ``math.inf``: the solver's ``max_wall_time``).
         options: :class:`~mpc.nlp.solver.OCPSolver`'s (max_iter, max_wall_time, hessian, ...).
     """
@@ -115,7 +118,7 @@ class NMPC(ScheduledReferences):
             self._cost_scale = self.ocp.cost_scale(w0, ms.parameters(y, problem_parameters=p))
         budget = None if last is None else self.time_budget  # the first solve has nothing to fall back on
         plan = self.ocp.solve(y, initial_guess="interpolation", warm_start=warm, cost_scale=self._cost_scale,
-                              parameters=p, max_wall_time=budget)
+                              parameters=p, max_wall_time=budget, clock=time.process_time)
         fallback = False
         status = plan.status
         if budget is not None and plan.stop is not None and plan.stop.cause == "time limit":

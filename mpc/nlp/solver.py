@@ -271,6 +271,7 @@ class OCPSolver:
         parameters: np.ndarray | None = None,
         max_iter: int | None = None,
         max_wall_time: float | None = None,
+        clock: Any = None,
     ) -> Plan:
         """Solve from ``x_init`` (default: the problem's x0) to ``x_target`` (default xf).
 
@@ -283,13 +284,16 @@ class OCPSolver:
         parameter vector instead (references, disturbance and weights, e.g. a controller's
         :class:`~mpc.formulation.references.ReferenceSchedule`'s). None of them recompiles anything.
         ``max_iter``, ``max_wall_time`` (s): this solve's limits (default: the solver's); the
-        time counts from this call, the 'auto' fallback to IPOPT included.
+        time counts from this call, the 'auto' fallback to IPOPT included, on ``clock``: None is
+        the wall clock (``time.perf_counter``); a closed loop's step budget passes
+        ``time.process_time``, this process's CPU time, which other processes do not consume.
         """
         pb, ms = self.problem, self.transcription
         t_start = time.perf_counter()
         max_iter = self.max_iter if max_iter is None else as_int(max_iter, "max_iter", minimum=1, error=ProblemError)
         max_wall_time = self.max_wall_time if max_wall_time is None else as_wall_time(max_wall_time)
-        deadline = None if max_wall_time is None else t_start + max_wall_time
+        now = time.perf_counter if clock is None else clock
+        deadline = None if max_wall_time is None else now() + max_wall_time
         x_init = pb.x0 if x_init is None else check_state_magnitude(
             as_vector(x_init, pb.nx, "x_init", error=ProblemError), "x_init")
         if parameters is not None:
@@ -331,11 +335,11 @@ class OCPSolver:
 
         budget_note = ""
         if deadline is not None and self._deadline is None:  # FATROP: the time left as iterations
-            solver, budget_note = self._fatrop_budget(args, max_iter, deadline)
+            solver, budget_note = self._fatrop_budget(args, max_iter, deadline - now())
         else:
             solver = self._variant(max_iter)
             if self._deadline is not None:
-                self._deadline.arm(deadline)
+                self._deadline.arm(deadline, now)
         t0 = time.perf_counter()
         try:
             with interrupts.deferred():  # CasADi's solvers catch Ctrl-C: it is raised after them
@@ -413,7 +417,7 @@ class OCPSolver:
         )
         if not plan.success:
             logger.warning("%s did not converge: %s (%s)", self.solver_name, status, stop.cause)
-            left = None if deadline is None else deadline - time.perf_counter()
+            left = None if deadline is None else deadline - now()
             # 'auto' falls back to IPOPT (general sparse KKT) from the same start, in the time left;
             # not when the time is spent or the start or target cannot be met by any solver.
             if (self.auto and self.solver_name == "fatrop" and (left is None or left > 0)
@@ -425,7 +429,7 @@ class OCPSolver:
                                              cost_scale=cost_scale, reference=reference, disturbance=disturbance,
                                              parameters=parameters, max_iter=max_iter,
                                              max_wall_time=None if deadline is None else max(
-                                                 deadline - time.perf_counter(), 1e-6))
+                                                 deadline - now(), 1e-6), clock=clock)
                 retry.extra["fallback_from"] = {"solver": "fatrop", "status": status, "cause": stop.cause,
                                                 "iterations": plan.iterations, "solve_time_s": plan.solve_time_s}
                 retry.solve_time_s += plan.solve_time_s
@@ -450,14 +454,14 @@ class OCPSolver:
             self._variants[max_iter] = solver
         return solver
 
-    def _fatrop_budget(self, args: dict[str, Any], max_iter: int, deadline: float) -> tuple[ca.Function, str]:
-        """(solver, note) for a FATROP solve that must end by ``deadline``: its iteration
+    def _fatrop_budget(self, args: dict[str, Any], max_iter: int, time_left: float) -> tuple[ca.Function, str]:
+        """(solver, note) for a FATROP solve that must end within ``time_left`` (s): its iteration
         limit the time left over its time per iteration, when that is fewer than ``max_iter``."""
         budget = self.fatrop_budget
         if budget.iteration_time_s is None:
             budget.estimate(self._solver, args["x0"], args["p"],
                             args.get("lam_g0", np.zeros(self.transcription.lbg.size)))
-        n = budget.iterations(deadline - time.perf_counter(), max_iter)
+        n = budget.iterations(time_left, max_iter)
         return (self._variant(max_iter), "") if n is None else (self._variant(n), budget.note(n))
 
 

@@ -7,11 +7,16 @@ each solve of the step is capped at the iterations that fit in what is left of t
 .. math::  n = (t_\text{deadline} − t) / \hat t_\text{it},\qquad
            \hat t_\text{it} = \frac{\sum_j \gamma^{m-j} T_j}{\sum_j \gamma^{m-j} n_j},
 
-with T_j and n_j the wall time and the iterations of the controller's past solves of the
+with T_j and n_j the CPU time and the iterations of the controller's past solves of the
 same kind (the hard QP, or the larger soft-constrained one; decay γ per solve; before any, a
 pessimistic prior), handed to :meth:`mpc.rti.qp.RTIQP.budget`.
 The controller checks :meth:`StepBudget.spent` between the phases of the step (recovery,
 prediction, SQP iterations) and skips what no longer fits.
+
+The budget counts this process's CPU time (``time.process_time``), not the wall clock: on a
+shared machine the other processes' share of the cores would otherwise cut every step short
+and the loop would run on fallbacks; on a core of its own the two are the same. The wall
+time of each step is recorded beside it (slow steps are counted and warned about).
 """
 
 from __future__ import annotations
@@ -48,7 +53,7 @@ class StepBudget:
     """The clock of the current step and the measured time per QP iteration.
 
     Attributes:
-        deadline: perf_counter time at which the current step's budget ends, None outside a
+        deadline: process_time at which the current step's budget ends, None outside a
             step (or with an infinite budget).
         over: whether something was cut or skipped in the current step for lack of time.
     """
@@ -59,8 +64,8 @@ class StepBudget:
         self._sums: dict[str, list[float]] = {}  # per kind of solve: [decayed time (s), decayed iterations]
 
     def start(self, budget: float, start: float | None = None) -> None:
-        """A step of ``budget`` s begins (at perf_counter time ``start``, default now)."""
-        start = time.perf_counter() if start is None else start
+        """A step of ``budget`` s of CPU time begins (at process_time ``start``, default now)."""
+        start = time.process_time() if start is None else start
         self.deadline = None if math.isinf(budget) else start + budget
         self.over = False
 
@@ -70,7 +75,7 @@ class StepBudget:
 
     def spent(self) -> bool:
         """Whether the current step's budget is spent."""
-        return self.deadline is not None and time.perf_counter() >= self.deadline
+        return self.deadline is not None and time.process_time() >= self.deadline
 
     def iteration_time_s(self, kind: str = "hard") -> float:
         """t̂_it, the measured time of one QP iteration of a kind of solve (s)."""
@@ -82,17 +87,17 @@ class StepBudget:
         no deadline)."""
         if self.deadline is None:
             return None
-        return max(self.deadline - time.perf_counter(), 0.0) / self.iteration_time_s(kind)
+        return max(self.deadline - time.process_time(), 0.0) / self.iteration_time_s(kind)
 
     def solve(self, qp: Any, solve: Any, kind: str = "hard") -> bool:
         """``solve()`` (a solve of ``qp``, an :class:`~mpc.rti.qp.RTIQP`, of a ``kind``: 'hard'
         or 'soft') capped at :meth:`iterations_left`, its time and iterations folded into
         t̂_it; its result."""
         qp.budget(self.iterations_left(kind))
-        start = time.perf_counter()
+        start = time.process_time()
         ok = solve()
         if qp.iterations > 0:
             sums = self._sums.setdefault(kind, [PRIOR_ITERATION_TIME_S, 1.0])
-            sums[0] = ITERATION_TIME_DECAY * sums[0] + (time.perf_counter() - start)
+            sums[0] = ITERATION_TIME_DECAY * sums[0] + (time.process_time() - start)
             sums[1] = ITERATION_TIME_DECAY * sums[1] + qp.iterations
         return ok

@@ -334,15 +334,15 @@ class RTIController(Recovery, ScheduledReferences):
             return self._make_step(y)
 
     def _make_step(self, y: np.ndarray) -> np.ndarray:
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         y = self._check_state(y)
         try:
             if not self._initialised:
-                self.budget.start(self.init_budget_s, t0)
+                self.budget.start(self.init_budget_s, cpu0)
                 u, success, fallback, status, qp_iters, sqp_iters = self._initialise(y)
                 t1 = time.perf_counter()
             else:
-                self.budget.start(self.step_budget_s, t0)
+                self.budget.start(self.step_budget_s, cpu0)
                 qp_iters = self._prep_iterations
                 u, ok = self.feedback(y)
                 qp_iters += self.last_qp_iterations

@@ -210,9 +210,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"QP form of --solver rti (default auto: condensed for N nu <= {CONDENSED_MAX_CONTROLS}, "
                         "else riccati)")
     add_scene(p)
-    add_solver_limits(p, "wall-time budget of each MPC step after the first (s; default: the sampling period): an "
-                         "NMPC solve stopped by it applies the previous plan; an RTI step caps its QP iterations to "
-                         "it and applies the previous plan if its QP fails once it is spent")
+    add_solver_limits(p, "time budget of each MPC step after the first (s of this process's CPU time, which a busy "
+                         "machine does not cut short; default: the sampling period): an NMPC solve stopped by it "
+                         "applies the previous plan; an RTI step caps its QP iterations to it and applies the "
+                         "previous plan if its QP fails once it is spent")
     add_outputs(p, "the closed loop")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_mpc)

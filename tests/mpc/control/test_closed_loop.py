@@ -163,3 +163,16 @@ def test_a_solve_the_user_stopped_ends_the_loop_and_is_not_a_failed_step(planar,
     with pytest.raises(KeyboardInterrupt):
         run_closed_loop(nmpc, Plant(planar, problem.dt, substeps=10), problem.x0, 5.0)
     assert len(solves) == 3 and len(nmpc.records) == 2 and all(r.success for r in nmpc.records)
+
+
+def test_a_loop_stopped_by_steps_out_of_time_says_so_and_what_to_try(planar, problem):
+    """An NMPC whose every solve after the first has a budget no solve fits in (1e-9 s of CPU
+    time): its steps fail, the guard stops the loop, and the line names the time budget."""
+    from mpc.nlp.nmpc import NMPC
+
+    ctrl = NMPC(problem, time_budget=1e-9)
+    result = run_closed_loop(ctrl, Plant(planar, problem.dt, substeps=10), problem.x0, 5.0)
+    assert result.stopped and result.stop_reason == f"{problem.steps} controller steps failed in a row"
+    assert all(s.startswith("time budget 1e-09 s exceeded") for s in result.step_status[1:])
+    line = result.stop_line()
+    assert "every failed step ran out of its time budget" in line and "--solver rti" in line

@@ -49,7 +49,7 @@ def test_no_deadline_means_no_cap_and_a_past_one_means_none_left():
     budget = StepBudget()
     budget.start(math.inf)
     assert budget.deadline is None and not budget.spent() and budget.iterations_left() is None
-    budget.start(1.0, time.perf_counter() - 2.0)  # a step that began 2 s ago with 1 s to spend
+    budget.start(1.0, time.process_time() - 2.0)  # a step that began 2 CPU s ago with 1 s to spend
     assert budget.spent() and budget.iterations_left() == 0.0
     budget.stop()
     assert budget.deadline is None and not budget.spent()
