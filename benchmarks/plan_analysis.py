@@ -34,6 +34,7 @@ Writes ``out/bench/plan_analysis.json``.
 
 from __future__ import annotations
 
+import math
 import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before NumPy loads OpenBLAS
@@ -119,7 +120,7 @@ def bench_steps(repeats: int, quick: bool) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for label, (robot, problem, duration) in cases.items():
         print(f"{label}: building", flush=True)
-        ctrl = NMPC(problem)
+        ctrl = NMPC(problem, time_budget=math.inf)  # every solve to convergence: the rows compare the same work
         steps = int(round(duration / ctrl.dt))
         # The old work changes nothing the controller computes: the same torques and iterations without it.
         ctrl.reset()

@@ -34,6 +34,15 @@ def _kill(proc: subprocess.Popen) -> None:
     proc.wait()
 
 
+def _compiler_env(cmd: Sequence[str]) -> dict[str, str] | None:
+    """The compiler's environment: its temporary files (``TMPDIR``) beside its output (``-o``),
+    in the caller's build folder, so that a compiler killed with its children leaves none
+    behind in the system's folder."""
+    if "-o" not in cmd[:-1]:
+        return None
+    return dict(os.environ, TMPDIR=str(Path(cmd[cmd.index("-o") + 1]).resolve().parent))
+
+
 def run_compiler(cmd: list[str]) -> subprocess.CompletedProcess:
     """Run ``cmd`` (a compiler command line) to completion, capturing its output."""
     return run_compilers([cmd])[0]
@@ -51,7 +60,8 @@ def run_compilers(cmds: Sequence[list[str]], jobs: int = MAX_JOBS) -> list[subpr
             while pending and len(running) < max(1, jobs):
                 i = pending.pop(0)
                 out, err = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
-                proc = subprocess.Popen(cmds[i], stdout=out, stderr=err, text=True, start_new_session=True)
+                proc = subprocess.Popen(cmds[i], stdout=out, stderr=err, text=True, start_new_session=True,
+                                        env=_compiler_env(cmds[i]))
                 running[i] = (proc, out, err)
             done = [i for i, (proc, _, _) in running.items() if proc.poll() is not None]
             if not done:  # poll: os.wait() would reap children that are not ours

@@ -9,8 +9,11 @@ if the solver fails, the controller applies the shifted previous plan's next con
 says so in the step record. Each solve but the first has a time budget (default: the
 sampling period) of this process's CPU time, so that the other processes of a shared machine
 do not cut it short (on a core of its own, CPU and wall time are the same): a solve stopped by
-it counts as failed (its record's status starts with 'time budget'); the first, with no plan
-to fall back on, has the solver's ``max_wall_time``. Targets, reference trajectories and the offset-free disturbance estimate
+it is cut short (its record's status starts with 'time budget'). A cut solve whose iterate
+already satisfies the constraints (violation at most :data:`USABLE_VIOLATION`: the dynamics'
+defects, the bounds) is applied and warm-starts the next step, so that the NMPC converges
+over the steps as a real-time iteration does; else the step counts as failed and applies the
+previous plan. The first solve, with no plan to fall back on, has the solver's ``max_wall_time``. Targets, reference trajectories and the offset-free disturbance estimate
 are parameters of the compiled NLP (:mod:`mpc.formulation.references`, :mod:`mpc.control.offset_free`):
 :meth:`NMPC.set_target` and :meth:`NMPC.set_reference` never recompile.
 """
@@ -39,7 +42,12 @@ from mpc.nlp.solver import OCPSolver
 from toolkit import threads
 from toolkit.validation import as_positive, as_vector
 
-__all__ = ["NMPC"]
+__all__ = ["NMPC", "USABLE_VIOLATION"]
+
+#: Largest constraint violation (state units: rad, m, rad/s, m/s) of a solve cut short by
+#: the step budget whose iterate is still applied: its first torque is inside the bounds,
+#: and the defects are those a plan's own discretisation check tolerates.
+USABLE_VIOLATION = 1e-4
 
 logger = logging.getLogger(__name__)
 
@@ -121,9 +129,14 @@ class NMPC(ScheduledReferences):
                               parameters=p, max_wall_time=budget, clock=time.process_time)
         fallback = False
         status = plan.status
+        success = plan.success
         if budget is not None and plan.stop is not None and plan.stop.cause == "time limit":
             status = f"time budget {budget:.3g} s exceeded after {plan.iterations} iterations ({plan.status})"
-        if plan.success or not self._next_u:
+            if (plan.iterations >= 1 and np.all(np.isfinite(plan.u))  # 0: the shifted plan itself
+                    and plan.constraint_violation <= USABLE_VIOLATION):
+                success = True  # a feasible iterate: applied, and the next solve goes on from it
+                status += f"; applied its iterate (constraint violation {plan.constraint_violation:.1e})"
+        if success or not self._next_u:
             self.plan = plan
             self._next_u = list(plan.u)
         else:
@@ -135,7 +148,7 @@ class NMPC(ScheduledReferences):
         if self.estimator is not None:
             self.estimator.record(y, u)
         rescued = plan.solver if "fallback_from" in plan.extra else ""
-        self.records.append(StepRecord(self.t, plan.success, status, plan.iterations, plan.solve_time_s, fallback,
+        self.records.append(StepRecord(self.t, success, status, plan.iterations, plan.solve_time_s, fallback,
                                        rescued))
         self.t += self.dt
         return np.asarray(u, dtype=np.float64)

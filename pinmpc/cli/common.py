@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import sys
 import threading
@@ -245,7 +246,7 @@ def add_solver_limits(p: argparse.ArgumentParser, wall_time: str) -> None:
 
     p.add_argument("--max-iter", type=positive_int, default=None, metavar="N",
                    help=f"iteration limit of each NLP solve (default {DEFAULT_MAX_ITER})")
-    p.add_argument("--max-wall-time", type=positive_float, default=None, metavar="S", help=wall_time)
+    p.add_argument("--max-wall-time", type=time_limit, default=None, metavar="S", help=f"{wall_time}; inf: none")
 
 
 def add_outputs(p: argparse.ArgumentParser, what: str = "the result", *, html: bool = True) -> None:
@@ -347,6 +348,13 @@ positive_int = _number(int, positive=True)
 nonnegative_int = _number(int, positive=False)
 positive_float = _number(float, positive=True)
 nonnegative_float = _number(float, positive=False)
+
+
+def time_limit(text: str) -> float:
+    """An argparse type: a time limit (s), a positive finite number or ``inf`` (none)."""
+    if text.strip().lower() in ("inf", "infinity"):
+        return math.inf
+    return positive_float(text)
 
 
 def at_most(kind: Callable[[str], Any], maximum: float, what: str) -> Callable[[str], Any]:

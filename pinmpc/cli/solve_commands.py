@@ -113,10 +113,11 @@ def cmd_solve(args: argparse.Namespace) -> int:
         overrides["seed_settings"] = True
     problem = setup.ocp(system, args.objective or "tracking", **overrides)
     # Given substeps are the user's; otherwise too coarse intervals are solved again, finer.
-    limits = {"max_iter": args.max_iter, "max_wall_time": args.max_wall_time}
+    limits = {} if args.max_iter is None else {"max_iter": args.max_iter}
+    if args.max_wall_time is not None:  # inf: no limit
+        limits["max_wall_time"] = None if math.isinf(args.max_wall_time) else args.max_wall_time
     plan = solve(problem, args.solver, initial_guess=args.guess, compile=not args.no_compile, hessian=args.hessian,
-                 max_variables=args.max_variables, refine=args.substeps is None and not args.seed_settings,
-                 **{k: v for k, v in limits.items() if v is not None})
+                 max_variables=args.max_variables, refine=args.substeps is None and not args.seed_settings, **limits)
     plan.extra["problem"] = problem.describe()
     print(plan.summary(diagnosis=False))
     verdict, diagnosis = plan.verdict, plan.diagnosis

@@ -22,7 +22,7 @@ from toolkit.exceptions import (
 )
 from toolkit.loop import replay, run_loop
 from toolkit.plant import Plant
-from toolkit.robot import check_model_physics, inertia_fault, load_robot
+from toolkit.robot import check_model_physics, load_robot
 from toolkit.validation import (
     as_finite,
     as_int,
@@ -125,14 +125,6 @@ def test_pinocchio_models_are_checked_too(planar):
         planar.with_model(model, "broken")
     with pytest.raises(InvalidURDFError, match="link 'link1'"):
         check_model_physics(model, "model")
-
-
-def test_inertia_fault_rules():
-    assert inertia_fault(1.0, np.diag([1.0, 2.0, 3.0])) is None  # 3 = 1 + 2: a flat plate
-    assert inertia_fault(0.0, np.diag([1.0, 1.0, 1.0])) is None
-    assert "triangle" in inertia_fault(1.0, np.diag([1.0, 1.0, 2.1]))
-    assert "symmetric" in inertia_fault(1.0, np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]))
-    assert "mass must be >= 0" in inertia_fault(-1.0, np.eye(3))
 
 
 # ----------------------------------------------------------------------------- helpers

@@ -97,7 +97,8 @@ def test_the_wall_time_limit_stops_fatrop_by_an_iteration_budget():
 
 
 def test_auto_spends_no_fallback_on_a_spent_time_limit():
-    s = OCPSolver(seed_problem("tracking", **MANY_ITERATIONS), compile=False)
+    # The exact Hessian keeps 'auto' on FATROP (its Hessian trial on the VM may choose Gauss-Newton, then IPOPT).
+    s = OCPSolver(seed_problem("tracking", **MANY_ITERATIONS), compile=False, hessian="exact")
     plan = s.solve(max_wall_time=1e-9)
     assert plan.solver == "fatrop" and plan.stop.cause == "time limit" and "fallback_from" not in plan.extra
     assert s._fallback is None

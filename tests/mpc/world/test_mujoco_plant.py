@@ -13,16 +13,17 @@ from mpc.exceptions import ProblemError
 from mpc.world.collision_model import robot_collision_model
 from mpc.world.exact import ExactDistances
 from mpc.world.mujoco_plant import MujocoPlant, import_mujoco, mujoco_urdf
-from mpc.world.scene import Box, Capsule, ConstantVelocity, Cylinder, HalfSpace, Scene, Sphere, Waypoints, load_scene
+from mpc.world.scene import (Box, Capsule, ConstantVelocity, Cylinder, HalfSpace, Scene, Sphere, Waypoints,
+                             bundled_scene_dir, load_scene)
 from toolkit import dynamics
 from toolkit.dynamics import JointFriction
 from toolkit.plant import Plant
 from toolkit.protocols import PlantProtocol
-from toolkit.robot import bundled_urdf_dir, load_robot
+from toolkit.robot import load_robot
 
 pytest.importorskip("mujoco")
 
-SCENES = bundled_urdf_dir().parent / "scenes"
+SCENES = bundled_scene_dir()
 #: Panda's posture with the hand 0.28 m above the table, pointing down.
 PANDA_Q = np.array([0.0, 0.3, 0.0, -1.8, 0.0, 2.1, 0.8])
 

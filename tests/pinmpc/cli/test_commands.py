@@ -77,7 +77,7 @@ def test_solve_failure_exits_1_and_its_outputs_say_failed(tmp_path):
     r = run_cli("solve", "rest-to-rest", "--objective", "tracking", "--horizon", "0.05", "--steps", "10", "--solver",
                 "ipopt", "--html", str(html), "--json", str(out))
     assert r.returncode == 1
-    assert "solver failed" in r.stderr
+    assert r.stderr.splitlines()[-1].startswith("pinmpc: error: ipopt ")  # its cause, in one line
     assert "FAILED" in html.read_text()[:5000] and json.loads(out.read_text())["success"] is False
 
 

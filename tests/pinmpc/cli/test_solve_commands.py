@@ -36,7 +36,8 @@ def test_a_plan_that_meets_its_checks_at_the_iteration_limit_is_acceptable(tmp_p
 
 
 def test_a_real_failure_exits_1_with_its_cause():
-    r = run_cli(*SOLVE, "--horizon", "0.05", "--steps", "10")
+    # The exact Hessian: without a compiler 'auto' times a trial of both, and a busy machine may choose either.
+    r = run_cli(*SOLVE, "--horizon", "0.05", "--steps", "10", "--hessian", "exact")
     assert r.returncode == 1
     line = _last_line(r.stderr)
     assert line.startswith("pinmpc: error: ipopt found the constraints locally infeasible") and "--horizon" in line

@@ -509,8 +509,9 @@ def test_cli_mpc_pgk6_closed_loop_on_the_tree(tmp_path, capsys):
     from pinmpc.cli import main
 
     out = tmp_path / "loop.json"
-    assert main(["mpc", "pgk6-rest-to-rest", "--duration", "0.2", "--no-progress", "--json", str(out),
-                 "--plot", str(tmp_path / "loop.png")]) == 0
+    # No step budget: the loop's physics is checked here, not this machine's speed.
+    assert main(["mpc", "pgk6-rest-to-rest", "--duration", "0.2", "--no-progress", "--max-wall-time", "inf",
+                 "--json", str(out), "--plot", str(tmp_path / "loop.png")]) == 0
     text = capsys.readouterr().out
     assert "gauss-newton Hessian" in text and "tree plant" in text
     run = json.loads(out.read_text())
