@@ -86,6 +86,12 @@ def resolve_qp_form(qp: str, steps: int, nu: int) -> str:
     return "condensed" if steps * nu <= CONDENSED_MAX_CONTROLS else "riccati"
 
 
+#: The initial SQP's damping (:meth:`RTIController._damp`): a step of length α must leave a
+#: next QP step shorter than 1 − (1 − CONTRACTION) α times its own, else the step length
+#: is halved (down to MIN_STEP_LENGTH); while the steps shrink it doubles back to 1.
+CONTRACTION = 0.9
+MIN_STEP_LENGTH = 1.0 / 64
+
 #: What :class:`RTIController` does when the QP fails (``recovery=``).
 RECOVERIES = ("relinearise", "none")
 
@@ -278,6 +284,7 @@ class RTIController(Recovery, ScheduledReferences):
         self._w_x1N = np.concatenate([k * nz + np.arange(nx) for k in range(1, N + 1)])
         self._w_u = np.concatenate([k * nz + nx + np.arange(nu) for k in range(N)])  # the scaled torques ũ_k
         self._w_saved, self._Y_saved = np.zeros_like(self.w), np.zeros_like(self.Y)
+        self._last_step: float | None = None  # the initial SQP's last QP step (_damp)
         self._feas_tol = max(1e-6, 100.0 * qp_eps_abs)  # a soft solution with |t| below it is feasible
         self.reset()
         self.build_time_s = time.perf_counter() - start
@@ -478,7 +485,11 @@ class RTIController(Recovery, ScheduledReferences):
 
     def iterate(self, y: np.ndarray, max_iter: int = 100, tol: float = 1e-9,
                 initial_guess: str | np.ndarray | None = "interpolation", budget: bool = False) -> dict[str, Any]:
-        """Full SQP on a fixed state: preparation + feedback until ‖Δw‖∞ ≤ tol.
+        """Full SQP on a fixed state: preparation + feedback until the QP's step ‖Δw‖∞ ≤ tol.
+        Full steps from far away can cycle (towards a distant target the velocities swing
+        between their bounds from one linearisation to the next, and with collision rows
+        carry the iterate to where the QP fails): a step that does not shrink the next one
+        halves the step length (:meth:`_damp`).
 
         ``initial_guess``: a MultipleShooting strategy name, a decision vector, or None
         (continue from the current iterate). ``budget``: stop between iterations when the
@@ -496,12 +507,13 @@ class RTIController(Recovery, ScheduledReferences):
         if initial_guess is not None:
             self.Y[:] = 0.0
             self.qp.clear_warm_start()
-        qp_iters, step = 0, np.inf
+        qp_iters, step, alpha = 0, np.inf, 1.0
+        self._last_step = None
         for it in range(1, int(max_iter) + 1):
             if budget and it > 1 and self.budget.spent():
                 return {"converged": False, "iterations": it - 1, "qp_iterations": qp_iters, "step_norm": step,
                         "over_budget": True, "qp_failed": False}
-            w_old = self.w.copy()
+            w_old, Y_old = self.w.copy(), self.Y.copy()
             self.preparation()
             qp_iters += self._prep_iterations
             _, ok = self.feedback(y)
@@ -513,12 +525,29 @@ class RTIController(Recovery, ScheduledReferences):
             if not ok:
                 return {"converged": False, "iterations": it, "qp_iterations": qp_iters, "step_norm": step,
                         "over_budget": False, "qp_failed": True}
-            step = float(np.max(np.abs(self.w - w_old)))
+            full = float(np.max(np.abs(self.w - w_old)))  # the QP's whole step
+            if full > tol:
+                alpha = self._damp(w_old, Y_old, full, alpha)
+            logger.debug("SQP iteration %d: QP step %.2e, next step length %.3g", it, full, alpha)
+            step = full
             if step <= tol:
                 return {"converged": True, "iterations": it, "qp_iterations": qp_iters, "step_norm": step,
                         "over_budget": False, "qp_failed": False}
         return {"converged": False, "iterations": int(max_iter), "qp_iterations": qp_iters, "step_norm": step,
                 "over_budget": False, "qp_failed": False}
+
+    def _damp(self, w_old: np.ndarray, Y_old: np.ndarray, full: float, alpha: float) -> float:
+        """The next step length after a QP step of ‖Δw‖∞ = ``full`` from w_old, the last
+        one taken at length ``alpha``: doubled (at most 1) if the step shrank by a part
+        (1 − :data:`CONTRACTION`) α of the last one, else halved (at least
+        :data:`MIN_STEP_LENGTH`); w and Y are moved to w_old + α Δw (Y likewise)."""
+        last, self._last_step = self._last_step, full
+        shrunk = last is None or full <= (1.0 - (1.0 - CONTRACTION) * alpha) * last
+        alpha = min(1.0, 2 * alpha) if shrunk else max(alpha / 2, MIN_STEP_LENGTH)
+        if alpha < 1.0:
+            self.w[:] = w_old + alpha * (self.w - w_old)
+            self.Y[:] = Y_old + alpha * (self.Y - Y_old)
+        return alpha
 
     def set_qp_options(self, **settings: Any) -> None:
         """Change proxqp settings (e.g. ``max_iter=1``, ``eps_abs=1e-6``) of the live solver."""
