@@ -106,7 +106,8 @@ class RTIStepRecord(StepRecord):
     + preparation). ``feedback_time_s`` runs from the measurement's arrival to u₀;
     ``preparation_time_s`` is the preparation run in this call after the feedback, i.e.
     for the next sampling instant. Step 0 is the initial SQP to convergence (all in
-    ``feedback_time_s``). ``qp_status``: proxqp's status of the feedback solve, or
+    ``feedback_time_s``; stopped by its time budget with its QPs solved, a success with
+    ``over_budget``, as a later step over its budget). ``qp_status``: proxqp's status of the feedback solve, or
     'AFFINE_FEEDBACK'.
 
     A step whose feedback QP failed has ``fallback`` True and its ``status`` says what was
@@ -412,7 +413,10 @@ class RTIController(Recovery, ScheduledReferences):
                 status += f"; its time budget of {self.init_budget_s:.3g} s is spent"
             if fallback:
                 status += ": applied the torque that holds the measured posture"
-        return u, bool(info["converged"]), fallback, status, info["qp_iterations"], info["iterations"]
+        # Stopped by its budget with every QP solved, the SQP's iterate is as good a plan as an
+        # RTI step's (which is one such iteration): a success, as a later step over its budget.
+        success = info["converged"] or (info["over_budget"] and not info["qp_failed"])
+        return u, bool(success), fallback, status, info["qp_iterations"], info["iterations"]
 
     def preparation(self) -> None:
         """Everything that does not need the new state: fold the last QP step into the

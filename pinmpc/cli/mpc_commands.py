@@ -134,7 +134,9 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     print(line)
     clearance = None if problem.collision is None else trajectory_clearance(problem.collision, result.t, result.x)
     if clearance is not None:
-        result.settings.update(min_distance=clearance.min_distance, closest_approach=clearance.record())
+        # Per sample (the obstacles where they are at its time): the loop's clearance, step by step.
+        result.settings.update(min_distance=clearance.min_distance, closest_approach=clearance.record(),
+                               clearance_m=clearance.approach.distances.tolist())
         print(f"  closest approach {clearance.min_distance:.3g} m (coal, the meshes, along the {clearance.along}): "
               f"{clearance.phrase()}")
     if contacts is not None:

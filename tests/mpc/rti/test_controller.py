@@ -466,3 +466,20 @@ def test_the_arm_goes_around_an_obstacle_on_its_path(ur5, qp):
         assert progress > 1.0  # well past the ball, on its way to qf
     assert closest["free"] < -0.05
     assert closest["rows"] >= 0.01 - 1e-3
+
+
+def test_the_initial_sqp_damps_the_full_steps_that_cycle(ur5, monkeypatch):
+    """UR5 reaching far in a 0.5 s horizon: full SQP steps swing a velocity between its bounds
+    (±3.2 rad/s) from one linearisation to the next and never converge; the damped steps do."""
+    import mpc.rti.controller as controller_module
+    from mpc.presets.problems import reach_mpc_problem
+
+    pb = reach_mpc_problem(ur5, [0.4, 0.2, 0.4])
+    ctrl = RTIController(pb, compile=False)
+    info = ctrl.iterate(pb.x0, 100, 1e-9)
+    assert info["converged"] and not info["qp_failed"]
+    x, _ = ctrl.plan
+    assert np.all(np.abs(x[1:, 6:]) <= pb.v_max + 1e-6)  # the plan keeps its bounds
+    monkeypatch.setattr(controller_module, "MIN_STEP_LENGTH", 1.0)  # no damping: the full steps
+    cycling = ctrl.iterate(pb.x0, 100, 1e-9)
+    assert not cycling["converged"] and cycling["step_norm"] > 1.0
