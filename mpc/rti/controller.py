@@ -88,8 +88,11 @@ def resolve_qp_form(qp: str, steps: int, nu: int) -> str:
 
 #: The initial SQP's damping (:meth:`RTIController._damp`): a step of length α must leave a
 #: next QP step shorter than 1 − (1 − CONTRACTION) α times its own, else the step length
-#: is halved (down to MIN_STEP_LENGTH); while the steps shrink it doubles back to 1.
+#: is cut to CUT α (down to MIN_STEP_LENGTH); while the steps shrink it doubles back to 1.
+#: Not a half: halving and doubling retrace the steps of a two-point cycle exactly (one
+#: step at α, the next, half as long, at 2α back to where it started).
 CONTRACTION = 0.9
+CUT = 0.35
 MIN_STEP_LENGTH = 1.0 / 64
 
 #: What :class:`RTIController` does when the QP fails (``recovery=``).
@@ -493,7 +496,7 @@ class RTIController(Recovery, ScheduledReferences):
         Full steps from far away can cycle (towards a distant target the velocities swing
         between their bounds from one linearisation to the next, and with collision rows
         carry the iterate to where the QP fails): a step that does not shrink the next one
-        halves the step length (:meth:`_damp`).
+        cuts the step length (:meth:`_damp`).
 
         ``initial_guess``: a MultipleShooting strategy name, a decision vector, or None
         (continue from the current iterate). ``budget``: stop between iterations when the
@@ -543,11 +546,11 @@ class RTIController(Recovery, ScheduledReferences):
     def _damp(self, w_old: np.ndarray, Y_old: np.ndarray, full: float, alpha: float) -> float:
         """The next step length after a QP step of ‖Δw‖∞ = ``full`` from w_old, the last
         one taken at length ``alpha``: doubled (at most 1) if the step shrank by a part
-        (1 − :data:`CONTRACTION`) α of the last one, else halved (at least
+        (1 − :data:`CONTRACTION`) α of the last one, else cut to :data:`CUT` α (at least
         :data:`MIN_STEP_LENGTH`); w and Y are moved to w_old + α Δw (Y likewise)."""
         last, self._last_step = self._last_step, full
         shrunk = last is None or full <= (1.0 - (1.0 - CONTRACTION) * alpha) * last
-        alpha = min(1.0, 2 * alpha) if shrunk else max(alpha / 2, MIN_STEP_LENGTH)
+        alpha = min(1.0, 2 * alpha) if shrunk else max(CUT * alpha, MIN_STEP_LENGTH)
         if alpha < 1.0:
             self.w[:] = w_old + alpha * (self.w - w_old)
             self.Y[:] = Y_old + alpha * (self.Y - Y_old)
