@@ -40,6 +40,7 @@ from .common import (
     positive_float,
     refuse,
     variance_to_std,
+    world_drawing,
     wrote,
 )
 
@@ -156,7 +157,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
 
         robot, q = setup.frames(system, result.x)
         wrote(animate(robot, result.t, q, args.html, title=f"{verdict}{args.problem} on {robot_name}, closed-loop "
-                                                           f"{solver}: final error {result.final_error:.2e}"))
+                                                           f"{solver}: final error {result.final_error:.2e}",
+                      **world_drawing(problem.collision)))
     if result.stopped:
         return failure(result.stop_line())
     if collided:
@@ -212,9 +214,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"QP form of --solver rti (default auto: condensed for N nu <= {CONDENSED_MAX_CONTROLS}, "
                         "else riccati)")
     add_scene(p)
-    add_solver_limits(p, "wall-time budget of each MPC step after the first (s; default: the sampling period): an "
-                         "NMPC solve stopped by it applies the previous plan; an RTI step caps its QP iterations to "
-                         "it and applies the previous plan if its QP fails once it is spent")
+    add_solver_limits(p, "time budget of each MPC step after the first (s of this process's CPU time, which a busy "
+                         "machine does not cut short; default: the sampling period): an NMPC solve stopped by it "
+                         "applies the previous plan; an RTI step caps its QP iterations to it and applies the "
+                         "previous plan if its QP fails once it is spent")
     add_outputs(p, "the closed loop")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_mpc)

@@ -1,4 +1,5 @@
-"""``pinmpc mpc``: the RTI among moving obstacles on the MuJoCo plant, checked on its own."""
+"""``pinmpc mpc``: the closed loop's animation draws the world of its collision constraint; the RTI
+among moving obstacles on the MuJoCo plant, checked on its own."""
 
 import json
 import tomllib
@@ -7,17 +8,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pinmpc.cli import main
+
 CROSSING = Path(__file__).resolve().parents[3] / "scenes" / "crossing_ball.toml"
 REACH = ("mpc", "reach", "--robot", "panda", "--solver", "rti", "--position", "0.5 0.0 0.4", "--no-progress")
 
 
 def _code(argv):
-    from pinmpc.cli import main
-
     try:
         return main(argv)
     except SystemExit as exc:
         return int(exc.code)
+
+
+def test_the_html_draws_the_scene_and_the_collision_primitives(tmp_path, capsys, moving_scene, check_world_drawing):
+    html = tmp_path / "loop.html"
+    code = main(["mpc", "rest-to-rest", "--robot", "ur5", "--solver", "ipopt", "--max-iter", "3", "--duration", "0.1",
+                 "--scene", moving_scene, "--no-self-collision", "--no-progress", "--html", str(html)])
+    assert code in (0, 1) and f"wrote {html}" in capsys.readouterr().out  # 3 iterations a step may fail: it is drawn
+    check_world_drawing(html)
 
 
 def _ball_distances(t, x):
