@@ -86,6 +86,15 @@ def resolve_qp_form(qp: str, steps: int, nu: int) -> str:
     return "condensed" if steps * nu <= CONDENSED_MAX_CONTROLS else "riccati"
 
 
+#: The initial SQP's damping (:meth:`RTIController._damp`): a step of length α must leave a
+#: next QP step shorter than 1 − (1 − CONTRACTION) α times its own, else the step length
+#: is cut to CUT α (down to MIN_STEP_LENGTH); while the steps shrink it doubles back to 1.
+#: Not a half: halving and doubling retrace the steps of a two-point cycle exactly (one
+#: step at α, the next, half as long, at 2α back to where it started).
+CONTRACTION = 0.9
+CUT = 0.35
+MIN_STEP_LENGTH = 1.0 / 64
+
 #: What :class:`RTIController` does when the QP fails (``recovery=``).
 RECOVERIES = ("relinearise", "none")
 
@@ -100,7 +109,8 @@ class RTIStepRecord(StepRecord):
     + preparation). ``feedback_time_s`` runs from the measurement's arrival to u₀;
     ``preparation_time_s`` is the preparation run in this call after the feedback, i.e.
     for the next sampling instant. Step 0 is the initial SQP to convergence (all in
-    ``feedback_time_s``). ``qp_status``: proxqp's status of the feedback solve, or
+    ``feedback_time_s``; stopped by its time budget with its QPs solved, a success with
+    ``over_budget``, as a later step over its budget). ``qp_status``: proxqp's status of the feedback solve, or
     'AFFINE_FEEDBACK'.
 
     A step whose feedback QP failed has ``fallback`` True and its ``status`` says what was
@@ -278,6 +288,7 @@ class RTIController(Recovery, ScheduledReferences):
         self._w_x1N = np.concatenate([k * nz + np.arange(nx) for k in range(1, N + 1)])
         self._w_u = np.concatenate([k * nz + nx + np.arange(nu) for k in range(N)])  # the scaled torques ũ_k
         self._w_saved, self._Y_saved = np.zeros_like(self.w), np.zeros_like(self.Y)
+        self._last_step: float | None = None  # the initial SQP's last QP step (_damp)
         self._feas_tol = max(1e-6, 100.0 * qp_eps_abs)  # a soft solution with |t| below it is feasible
         self.reset()
         self.build_time_s = time.perf_counter() - start
@@ -405,7 +416,10 @@ class RTIController(Recovery, ScheduledReferences):
                 status += f"; its time budget of {self.init_budget_s:.3g} s is spent"
             if fallback:
                 status += ": applied the torque that holds the measured posture"
-        return u, bool(info["converged"]), fallback, status, info["qp_iterations"], info["iterations"]
+        # Stopped by its budget with every QP solved, the SQP's iterate is as good a plan as an
+        # RTI step's (which is one such iteration): a success, as a later step over its budget.
+        success = info["converged"] or (info["over_budget"] and not info["qp_failed"])
+        return u, bool(success), fallback, status, info["qp_iterations"], info["iterations"]
 
     def preparation(self) -> None:
         """Everything that does not need the new state: fold the last QP step into the
@@ -478,7 +492,11 @@ class RTIController(Recovery, ScheduledReferences):
 
     def iterate(self, y: np.ndarray, max_iter: int = 100, tol: float = 1e-9,
                 initial_guess: str | np.ndarray | None = "interpolation", budget: bool = False) -> dict[str, Any]:
-        """Full SQP on a fixed state: preparation + feedback until ‖Δw‖∞ ≤ tol.
+        """Full SQP on a fixed state: preparation + feedback until the QP's step ‖Δw‖∞ ≤ tol.
+        Full steps from far away can cycle (towards a distant target the velocities swing
+        between their bounds from one linearisation to the next, and with collision rows
+        carry the iterate to where the QP fails): a step that does not shrink the next one
+        cuts the step length (:meth:`_damp`).
 
         ``initial_guess``: a MultipleShooting strategy name, a decision vector, or None
         (continue from the current iterate). ``budget``: stop between iterations when the
@@ -496,12 +514,13 @@ class RTIController(Recovery, ScheduledReferences):
         if initial_guess is not None:
             self.Y[:] = 0.0
             self.qp.clear_warm_start()
-        qp_iters, step = 0, np.inf
+        qp_iters, step, alpha = 0, np.inf, 1.0
+        self._last_step = None
         for it in range(1, int(max_iter) + 1):
             if budget and it > 1 and self.budget.spent():
                 return {"converged": False, "iterations": it - 1, "qp_iterations": qp_iters, "step_norm": step,
                         "over_budget": True, "qp_failed": False}
-            w_old = self.w.copy()
+            w_old, Y_old = self.w.copy(), self.Y.copy()
             self.preparation()
             qp_iters += self._prep_iterations
             _, ok = self.feedback(y)
@@ -513,12 +532,29 @@ class RTIController(Recovery, ScheduledReferences):
             if not ok:
                 return {"converged": False, "iterations": it, "qp_iterations": qp_iters, "step_norm": step,
                         "over_budget": False, "qp_failed": True}
-            step = float(np.max(np.abs(self.w - w_old)))
+            full = float(np.max(np.abs(self.w - w_old)))  # the QP's whole step
+            if full > tol:
+                alpha = self._damp(w_old, Y_old, full, alpha)
+            logger.debug("SQP iteration %d: QP step %.2e, next step length %.3g", it, full, alpha)
+            step = full
             if step <= tol:
                 return {"converged": True, "iterations": it, "qp_iterations": qp_iters, "step_norm": step,
                         "over_budget": False, "qp_failed": False}
         return {"converged": False, "iterations": int(max_iter), "qp_iterations": qp_iters, "step_norm": step,
                 "over_budget": False, "qp_failed": False}
+
+    def _damp(self, w_old: np.ndarray, Y_old: np.ndarray, full: float, alpha: float) -> float:
+        """The next step length after a QP step of ‖Δw‖∞ = ``full`` from w_old, the last
+        one taken at length ``alpha``: doubled (at most 1) if the step shrank by a part
+        (1 − :data:`CONTRACTION`) α of the last one, else cut to :data:`CUT` α (at least
+        :data:`MIN_STEP_LENGTH`); w and Y are moved to w_old + α Δw (Y likewise)."""
+        last, self._last_step = self._last_step, full
+        shrunk = last is None or full <= (1.0 - (1.0 - CONTRACTION) * alpha) * last
+        alpha = min(1.0, 2 * alpha) if shrunk else max(CUT * alpha, MIN_STEP_LENGTH)
+        if alpha < 1.0:
+            self.w[:] = w_old + alpha * (self.w - w_old)
+            self.Y[:] = Y_old + alpha * (self.Y - Y_old)
+        return alpha
 
     def set_qp_options(self, **settings: Any) -> None:
         """Change proxqp settings (e.g. ``max_iter=1``, ``eps_abs=1e-6``) of the live solver."""
