@@ -233,6 +233,8 @@ class OCPSolver:
                                       equality=(ms.lbg == ms.ubg).tolist())
         if hessian == "gauss-newton":
             opts["hess_lag"] = ms.gauss_newton_hessian()
+        if not compile_nlp and solver == "ipopt" and problem.collision is not None:
+            opts["jac_g"] = ms.constraint_jacobian()  # on the VM: the constraint's rows node by node
         self._deadline = None if solver == "fatrop" else Deadline(ms.nlp)  # FATROP calls no callback
         if self._deadline is not None:
             opts["iteration_callback"] = self._deadline

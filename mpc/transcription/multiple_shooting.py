@@ -106,7 +106,8 @@ class MultipleShooting:
         n_c = 0 if cc is None else cc.size
         if cc is not None:
             S = rl.scene_symbolic(p[nx: nx + rl.size])
-            C = cc.function.map(N, "serial")(ca.horzcat(Xk[:pb.nq, 1:], xN[:pb.nq]), S[:, 1:])  # nodes 1..N
+            Q, S = ca.horzcat(Xk[:pb.nq, 1:], xN[:pb.nq]), S[:, 1:]  # nodes 1..N
+            C = cc.function.map(N, "serial")(Q, S)
             stages = ca.vec(ca.vertcat(defects[:, 1:], C[:, :N - 1]))
         else:
             stages = ca.vec(defects[:, 1:])
@@ -124,6 +125,7 @@ class MultipleShooting:
         if cc is not None:
             g.append(C[:, N - 1])
         self._collision = C if cc is not None else ca.MX(0, N)  # column k - 1: node k's rows
+        self._nodes = (Q, S, w) if cc is not None else None  # node k's configuration and obstacle poses
         pc = pb.path_constraint
         n_path_start = sum(gi.shape[0] for gi in g)
         if pc is not None:
@@ -171,20 +173,63 @@ class MultipleShooting:
         lbg[self.collision_rows] = lower
         return lbg, self.ubg
 
+    def _node_selection(self) -> ca.DM:
+        """∂vec(Q)/∂w (nq N × n_w, a 0/1 matrix): where node k's configuration sits in w."""
+        Q, _, w = self._nodes
+        return ca.Function("node_selection", [w], [ca.jacobian(ca.vec(Q), w)])(np.zeros(w.shape[0]))
+
+    def _row_placement(self) -> ca.DM:
+        """(n_g × n_c N, a 0/1 matrix): row i of node k's constraint to its row of g."""
+        n_g, rows = self.nlp["g"].shape[0], self.collision_rows.reshape(-1)
+        return ca.DM(ca.Sparsity.triplet(n_g, rows.size, rows.tolist(), list(range(rows.size))), 1.0)
+
+    def constraint_jacobian(self) -> ca.Function | None:
+        r"""IPOPT's ``jac_g`` (x, p) -> (g, ∂g/∂w) with the configuration constraint's rows
+        from its own Jacobian, one evaluation per node (:func:`ca.Function.jacobian` mapped over
+        the nodes, placed by constant selections). CasADi's AD of the whole g would push each of
+        its colour directions (dozens: the dynamics' columns) through every node's distances.
+        None without a configuration constraint."""
+        if self._nodes is None:
+            return None
+        Q, S, w = self._nodes
+        p, g = self.nlp["p"], self.nlp["g"]
+        cc, N, nq = self.problem.collision, self.problem.steps, self.problem.nq
+        # g with the constraint's rows as free symbols: their columns of ∂g/∂w come out zero.
+        free = ca.MX.sym("h", cc.size, N)
+        g_free = ca.graph_substitute(g, [self._collision], [free])
+        J_rest = ca.Function("jac_rest", [w, p, free], [ca.jacobian(g_free, w)])(w, p, ca.DM.zeros(cc.size, N))
+        blocks = cc.function.jacobian().map(N, "serial")(Q, S, ca.DM.zeros(cc.size, N))[0]  # n_c × nq N
+        J_nodes = ca.mtimes(ca.diagcat(*ca.horzsplit(blocks, nq)), self._node_selection())
+        J = J_rest + ca.mtimes(self._row_placement(), J_nodes)
+        return ca.Function("nlp_jac_g", [w, p], [g, J], ["x", "p"], ["g", "jac_g_x"])
+
+    def _constraint_curvature(self, lam_g: ca.MX) -> ca.MX:
+        """Σ_i λ_i ∇²c_i(w) over the configuration constraint's rows: one nq × nq Hessian of
+        λ_k·h(q_k, s_k) per node (mapped), placed by the node selection."""
+        Q, S, w = self._nodes
+        cc, N, nq = self.problem.collision, self.problem.steps, self.problem.nq
+        f = cc.function
+        sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
+        q, s, lam = sym("q", nq), sym("s", f.size1_in(1)), sym("lam", cc.size)
+        node = ca.Function("configuration_hessian", [q, s, lam], [ca.hessian(ca.dot(lam, f(q, s)), q)[0]])
+        rows = self.collision_rows.reshape(-1).tolist()
+        blocks = node.map(N, "serial")(Q, S, ca.reshape(lam_g[rows], cc.size, N))  # nq × nq N
+        P = self._node_selection()
+        return ca.mtimes(P.T, ca.mtimes(ca.diagcat(*ca.horzsplit(blocks, nq)), P))
+
     def gauss_newton_hessian(self) -> ca.Function:
         r"""The Lagrangian Hessian with the dynamics' curvature dropped, σ ∇²f(w) + Σ_i λ_i ∇²c_i(w)
         over the configuration constraint's rows c_i only (upper triangle, IPOPT's ``hess_lag``
         signature (x, p, lam_f, lam_g)): for a least-squares cost (tracking, LQR) the
         Gauss-Newton Hessian; it needs no second derivative of the dynamics, and keeps the
-        curvature of the distances (cheap, one node each), without which the iterates
-        creep along an obstacle's surface."""
+        curvature of the distances (one Hessian per node, :meth:`_constraint_curvature`),
+        without which the iterates creep along an obstacle's surface."""
         w, p = self.nlp["x"], self.nlp["p"]
         lam_f = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", self.nlp["g"].shape[0])
         H = lam_f * ca.hessian(self.nlp["f"], w)[0]
-        rows = self.collision_rows.reshape(-1).tolist()
-        if rows:
-            H = H + ca.hessian(ca.dot(lam_g[rows], ca.vec(self._collision)), w)[0]
+        if self._nodes is not None:
+            H = H + self._constraint_curvature(lam_g)
         return ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [ca.triu(H)], ["x", "p", "lam_f", "lam_g"],
                            ["triu_hess_gamma_x_x"])
 

@@ -66,6 +66,11 @@ class CollisionConstraint:
             conservative capsule may near a table the robot stands on, does not make the
             problem infeasible.
         smoothing: ε (m) of the distances' smooth min and max (:mod:`mpc.world.geometry`).
+        prune: leave out the obstacle pairs whose primitive can never come within the margin of
+            its (static) obstacle, by the primitive's reach
+            (:func:`~mpc.world.distances.primitive_reach`; listed in ``distances.pruned``):
+            rows that can never be active. The obstacles' poses are then the scene's; False
+            keeps every pair (for poses given at run time instead).
 
     Attributes (:class:`~mpc.formulation.problem.ConfigurationConstraint`): ``name``, ``nq``,
     ``size`` (pairs), ``parameter_size`` (12 per obstacle), ``moving``, ``function``
@@ -76,17 +81,20 @@ class CollisionConstraint:
     name = "collision constraint"
 
     def __init__(self, model: CollisionModel | Robot, scene: Scene | None = None, *, self_collision: bool = True,
-                 margin: float = DEFAULT_MARGIN, smoothing: float = DEFAULT_SMOOTHING):
+                 margin: float = DEFAULT_MARGIN, smoothing: float = DEFAULT_SMOOTHING, prune: bool = True):
         if isinstance(model, Robot):
             model = robot_collision_model(model)
-        self.distances = CollisionDistances(model, scene, self_collision=bool(self_collision), smoothing=smoothing)
+        self.margin = as_nonnegative(margin, "margin (m)", error=ProblemError)
+        self.distances = CollisionDistances(model, scene, self_collision=bool(self_collision), smoothing=smoothing,
+                                            prune_beyond=self.margin if prune else None)
+        if self.distances.size == 0 and self.distances.pruned:  # every pair out of reach: keep them, well posed
+            self.distances = CollisionDistances(model, scene, self_collision=bool(self_collision), smoothing=smoothing)
         if self.distances.size == 0:
             raise ProblemError("the collision constraint has no pair: give a scene with obstacles, or self_collision="
                                f"True for a robot with self-collision pairs ('{model.robot.name}' has "
                                f"{len(model.self_pairs)})")
         self.model, self.scene = model, self.distances.scene
         self.self_collision = bool(self_collision)
-        self.margin = as_nonnegative(margin, "margin (m)", error=ProblemError)
         self.nq = model.robot.nq
         self.size = self.distances.size
         self.parameter_size = self.distances.parameter_size
@@ -128,4 +136,5 @@ class CollisionConstraint:
         kinds = [p.kind for p in self.pairs]
         return {"scene": self.scene.source, "obstacles": self.scene.names, "self_collision": self.self_collision,
                 "margin": self.margin, "obstacle_pairs": kinds.count("obstacle"), "self_pairs": kinds.count("self"),
+                "pruned_pairs": len(self.distances.pruned),
                 "smoothing": self.distances.smoothing}

@@ -38,7 +38,8 @@ from mpc.world.collision_model import CollisionModel, Primitive, primitive_dista
 from mpc.world.scene import POSE_SIZE, Box, Capsule, Cylinder, HalfSpace, Obstacle, Scene, Sphere
 from toolkit.validation import as_nonnegative, as_vector
 
-__all__ = ["DEFAULT_SMOOTHING", "CollisionDistances", "DistancePair", "obstacle_distance"]
+__all__ = ["DEFAULT_SMOOTHING", "CollisionDistances", "DistancePair", "obstacle_distance", "obstacle_lower_bound",
+           "primitive_reach"]
 
 #: ε (m) of the smooth min and max: how far below the exact value a smoothed distance may be.
 DEFAULT_SMOOTHING = 1e-3
@@ -95,6 +96,61 @@ def obstacle_distance(ops: Any, primitive: Primitive, world: tuple, obstacle: Ob
     raise ProblemError(f"obstacle '{obstacle.name}': no distance to a {type(obstacle).__name__}")
 
 
+_REVOLUTE = ("JointModelR",)  # RX, RY, RZ, RevoluteUnaligned, RUBX…: rotations about the joint's origin
+
+
+def primitive_reach(model: CollisionModel) -> list[tuple[np.ndarray, float] | None]:
+    """Per primitive, a ball (centre (3,), radius, m) holding its centre or segment ends at
+    every q, or None (fixed to the world, or a joint on its chain that is not revolute).
+
+    The centre is the origin of the first moving joint of the primitive's chain, fixed in the
+    world since only rotations about it follow; each further revolute joint keeps its origin
+    at a fixed distance from the previous one's, so the triangle inequality bounds the
+    distance of any point on the link by the sum of those lengths and the point's own
+    distance from its joint (joint limits ignored: larger, never smaller)."""
+    robot = model.robot.model
+    data = robot.createData()
+    pin.forwardKinematics(robot, data, pin.neutral(robot))
+    out: list[tuple[np.ndarray, float] | None] = []
+    for prim in model.primitives:
+        frame = robot.frames[robot.getFrameId(prim.link)]
+        chain, j = [], int(frame.parentJoint)
+        while j != 0:
+            chain.append(j)
+            j = int(robot.parents[j])
+        if not chain or not all(robot.joints[j].shortname().startswith(_REVOLUTE) for j in chain):
+            out.append(None)
+            continue
+        points = [prim.center] if prim.kind == "sphere" else [prim.a, prim.b]
+        local = max(float(np.linalg.norm(frame.placement.act(np.asarray(x)))) for x in points)
+        lengths = sum(float(np.linalg.norm(robot.jointPlacements[j].translation)) for j in chain[:-1])
+        out.append((np.array(data.oMi[chain[-1]].translation), local + lengths))
+    return out
+
+
+def obstacle_lower_bound(obstacle: Obstacle, center: np.ndarray, reach: float, radius: float,
+                         smoothing: float) -> float:
+    """A lower bound (m) of :func:`obstacle_distance` for a primitive of ``radius`` whose
+    points stay within ``reach`` of ``center`` (m), the obstacle at its pose at t = 0: the
+    formulas' own shortfalls (smoothing, the norm's regularisation) are taken off, and a box's
+    separating-axis bound is bounded by its largest axis separation."""
+    position, rotation = obstacle.position, obstacle.rotation
+    slack = 2.0 * smoothing + 2.0 * geo.NORM_REGULARISATION
+    if isinstance(obstacle, Sphere):
+        gap = np.linalg.norm(center - position) - obstacle.radius
+    elif isinstance(obstacle, (Capsule, Cylinder)):
+        axis = rotation[:, 2] * (0.5 * obstacle.length)
+        gap = geo.point_segment(geo.NUMERIC, center, position - axis, position + axis) - obstacle.radius
+    elif isinstance(obstacle, Box):
+        local = np.abs(rotation.T @ (center - position)) - obstacle.half_size
+        gap = float(np.max(local))  # every separation along ±e_i is at least this, less the reach
+    elif isinstance(obstacle, HalfSpace):
+        gap = float(rotation[:, 2] @ (center - position))
+    else:
+        return -np.inf
+    return float(gap) - reach - radius - slack
+
+
 class CollisionDistances:
     """d(q, p): the signed distances of a collision model's pairs, to each other and to a scene.
 
@@ -103,16 +159,22 @@ class CollisionDistances:
         scene: the obstacles (None: self-collision only).
         self_collision: include the model's self-collision pairs.
         smoothing: ε (m) of the smooth min and max (:mod:`mpc.world.geometry`).
+        prune_beyond: leave out the obstacle pairs that can never come closer than this (m)
+            by the primitive's reach (:func:`primitive_reach`, :func:`obstacle_lower_bound`),
+            for a static obstacle at its scene's pose (None: keep every pair). Such a pair's
+            row would only cost time: its bound can never be active. A pose given at run time
+            instead of the scene's is then not covered.
 
     Attributes:
         pairs: one :class:`DistancePair` per entry of d.
         function: ``collision_distances(q[nq], p[parameter_size]) -> d[size]`` (CasADi SX).
         jacobian: ``collision_distances_jacobian(q, p) -> (d, dd_dq[size x nq])``.
         fixed_links: links left out of the obstacle pairs (no joint moves them).
+        pruned: the obstacle pairs left out by ``prune_beyond``.
     """
 
     def __init__(self, model: CollisionModel, scene: Scene | None = None, *, self_collision: bool = True,
-                 smoothing: float = DEFAULT_SMOOTHING):
+                 smoothing: float = DEFAULT_SMOOTHING, prune_beyond: float | None = None):
         if not isinstance(model, CollisionModel):
             raise ProblemError(f"model must be a CollisionModel, got {type(model).__name__}")
         scene = Scene() if scene is None else scene
@@ -136,12 +198,19 @@ class CollisionDistances:
         moving = set(model.moving_links())
         self.fixed_links = tuple(link for link in model.links if link not in moving)
         self._obstacle: list[tuple[int, int]] = []
+        reach = primitive_reach(model) if prune_beyond is not None else [None] * len(prims)
+        pruned: list[DistancePair] = []
         for k, obstacle in enumerate(scene.obstacles):
             for i, p in enumerate(prims):
                 if p.link in moving:
+                    pair = DistancePair("obstacle", model.primitive_name(i), obstacle.name, p.link, obstacle.name)
+                    if reach[i] is not None and not obstacle.moving and obstacle_lower_bound(
+                            obstacle, *reach[i], p.radius, self.smoothing) > prune_beyond:
+                        pruned.append(pair)
+                        continue
                     self._obstacle.append((i, k))
-                    pairs.append(DistancePair("obstacle", model.primitive_name(i), obstacle.name, p.link,
-                                              obstacle.name))
+                    pairs.append(pair)
+        self.pruned = tuple(pruned)
         self.pairs = tuple(pairs)
         q = ca.SX.sym("q", self.nq)
         p = ca.SX.sym("p", self.parameter_size)

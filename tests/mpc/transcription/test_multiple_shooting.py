@@ -197,3 +197,26 @@ def test_a_start_closer_than_the_margin_bounds_its_pairs_by_their_distance_at_th
     assert np.any(d0 < pb.collision.margin) and np.any(d0 > pb.collision.margin)
     others = np.setdiff1d(np.arange(lbg.size), ms.collision_rows.reshape(-1))
     assert np.array_equal(lbg[others], ms.lbg[others]) and ubg is ms.ubg
+
+
+def test_the_collision_rows_own_jacobian_and_curvature_equal_casadis_ad(collision_problem, rng):
+    import casadi as ca
+
+    pb = collision_problem
+    ms = MultipleShooting(pb)
+    w, p, g = ms.nlp["x"], ms.nlp["p"], ms.nlp["g"]
+    wn = ms.initial_guess("interpolation", pb.x0, pb.xf) + 0.05 * rng.standard_normal(w.shape[0])
+    pn = ms.parameters(pb.x0)
+    g_own, J_own = ms.constraint_jacobian()(wn, pn)
+    J_ad = ca.Function("J", [w, p], [ca.jacobian(g, w)])(wn, pn)
+    np.testing.assert_allclose(np.asarray(g_own), np.asarray(ca.Function("g", [w, p], [g])(wn, pn)), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(ca.densify(J_own)), np.asarray(ca.densify(J_ad)), atol=1e-9)
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
+    rows = ms.collision_rows.reshape(-1).tolist()
+    H_ad = ca.Function("H", [w, p, lam_f, lam_g], [ca.triu(lam_f * ca.hessian(ms.nlp["f"], w)[0] + ca.hessian(
+        ca.dot(lam_g[rows], ca.vec(ms._collision)), w)[0])])
+    ln = rng.standard_normal(g.shape[0])
+    H_own = ms.gauss_newton_hessian()(wn, pn, 0.7, ln)
+    np.testing.assert_allclose(np.asarray(ca.densify(H_own)), np.asarray(ca.densify(H_ad(wn, pn, 0.7, ln))),
+                               atol=1e-9)
+    assert MultipleShooting(pb.with_(collision=None)).constraint_jacobian() is None

@@ -112,3 +112,29 @@ def test_bad_arguments_are_refused(distances):
         d(np.zeros(6), np.zeros(5))
     with pytest.raises(ProblemError, match="CollisionModel"):
         CollisionDistances("ur5")
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_pruned_pairs_never_come_within_the_bound(name, models, rng):
+    # The bound is what a pair needs to matter: the margin of the constraint (here a generous 5 cm).
+    beyond = 0.05
+    full, pruned = CollisionDistances(models[name], SCENE), CollisionDistances(models[name], SCENE, prune_beyond=beyond)
+    names = [str(p) for p in full.pairs]
+    assert pruned.pruned and sorted(names) == sorted([str(p) for p in pruned.pairs + pruned.pruned])
+    out = [names.index(str(p)) for p in pruned.pruned]
+    kept = [names.index(str(p)) for p in pruned.pairs]
+    robot = full.model.robot
+    for _ in range(200):
+        q = robot.random_configuration(rng)
+        d = full(q)
+        assert d[out].min() > beyond
+        np.testing.assert_allclose(pruned(q), d[kept], atol=1e-12)
+
+
+def test_a_moving_obstacle_is_never_pruned(models):
+    from mpc.world.scene import ConstantVelocity
+
+    far = Sphere("far", radius=0.05, position=(5.0, 0.0, 0.0))
+    moving = Sphere("moving", radius=0.05, position=(5.0, 0.0, 0.0), motion=ConstantVelocity((-1.0, 0.0, 0.0)))
+    d = CollisionDistances(models["ur5"], Scene((far, moving)), self_collision=False, prune_beyond=0.01)
+    assert {p.second for p in d.pairs} == {"moving"} and {p.second for p in d.pruned} == {"far"}
