@@ -178,10 +178,23 @@ class MultipleShooting:
         Q, _, w = self._nodes
         return ca.Function("node_selection", [w], [ca.jacobian(ca.vec(Q), w)])(np.zeros(w.shape[0]))
 
-    def _row_placement(self) -> ca.DM:
-        """(n_g × n_c N, a 0/1 matrix): row i of node k's constraint to its row of g."""
-        n_g, rows = self.nlp["g"].shape[0], self.collision_rows.reshape(-1)
+    def _row_placement(self, rows: np.ndarray) -> ca.DM:
+        """(n_g × len(rows), a 0/1 matrix): entry i of a vector to row rows[i] of g."""
+        n_g = self.nlp["g"].shape[0]
         return ca.DM(ca.Sparsity.triplet(n_g, rows.size, rows.tolist(), list(range(rows.size))), 1.0)
+
+    def _node_function(self, kind: str) -> ca.Function:
+        """One node's ∂h/∂q (q, s) -> (n_c × nq) or the Hessian of λ·h, (q, s, λ) -> (nq × nq),
+        of the configuration constraint h(q, s)."""
+        f, nq = self.problem.collision.function, self.problem.nq
+        sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
+        q, s, lam = sym("q", nq), sym("s", f.size1_in(1)), sym("lam", f.size1_out(0))
+        h = f(q, s)
+        if kind == "jacobian":
+            ins, out = [q, s], ca.jacobian(h, q)
+        else:
+            ins, out = [q, s, lam], ca.hessian(ca.dot(lam, h), q)[0]
+        return ca.Function(f"configuration_{kind}", ins, [out])
 
     def constraint_jacobian(self) -> ca.Function | None:
         r"""IPOPT's ``jac_g`` (x, p) -> (g, ∂g/∂w) with the configuration constraint's rows
@@ -194,13 +207,13 @@ class MultipleShooting:
         Q, S, w = self._nodes
         p, g = self.nlp["p"], self.nlp["g"]
         cc, N, nq = self.problem.collision, self.problem.steps, self.problem.nq
-        # g with the constraint's rows as free symbols: their columns of ∂g/∂w come out zero.
-        free = ca.MX.sym("h", cc.size, N)
-        g_free = ca.graph_substitute(g, [self._collision], [free])
-        J_rest = ca.Function("jac_rest", [w, p, free], [ca.jacobian(g_free, w)])(w, p, ca.DM.zeros(cc.size, N))
-        blocks = cc.function.jacobian().map(N, "serial")(Q, S, ca.DM.zeros(cc.size, N))[0]  # n_c × nq N
+        # The other rows by CasADi's AD (they do not depend on the constraint's), then the constraint's.
+        rows = self.collision_rows.reshape(-1)
+        other = np.setdiff1d(np.arange(g.shape[0]), rows)
+        J_other = ca.jacobian(g[other.tolist()], w)
+        blocks = self._node_function("jacobian").map(N, "serial")(Q, S)  # n_c × nq N
         J_nodes = ca.mtimes(ca.diagcat(*ca.horzsplit(blocks, nq)), self._node_selection())
-        J = J_rest + ca.mtimes(self._row_placement(), J_nodes)
+        J = ca.mtimes(self._row_placement(other), J_other) + ca.mtimes(self._row_placement(rows), J_nodes)
         return ca.Function("nlp_jac_g", [w, p], [g, J], ["x", "p"], ["g", "jac_g_x"])
 
     def _constraint_curvature(self, lam_g: ca.MX) -> ca.MX:
@@ -208,12 +221,8 @@ class MultipleShooting:
         λ_k·h(q_k, s_k) per node (mapped), placed by the node selection."""
         Q, S, w = self._nodes
         cc, N, nq = self.problem.collision, self.problem.steps, self.problem.nq
-        f = cc.function
-        sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
-        q, s, lam = sym("q", nq), sym("s", f.size1_in(1)), sym("lam", cc.size)
-        node = ca.Function("configuration_hessian", [q, s, lam], [ca.hessian(ca.dot(lam, f(q, s)), q)[0]])
         rows = self.collision_rows.reshape(-1).tolist()
-        blocks = node.map(N, "serial")(Q, S, ca.reshape(lam_g[rows], cc.size, N))  # nq × nq N
+        blocks = self._node_function("hessian").map(N, "serial")(Q, S, ca.reshape(lam_g[rows], cc.size, N))  # nq × nq N
         P = self._node_selection()
         return ca.mtimes(P.T, ca.mtimes(ca.diagcat(*ca.horzsplit(blocks, nq)), P))
 

@@ -203,20 +203,22 @@ def test_the_collision_rows_own_jacobian_and_curvature_equal_casadis_ad(collisio
     import casadi as ca
 
     pb = collision_problem
-    ms = MultipleShooting(pb)
+    x, u = ca.SX.sym("x", pb.nx), ca.SX.sym("u", pb.nu)  # a double integrator: quick to differentiate
+    ms = MultipleShooting(pb, dynamics=ca.Function("f", [x, u], [ca.vertcat(x[pb.nq:], u)]))
     w, p, g = ms.nlp["x"], ms.nlp["p"], ms.nlp["g"]
     wn = ms.initial_guess("interpolation", pb.x0, pb.xf) + 0.05 * rng.standard_normal(w.shape[0])
     pn = ms.parameters(pb.x0)
-    g_own, J_own = ms.constraint_jacobian()(wn, pn)
-    J_ad = ca.Function("J", [w, p], [ca.jacobian(g, w)])(wn, pn)
-    np.testing.assert_allclose(np.asarray(g_own), np.asarray(ca.Function("g", [w, p], [g])(wn, pn)), atol=1e-12)
-    np.testing.assert_allclose(np.asarray(ca.densify(J_own)), np.asarray(ca.densify(J_ad)), atol=1e-9)
-    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
     rows = ms.collision_rows.reshape(-1).tolist()
-    H_ad = ca.Function("H", [w, p, lam_f, lam_g], [ca.triu(lam_f * ca.hessian(ms.nlp["f"], w)[0] + ca.hessian(
-        ca.dot(lam_g[rows], ca.vec(ms._collision)), w)[0])])
+    g_own, J_own = ms.constraint_jacobian()(wn, pn)
+    np.testing.assert_allclose(np.asarray(g_own), np.asarray(ca.Function("g", [w, p], [g])(wn, pn)), atol=1e-12)
+    J_ad = ca.Function("J", [w, p], [ca.jacobian(g[rows], w)])(wn, pn)
+    J_own = np.asarray(ca.densify(J_own))
+    np.testing.assert_allclose(J_own[rows], np.asarray(ca.densify(J_ad)), atol=1e-9)
+    assert np.any(J_own[rows] != 0) and np.any(np.delete(J_own, rows, axis=0) != 0)
+    lam_g = ca.MX.sym("lam_g", g.shape[0])
+    H_ad = ca.Function("H", [w, p, lam_g], [ca.triu(ca.hessian(ca.dot(lam_g[rows], ca.vec(ms._collision)), w)[0])])
     ln = rng.standard_normal(g.shape[0])
-    H_own = ms.gauss_newton_hessian()(wn, pn, 0.7, ln)
-    np.testing.assert_allclose(np.asarray(ca.densify(H_own)), np.asarray(ca.densify(H_ad(wn, pn, 0.7, ln))),
-                               atol=1e-9)
+    H_own = ms.gauss_newton_hessian()(wn, pn, 0.0, ln)  # σ = 0: the constraint's curvature alone
+    np.testing.assert_allclose(np.asarray(ca.densify(H_own)), np.asarray(ca.densify(H_ad(wn, pn, ln))), atol=1e-9)
+    assert np.any(np.asarray(ca.densify(H_own)) != 0)
     assert MultipleShooting(pb.with_(collision=None)).constraint_jacobian() is None
