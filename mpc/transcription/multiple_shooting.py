@@ -198,8 +198,8 @@ class MultipleShooting:
 
     def constraint_jacobian(self) -> ca.Function | None:
         r"""IPOPT's ``jac_g`` (x, p) -> (g, ∂g/∂w) with the configuration constraint's rows
-        from its own Jacobian, one evaluation per node (:func:`ca.Function.jacobian` mapped over
-        the nodes, placed by constant selections). CasADi's AD of the whole g would push each of
+        from its own Jacobian, one evaluation per node (``∂h/∂q`` mapped over the nodes, placed
+        by constant selections). CasADi's AD of the whole g would push each of
         its colour directions (dozens: the dynamics' columns) through every node's distances.
         None without a configuration constraint."""
         if self._nodes is None:
@@ -207,13 +207,12 @@ class MultipleShooting:
         Q, S, w = self._nodes
         p, g = self.nlp["p"], self.nlp["g"]
         cc, N, nq = self.problem.collision, self.problem.steps, self.problem.nq
-        # The other rows by CasADi's AD (they do not depend on the constraint's), then the constraint's.
-        rows = self.collision_rows.reshape(-1)
-        other = np.setdiff1d(np.arange(g.shape[0]), rows)
-        J_other = ca.jacobian(g[other.tolist()], w)
+        # The other rows by CasADi's AD of g with the constraint's rows made constants (taking
+        # the other rows of g instead would still push its directions through the distances).
+        rest = ca.graph_substitute(g, [self._collision], [ca.MX.zeros(cc.size, N)])
         blocks = self._node_function("jacobian").map(N, "serial")(Q, S)  # n_c × nq N
         J_nodes = ca.mtimes(ca.diagcat(*ca.horzsplit(blocks, nq)), self._node_selection())
-        J = ca.mtimes(self._row_placement(other), J_other) + ca.mtimes(self._row_placement(rows), J_nodes)
+        J = ca.jacobian(rest, w) + ca.mtimes(self._row_placement(self.collision_rows.reshape(-1)), J_nodes)
         return ca.Function("nlp_jac_g", [w, p], [g, J], ["x", "p"], ["g", "jac_g_x"])
 
     def _constraint_curvature(self, lam_g: ca.MX) -> ca.MX:
