@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import sys
 import threading
@@ -26,7 +27,7 @@ __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "PLOT_SUFFIXES", "BuildPr
            "add_outputs", "add_problem", "add_scene", "add_solver_limits", "at_most", "check_output_dir",
            "check_outputs", "collision_overrides", "common_options", "failure", "floats", "frame_target_overrides",
            "install_build_progress", "joint_locks", "load_system", "locked_joints", "mismatch_spec",
-           "motion_overrides", "refuse", "remove_build_progress", "variance_to_std", "wrote"]
+           "motion_overrides", "refuse", "remove_build_progress", "variance_to_std", "world_drawing", "wrote"]
 
 
 #: File types of the output options.
@@ -224,6 +225,20 @@ def collision_overrides(args: argparse.Namespace, system: Any, what: str) -> dic
     return {"collision": CollisionConstraint(model, scene, self_collision=self_collision, margin=margin)}
 
 
+def world_drawing(collision: Any) -> dict[str, Any]:
+    """The keyword arguments of :func:`toolkit.visualization.animate` that draw a collision
+    constraint's world: the scene's obstacles (moving ones along their motion) and the
+    robot's collision primitives, the latter in the group "collision", hidden until shown
+    in MeshCat's controls ({} without a constraint)."""
+    from mpc.world.constraint import CollisionConstraint
+    from mpc.world.drawing import world_shapes
+
+    if not isinstance(collision, CollisionConstraint):
+        return {}
+
+    return {"shapes": world_shapes(collision.scene, collision.model), "hidden": ["collision"]}
+
+
 def add_solver_limits(p: argparse.ArgumentParser, wall_time: str) -> None:
     """--max-iter N and --max-wall-time S of the NLP solver (``wall_time``: the latter's help).
     Both default to None (the library's defaults), so that :func:`refuse` sees them given."""
@@ -231,7 +246,7 @@ def add_solver_limits(p: argparse.ArgumentParser, wall_time: str) -> None:
 
     p.add_argument("--max-iter", type=positive_int, default=None, metavar="N",
                    help=f"iteration limit of each NLP solve (default {DEFAULT_MAX_ITER})")
-    p.add_argument("--max-wall-time", type=positive_float, default=None, metavar="S", help=wall_time)
+    p.add_argument("--max-wall-time", type=time_limit, default=None, metavar="S", help=f"{wall_time}; inf: none")
 
 
 def add_outputs(p: argparse.ArgumentParser, what: str = "the result", *, html: bool = True) -> None:
@@ -333,6 +348,13 @@ positive_int = _number(int, positive=True)
 nonnegative_int = _number(int, positive=False)
 positive_float = _number(float, positive=True)
 nonnegative_float = _number(float, positive=False)
+
+
+def time_limit(text: str) -> float:
+    """An argparse type: a time limit (s), a positive finite number or ``inf`` (none)."""
+    if text.strip().lower() in ("inf", "infinity"):
+        return math.inf
+    return positive_float(text)
 
 
 def at_most(kind: Callable[[str], Any], maximum: float, what: str) -> Callable[[str], Any]:

@@ -34,6 +34,7 @@ from .common import (
     positive_float,
     positive_int,
     refuse,
+    world_drawing,
     wrote,
 )
 
@@ -112,10 +113,11 @@ def cmd_solve(args: argparse.Namespace) -> int:
         overrides["seed_settings"] = True
     problem = setup.ocp(system, args.objective or "tracking", **overrides)
     # Given substeps are the user's; otherwise too coarse intervals are solved again, finer.
-    limits = {"max_iter": args.max_iter, "max_wall_time": args.max_wall_time}
+    limits = {} if args.max_iter is None else {"max_iter": args.max_iter}
+    if args.max_wall_time is not None:  # inf: no limit
+        limits["max_wall_time"] = None if math.isinf(args.max_wall_time) else args.max_wall_time
     plan = solve(problem, args.solver, initial_guess=args.guess, compile=not args.no_compile, hessian=args.hessian,
-                 max_variables=args.max_variables, refine=args.substeps is None and not args.seed_settings,
-                 **{k: v for k, v in limits.items() if v is not None})
+                 max_variables=args.max_variables, refine=args.substeps is None and not args.seed_settings, **limits)
     plan.extra["problem"] = problem.describe()
     print(plan.summary(diagnosis=False))
     verdict, diagnosis = plan.verdict, plan.diagnosis
@@ -134,7 +136,8 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
         robot, q = setup.frames(system, plan.x)
         title = f"FAILED ({plan.stop.cause if plan.stop else plan.status})" if verdict == "failed" else verdict
-        wrote(animate(robot, plan.t, q, args.html, title=f"{args.problem} on {robot_name}, {plan.objective}: {title}"))
+        wrote(animate(robot, plan.t, q, args.html, title=f"{args.problem} on {robot_name}, {plan.objective}: {title}",
+                      **world_drawing(problem.collision)))
     if verdict == "failed":
         return failure(diagnosis)
     return EXIT_OK
