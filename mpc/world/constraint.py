@@ -69,8 +69,10 @@ class CollisionConstraint:
         prune: leave out the obstacle pairs whose primitive can never come within the margin of
             its (static) obstacle, by the primitive's reach
             (:func:`~mpc.world.distances.primitive_reach`; listed in ``distances.pruned``):
-            rows that can never be active. The obstacles' poses are then the scene's; False
-            keeps every pair (for poses given at run time instead).
+            rows that can never be active. The obstacles' poses are then the scene's. Default
+            False, every pair: rows that are never active still change an interior-point
+            solver's path, and a plan that converges with every pair (panda around
+            scenes/moving_ball.toml) can end locally infeasible without them.
 
     Attributes (:class:`~mpc.formulation.problem.ConfigurationConstraint`): ``name``, ``nq``,
     ``size`` (pairs), ``parameter_size`` (12 per obstacle), ``moving``, ``function``
@@ -81,7 +83,7 @@ class CollisionConstraint:
     name = "collision constraint"
 
     def __init__(self, model: CollisionModel | Robot, scene: Scene | None = None, *, self_collision: bool = True,
-                 margin: float = DEFAULT_MARGIN, smoothing: float = DEFAULT_SMOOTHING, prune: bool = True):
+                 margin: float = DEFAULT_MARGIN, smoothing: float = DEFAULT_SMOOTHING, prune: bool = False):
         if isinstance(model, Robot):
             model = robot_collision_model(model)
         self.margin = as_nonnegative(margin, "margin (m)", error=ProblemError)

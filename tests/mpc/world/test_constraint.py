@@ -88,11 +88,11 @@ def test_a_contact_reads_as_link_obstacle_and_depth(constraint):
 
 
 def test_pairs_out_of_reach_are_left_out_unless_every_pair_is(model):
-    pruned, full = CollisionConstraint(model, SCENE, margin=0.02), CollisionConstraint(model, SCENE, margin=0.02,
-                                                                                        prune=False)
+    pruned, full = CollisionConstraint(model, SCENE, margin=0.02, prune=True), CollisionConstraint(model, SCENE,
+                                                                                                   margin=0.02)
     assert full.distances.pruned == () and pruned.distances.pruned
     assert pruned.size + len(pruned.distances.pruned) == full.size
     assert pruned.describe()["pruned_pairs"] == len(pruned.distances.pruned)
     far = CollisionConstraint(model, Scene((Sphere("far", radius=0.05, position=(5.0, 0.0, 0.0)),)),
-                              self_collision=False)
+                              self_collision=False, prune=True)
     assert far.size > 0 and far.distances.pruned == ()  # all out of reach: kept, the constraint stays posed
