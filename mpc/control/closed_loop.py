@@ -102,6 +102,11 @@ class ClosedLoopResult:
         return int(np.sum(~self.step_success))
 
     @property
+    def out_of_time_steps(self) -> int:
+        """The failed steps that ran out of their time budget (their status says 'time budget')."""
+        return sum(not ok and "time budget" in status for ok, status in zip(self.step_success, self.step_status))
+
+    @property
     def median_step_time_s(self) -> float:
         return float(np.median(self.step_solve_time_s))
 
@@ -147,8 +152,7 @@ class ClosedLoopResult:
         settle = len(self.u) - self.stopped_at_step - 1
         line = (f"closed loop stopped at t = {(self.stopped_at_step + 1) * dt:.3g} s: {self.stop_reason}; "
                 f"braked for {settle * dt:.3g} s")
-        failed = [s for s, ok in zip(self.step_status, self.step_success) if not ok]
-        if failed and all("time budget" in s for s in failed):
+        if self.failed_steps and self.out_of_time_steps == self.failed_steps:
             line += (f" (every failed step ran out of its time budget: the controller needs more than "
                      f"{dt:.3g} s per step on this machine; a longer sampling period, the RTI, or no budget "
                      f"(pinmpc: --sampling, --solver rti, --max-wall-time inf))")

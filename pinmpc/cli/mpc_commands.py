@@ -144,8 +144,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         print(f"  {_contact_text(contacts)}")
     # A step cut short by its time budget (the previous plan applied) is counted and warned
     # about; a solver that failed within its budget fails the command.
-    out_of_time = sum(not ok and "time budget" in status for ok, status in zip(result.step_success, result.step_status))
-    failed = int((~result.step_success).sum()) - out_of_time
+    out_of_time = result.out_of_time_steps
+    failed = result.failed_steps - out_of_time
     if out_of_time:
         print(f"  warning: {out_of_time} steps ran out of their time budget and applied the previous plan "
               f"(a longer --sampling, --solver rti, or --max-wall-time inf to simulate without one)")
